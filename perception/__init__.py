@@ -1,0 +1,1 @@
+"""Perception: camera model, segmentation, 6-DoF pose estimation and tracking from RGB-D."""

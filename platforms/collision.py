@@ -1,0 +1,151 @@
+"""Robot collision checking with pinocchio + coal: self-collision (SRDF pairs removed) and environment bodies.
+
+``CollisionModel`` is the immutable part (pinocchio model + geometry + pairs); ``CollisionChecker`` adds the
+per-process data and the environment (table, obstacles, object meshes), like pinocchio's Model/Data split.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import coal
+import numpy as np
+import pinocchio as pin
+
+from qdgrasp.errors import KinematicsError, NotFoundError
+
+
+@dataclass
+class CollisionReport:
+    in_collision: bool
+    self_pairs: list[tuple[str, str]] = field(default_factory=list)
+    environment_pairs: list[tuple[str, str]] = field(default_factory=list)
+
+    @property
+    def reason(self) -> str:
+        parts = [f"self-collision {a}-{b}" for a, b in self.self_pairs]
+        parts += [f"{a} hits {b}" for a, b in self.environment_pairs]
+        return "; ".join(parts) or "collision-free"
+
+
+class CollisionChecker:
+    def __init__(self, platform):
+        self.platform = platform
+        urdf = str(platform.description.urdf_path)
+        self.model = pin.buildModelFromUrdf(urdf)
+        self.geom = pin.buildGeomFromUrdf(self.model, urdf, pin.GeometryType.COLLISION)
+        self.geom.addAllCollisionPairs()
+        pin.removeCollisionPairsFromXML(self.model, self.geom, platform.description.srdf_xml, False)
+        self.n_self_pairs = len(self.geom.collisionPairs)
+        self._link_of = [self.model.frames[g.parentFrame].name for g in self.geom.geometryObjects]
+        self.n_robot_geoms = self.geom.ngeoms
+        self.bodies: dict[str, list[int]] = {}
+        self._arm_idx = np.array([self.model.joints[self.model.getJointId(j)].idx_q for j in platform.arm_joints])
+        self._q_ref = pin.neutral(self.model)
+        self._gripper_idx = {j: self.model.joints[self.model.getJointId(j)].idx_q for j in platform.gripper.joints}
+        self.set_gripper(platform.gripper.posture(platform.gripper.default_synergy, 0.0))
+        self.T_B_W = np.linalg.inv(platform.T_W_B)
+        self._rebuild_data()
+
+    # -- environment --------------------------------------------------------------------------------------------
+    def add_box(self, name: str, size, T_W: np.ndarray, ignore_links=()) -> None:
+        """A box of full extents ``size`` (m) at pose ``T_W`` (world frame)."""
+        self._add(name, coal.Box(*map(float, size)), T_W, ignore_links)
+
+    def add_mesh(self, name: str, vertices: np.ndarray, faces: np.ndarray, T_W: np.ndarray, ignore_links=()) -> None:
+        """A triangle mesh (object model) at pose ``T_W``; vertices in the mesh's own frame (m)."""
+        bvh = coal.BVHModelOBBRSS()
+        bvh.beginModel(len(faces), len(vertices))
+        bvh.addVertices(np.asarray(vertices, dtype=float))
+        bvh.addTriangles(np.asarray(faces, dtype=np.int64))
+        bvh.endModel()
+        self._add(name, bvh, T_W, ignore_links)
+
+    def add_table(self, height: float = 0.0, size=(2.0, 2.0, 0.05), center_xy=(0.5, 0.0), name="table") -> None:
+        """The support surface: its top at ``height``; the platform's base links rest on it and are not checked."""
+        T = np.eye(4)
+        T[:3, 3] = [center_xy[0], center_xy[1], height - size[2] / 2]
+        self.add_box(name, size, T, ignore_links=self.platform.config.robot.base_links)
+
+    def remove(self, name: str) -> None:
+        if name not in self.bodies:
+            raise NotFoundError(f"no environment body '{name}'; bodies: {sorted(self.bodies)}")
+        self.geom.removeGeometryObject(name)
+        del self.bodies[name]
+        self._rebuild_pairs()
+
+    def move(self, name: str, T_W: np.ndarray) -> None:
+        """Move an environment body without rebuilding the pairs (cheap)."""
+        if name not in self.bodies:
+            raise NotFoundError(f"no environment body '{name}'; bodies: {sorted(self.bodies)}")
+        gid = self.geom.getGeometryId(name)
+        self.geom.geometryObjects[gid].placement = pin.SE3(self.T_B_W @ T_W)
+        self._rebuild_data()
+
+    def _add(self, name, shape, T_W, ignore_links) -> None:
+        if name in self.bodies or self.geom.existGeometryName(name):
+            raise KinematicsError(f"an environment body named '{name}' already exists")
+        T_W = np.asarray(T_W, dtype=float)
+        if T_W.shape != (4, 4) or not np.all(np.isfinite(T_W)):
+            raise KinematicsError(f"pose of '{name}' must be a finite 4x4 transform; found shape {T_W.shape}")
+        obj = pin.GeometryObject(name, 0, 0, pin.SE3(self.T_B_W @ T_W), shape)
+        self.geom.addGeometryObject(obj)
+        self.bodies[name] = sorted(set(ignore_links))
+        self._rebuild_pairs()
+
+    def _rebuild_pairs(self) -> None:
+        pairs = list(self.geom.collisionPairs)[: self.n_self_pairs]
+        self.geom.removeAllCollisionPairs()
+        for p in pairs:
+            self.geom.addCollisionPair(p)
+        for name, ignored in self.bodies.items():
+            gid = self.geom.getGeometryId(name)
+            for r in range(self.n_robot_geoms):
+                if self._link_of[r] not in ignored:
+                    self.geom.addCollisionPair(pin.CollisionPair(r, gid))
+        self._rebuild_data()
+
+    def _rebuild_data(self) -> None:
+        self.data = self.model.createData()
+        self.gdata = pin.GeometryData(self.geom)
+
+    # -- configuration ------------------------------------------------------------------------------------------
+    def set_gripper(self, posture: dict[str, float]) -> None:
+        """Gripper joint values used by subsequent checks (default: the default synergy's pre-shape)."""
+        for j, v in self.platform.gripper.expand({k: posture[k] for k in self.platform.gripper.actuated}).items():
+            self._q_ref[self.model.joints[self.model.getJointId(j)].idx_q] = v
+
+    def _full_q(self, q: np.ndarray) -> np.ndarray:
+        q = np.asarray(q, dtype=float)
+        if q.shape != (len(self._arm_idx),) or not np.all(np.isfinite(q)):
+            raise KinematicsError(
+                f"{self.platform.name}: expected a finite arm configuration of shape "
+                f"({len(self._arm_idx)},); found {q.shape}"
+            )
+        full = self._q_ref.copy()
+        full[self._arm_idx] = q
+        return full
+
+    # -- queries ------------------------------------------------------------------------------------------------
+    def in_collision(self, q: np.ndarray) -> bool:
+        return bool(pin.computeCollisions(self.model, self.data, self.geom, self.gdata, self._full_q(q), True))
+
+    def in_collision_batch(self, Q: np.ndarray) -> np.ndarray:
+        Q = np.atleast_2d(np.asarray(Q, dtype=float))
+        return np.array([self.in_collision(q) for q in Q], dtype=bool)
+
+    def check(self, q: np.ndarray) -> CollisionReport:
+        """Every colliding pair, named by link (robot) or body name (environment)."""
+        pin.computeCollisions(self.model, self.data, self.geom, self.gdata, self._full_q(q), False)
+        report = CollisionReport(False)
+        for k, res in enumerate(self.gdata.collisionResults):
+            if not res.isCollision():
+                continue
+            p = self.geom.collisionPairs[k]
+            a, b = self._name(p.first), self._name(p.second)
+            (report.self_pairs if k < self.n_self_pairs else report.environment_pairs).append((a, b))
+            report.in_collision = True
+        return report
+
+    def _name(self, gid: int) -> str:
+        return self._link_of[gid] if gid < self.n_robot_geoms else self.geom.geometryObjects[gid].name

@@ -1,0 +1,93 @@
+"""The kinematics interface: FK, Jacobian and IK of a platform's arm at its TCP, in the world frame.
+
+Every backend exposes the same methods and the same joint-limit guarantee: an IK result never leaves the limits,
+and ``success`` means the TCP is within the position and orientation tolerances of the target.
+"""
+
+from __future__ import annotations
+
+import abc
+
+import numpy as np
+
+from qdgrasp.errors import KinematicsError
+from qdgrasp.platforms.kinematics.solver import IKResult, restart_seeds
+
+
+class Kinematics(abc.ABC):
+    backend: str
+
+    def __init__(self, platform):
+        self.platform = platform
+        self.joint_names = platform.arm_joints
+        self.n = platform.n_arm
+        self.lower = platform.limits.lower.copy()
+        self.upper = platform.limits.upper.copy()
+        self.params = platform.config.ik.params
+        self.seeds = restart_seeds(self.lower, self.upper, self.params.restarts, self.params.seed)
+
+    # -- per-backend evaluation -------------------------------------------------------------------------------
+    @abc.abstractmethod
+    def fk(self, q: np.ndarray) -> np.ndarray:
+        """TCP pose in the world ``T_W_TCP``: (4,4) for one configuration, (B,4,4) for a batch."""
+
+    @abc.abstractmethod
+    def jacobian(self, q: np.ndarray) -> np.ndarray:
+        """World-aligned TCP Jacobian, rows [v; omega]: (6,n) or (B,6,n)."""
+
+    @abc.abstractmethod
+    def _ik(self, T_targets: np.ndarray, q0: np.ndarray) -> IKResult:
+        """Solve a batch (B,4,4) from seeds (B,n); must respect the joint limits."""
+
+    # -- public IK ----------------------------------------------------------------------------------------------
+    def ik(self, T_target: np.ndarray, q0: np.ndarray | None = None) -> IKResult:
+        """One target (4,4); ``q0`` warm-starts the solve (default: the home configuration)."""
+        T = self._check_targets(T_target, single=True)
+        res = self._ik(T[None], self._seed(q0, 1))
+        return IKResult(
+            res.q[0],
+            bool(res.success[0]),
+            float(res.position_error[0]),
+            float(res.orientation_error[0]),
+            int(res.iterations[0]),
+        )
+
+    def ik_batch(self, T_targets: np.ndarray, q0: np.ndarray | None = None) -> IKResult:
+        """Many targets (B,4,4); ``q0`` is one seed (n,) for all or one per target (B,n)."""
+        T = self._check_targets(T_targets, single=False)
+        return self._ik(T, self._seed(q0, T.shape[0]))
+
+    def within_limits(self, q: np.ndarray, tol: float = 1e-9) -> np.ndarray:
+        return np.all((q >= self.lower - tol) & (q <= self.upper + tol), axis=-1)
+
+    # -- input checks -------------------------------------------------------------------------------------------
+    def _check_q(self, q: np.ndarray) -> np.ndarray:
+        q = np.asarray(q, dtype=float)
+        if q.shape[-1] != self.n or q.ndim > 2:
+            raise KinematicsError(
+                f"{self.platform.name}: expected a configuration of shape ({self.n},) or "
+                f"(B, {self.n}); found shape {q.shape}"
+            )
+        if not np.all(np.isfinite(q)):
+            raise KinematicsError(f"{self.platform.name}: configuration contains NaN or inf")
+        return q
+
+    def _seed(self, q0, B: int) -> np.ndarray:
+        q0 = self.platform.home if q0 is None else self._check_q(q0)
+        return np.broadcast_to(q0, (B, self.n)).copy()
+
+    def _check_targets(self, T, single: bool) -> np.ndarray:
+        T = np.asarray(T, dtype=float)
+        want = (4, 4) if single else (None, 4, 4)
+        if T.ndim != len(want) or T.shape[-2:] != (4, 4):
+            shape = "(4, 4)" if single else "(B, 4, 4)"
+            raise KinematicsError(f"{self.platform.name}: expected a target of shape {shape}; found {T.shape}")
+        if not np.all(np.isfinite(T)):
+            raise KinematicsError(f"{self.platform.name}: target pose contains NaN or inf")
+        R = T[..., :3, :3]
+        orth = np.abs(R @ np.swapaxes(R, -1, -2) - np.eye(3)).max(axis=(-1, -2))
+        if np.any(orth > 1e-6) or np.any(np.abs(np.linalg.det(R) - 1) > 1e-6):
+            raise KinematicsError(
+                f"{self.platform.name}: target rotation is not orthonormal (max |R R^T - I| = {np.max(orth):.2e})"
+            )
+        return T

@@ -1,0 +1,117 @@
+"""``Platform``: one validated robot plugin (config + description), the immutable model every part shares.
+
+Heavy per-process objects (kinematics, collision) are built on demand from it, like pinocchio's Model -> Data.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+from dataclasses import dataclass
+from functools import cached_property
+from pathlib import Path
+
+import numpy as np
+
+from qdgrasp.platforms.config import PlatformConfig
+from qdgrasp.platforms.description import Description
+from qdgrasp.platforms.gripper import GripperModel
+from qdgrasp.platforms.yamlio import LineMap
+
+
+@dataclass(frozen=True)
+class JointLimits:
+    """Arm joint limits after the platform's overrides: arrays in ``arm.joints`` order."""
+
+    lower: np.ndarray
+    upper: np.ndarray
+    velocity: np.ndarray
+    acceleration: np.ndarray
+    jerk: np.ndarray
+
+    def contains(self, q: np.ndarray, tol: float = 1e-9) -> np.ndarray:
+        q = np.asarray(q)
+        return np.all((q >= self.lower - tol) & (q <= self.upper + tol), axis=-1)
+
+
+class Platform:
+    def __init__(self, config: PlatformConfig, folder: Path, lines: LineMap, description: Description):
+        self.config = config
+        self.folder = folder
+        self.lines = lines
+        self.description = description
+        self.limits = _merge_limits(config, description)
+
+    def __repr__(self) -> str:
+        return f"Platform({self.name!r}, {self.folder})"
+
+    @property
+    def name(self) -> str:
+        return self.config.name
+
+    @property
+    def arm_joints(self) -> list[str]:
+        return list(self.config.arm.joints)
+
+    @property
+    def n_arm(self) -> int:
+        return len(self.config.arm.joints)
+
+    @property
+    def T_W_B(self) -> np.ndarray:
+        return self.config.robot.base_pose.matrix()
+
+    def configuration(self, name: str = "home") -> np.ndarray:
+        from qdgrasp.errors import NotFoundError
+
+        if name not in self.config.arm.configurations:
+            raise NotFoundError(
+                f"platform '{self.name}' has no configuration '{name}'; it has {sorted(self.config.arm.configurations)}"
+            )
+        return np.array(self.config.arm.configurations[name], dtype=float)
+
+    @property
+    def home(self) -> np.ndarray:
+        return self.configuration("home")
+
+    @cached_property
+    def gripper(self) -> GripperModel:
+        return GripperModel(self.config.gripper, self.description.mimics)
+
+    def driver_class(self) -> type:
+        """Import the class named by ``driver.class`` from the platform folder (no package import by name)."""
+        file, cls = self.config.driver.class_.split(":")
+        path = self.folder / file
+        module_name = f"qdgrasp_platform_{self.name}_{path.stem}"
+        spec = importlib.util.spec_from_file_location(module_name, path)
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[module_name] = module
+        spec.loader.exec_module(module)
+        return getattr(module, cls)
+
+    def kinematics(self, backend: str | None = None):
+        from qdgrasp.platforms.kinematics import make_kinematics
+
+        return make_kinematics(self, backend)
+
+    def collision(self):
+        from qdgrasp.platforms.collision import CollisionChecker
+
+        return CollisionChecker(self)
+
+
+def _merge_limits(cfg: PlatformConfig, desc: Description) -> JointLimits:
+    rows = []
+    for j in cfg.arm.joints:
+        lo, hi, vel = desc.joint_limits.get(j, (-np.inf, np.inf, np.inf))
+        o = cfg.arm.limits.get(j)
+        acc, jerk = cfg.arm.default_acceleration, np.inf
+        if o is not None:
+            lo = lo if o.lower is None else o.lower
+            hi = hi if o.upper is None else o.upper
+            vel = vel if o.velocity is None else o.velocity
+            acc = acc if o.acceleration is None else o.acceleration
+            jerk = jerk if o.jerk is None else o.jerk
+        rows.append((lo, hi, vel, acc, jerk))
+    a = np.array(rows, dtype=float).reshape(-1, 5)
+    return JointLimits(*(a[:, i].copy() for i in range(5)))

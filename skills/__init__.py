@@ -1,0 +1,1 @@
+"""Skill runtime: behaviour trees, mission executive and the ``qdgrasp`` command line."""

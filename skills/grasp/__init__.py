@@ -1,0 +1,1 @@
+"""The grasp skill: repertoires, adaptation, filtering, planning, behaviours and QD training."""

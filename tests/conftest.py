@@ -1,0 +1,35 @@
+"""Test setup: every per-platform test runs over every discovered platform, including one freshly created by
+``qdgrasp platform new`` from the template, so a new platform is tested the moment it exists."""
+
+from __future__ import annotations
+
+import atexit
+import os
+import shutil
+import tempfile
+from pathlib import Path
+
+import pytest
+
+_scaffold_root = Path(tempfile.mkdtemp(prefix="qdgrasp-platforms-"))
+atexit.register(shutil.rmtree, _scaffold_root, ignore_errors=True)
+os.environ["QDGRASP_PLATFORM_PATH"] = os.pathsep.join(
+    p for p in (str(_scaffold_root), os.environ.get("QDGRASP_PLATFORM_PATH", "")) if p
+)
+
+from qdgrasp.platforms import available, load_platform  # noqa: E402
+from qdgrasp.platforms.scaffold import new_platform  # noqa: E402
+
+SCAFFOLDED = "scaffolded_from_template"
+new_platform(SCAFFOLDED, "template", _scaffold_root)
+PLATFORMS = available()
+
+
+@pytest.fixture(params=PLATFORMS)
+def platform(request):
+    return load_platform(request.param)
+
+
+@pytest.fixture(scope="session")
+def scaffold_root() -> Path:
+    return _scaffold_root

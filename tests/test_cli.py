@@ -1,0 +1,95 @@
+"""The ``qdgrasp platform`` commands, run the way a user runs them (a subprocess of the installed script)."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from qdgrasp.platforms import load_platform
+
+QDGRASP = [sys.executable, "-m", "qdgrasp.skills.cli"]
+
+
+def run(*args, env=None, check=True) -> subprocess.CompletedProcess:
+    proc = subprocess.run([*QDGRASP, *args], capture_output=True, text=True, env=env, timeout=300)
+    if check:
+        assert proc.returncode == 0, proc.stderr + proc.stdout
+    return proc
+
+
+def test_console_script_is_installed():
+    assert shutil.which("qdgrasp") or (Path(sys.executable).parent / "qdgrasp").exists()
+
+
+def test_list_shows_every_platform():
+    out = run("platform", "list").stdout
+    assert "fr3" in out and "ur5_sih" in out and "INVALID" not in out
+
+
+def test_show_prints_limits_and_synergies():
+    out = run("platform", "show", "fr3").stdout
+    assert "panda_joint6" in out and "+0.5445" in out and "+4.5169" in out
+    assert "synergy close" in out and "franka_0_cmd" in out
+
+
+def test_validate_with_report():
+    out = run("platform", "validate", "ur5_sih", "--report", "--targets", "50").stdout
+    assert "ur5_sih: valid" in out and "IK on 50 random reachable targets" in out
+    assert "collision at home (with table): collision-free" in out
+    assert "1 valid, 0 invalid" in out
+
+
+def test_unknown_platform_exits_nonzero_with_the_list():
+    proc = run("platform", "show", "nonesuch", check=False)
+    assert proc.returncode == 2
+    assert "unknown platform 'nonesuch'" in proc.stderr and "fr3" in proc.stderr
+
+
+@pytest.mark.parametrize("source", ["template", "fr3", "ur5_sih"])
+def test_new_platform_validates_and_is_discovered(tmp_path, source):
+    env = {**os.environ, "QDGRASP_PLATFORM_PATH": str(tmp_path)}
+    name = f"my_{source}"
+    out = run("platform", "new", name, "--from", source, env=env).stdout
+    assert f"created {tmp_path / name}" in out
+    assert name in run("platform", "list", env=env).stdout
+    assert f"{name}: valid" in run("platform", "validate", name, env=env).stdout
+    p = load_platform(tmp_path / name)
+    assert p.name == name
+    kin = p.kinematics()
+    assert kin.ik(kin.fk(p.home + 0.1)).success
+
+
+def test_new_refuses_bad_or_taken_names(tmp_path):
+    env = {**os.environ, "QDGRASP_PLATFORM_PATH": str(tmp_path)}
+    for bad in ("fr3", "Has-Caps", "template"):
+        proc = run("platform", "new", bad, env=env, check=False)
+        assert proc.returncode == 2, bad
+        assert "error:" in proc.stderr
+    proc = run("platform", "new", "x1", "--from", "nonesuch", env=env, check=False)
+    assert proc.returncode == 2 and "unknown source platform" in proc.stderr
+    assert not (tmp_path / "x1").exists()
+
+
+def test_invalid_platform_fails_validation(tmp_path):
+    env = {**os.environ, "QDGRASP_PLATFORM_PATH": str(tmp_path)}
+    run("platform", "new", "broken", env=env)
+    cfg = tmp_path / "broken" / "platform.yaml"
+    cfg.write_text(cfg.read_text().replace("backend: pinocchio", "backend: magic"))
+    proc = run("platform", "validate", env=env, check=False)
+    assert proc.returncode == 1
+    assert "broken: INVALID" in proc.stdout and "ik.backend" in proc.stdout
+    assert "fr3: valid" in proc.stdout
+
+
+def test_schema_export(tmp_path):
+    out = tmp_path / "schema.json"
+    run("platform", "schema", "--out", str(out))
+    schema = json.loads(out.read_text())
+    assert schema["additionalProperties"] is False
+    assert {"robot", "arm", "gripper", "driver"} <= set(schema["required"])

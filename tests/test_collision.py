@@ -1,0 +1,150 @@
+"""Self- and environment collision through pinocchio + coal, cross-checked with pybullet where it can be."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from qdgrasp.errors import KinematicsError, NotFoundError
+
+from pybullet_oracle import PybulletRobot
+
+
+def test_home_is_collision_free(platform):
+    checker = platform.collision()
+    checker.add_table(0.0)
+    report = checker.check(platform.home)
+    assert not report.in_collision, report.reason
+    assert not checker.in_collision(platform.home)
+
+
+def test_folded_configuration_is_self_collision(platform):
+    assert "folded" in platform.config.arm.configurations, (
+        "every platform declares a 'folded' configuration that self-collides (see platforms/template)"
+    )
+    checker = platform.collision()
+    q = platform.configuration("folded")
+    report = checker.check(q)
+    assert report.in_collision and report.self_pairs and not report.environment_pairs
+    assert checker.in_collision(q)
+    # pybullet's convex hulls contain coal's meshes: a real mesh contact must show up there too
+    robot = PybulletRobot(platform)
+    try:
+        robot.set(platform.gripper.posture(platform.gripper.default_synergy, 0.0))
+        robot.set_arm(q)
+        a, b = report.self_pairs[0]
+        assert robot.closest_distance(a, b) <= 1e-3
+    finally:
+        robot.close()
+
+
+def test_srdf_disabled_pairs_are_not_checked(platform):
+    checker = platform.collision()
+    links = checker._link_of
+    for pair in checker.geom.collisionPairs:
+        assert frozenset((links[pair.first], links[pair.second])) not in platform.description.disabled_pairs
+
+
+def test_arm_pushed_into_the_table_is_environment_collision(platform):
+    kin = platform.kinematics()
+    checker = platform.collision()
+    checker.add_table(0.0)
+    T = kin.fk(platform.home)
+    above, below = T.copy(), T.copy()
+    above[:3, 3] = [0.45, 0.0, 0.30]
+    below[:3, 3] = [0.45, 0.0, -0.05]
+    q_above = kin.ik(above, q0=platform.home)
+    q_below = kin.ik(below, q0=q_above.q)
+    assert q_above.success and q_below.success
+    assert not checker.in_collision(q_above.q)
+    report = checker.check(q_below.q)
+    assert report.in_collision
+    assert any(body == "table" for _, body in report.environment_pairs), report.reason
+
+
+def test_obstacles_can_be_added_moved_and_removed(platform):
+    kin = platform.kinematics()
+    checker = platform.collision()
+    tcp = kin.fk(platform.home)
+    checker.add_box("crate", [0.1, 0.1, 0.1], tcp)  # right where the hand is
+    assert checker.in_collision(platform.home)
+    far = np.eye(4)
+    far[:3, 3] = [2.0, 2.0, 0.5]
+    checker.move("crate", far)
+    assert not checker.in_collision(platform.home)
+    verts = np.array([[0, 0, 0], [0.1, 0, 0], [0, 0.1, 0], [0, 0, 0.1]], float) - 0.03
+    faces = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
+    checker.add_mesh("wedge", verts, faces, tcp)
+    assert checker.check(platform.home).environment_pairs
+    checker.remove("wedge")
+    assert not checker.in_collision(platform.home)
+    with pytest.raises(NotFoundError, match="crate"):
+        checker.remove("wedge")
+    with pytest.raises(KinematicsError, match="already exists"):
+        checker.add_box("crate", [0.1, 0.1, 0.1], far)
+
+
+def test_batched_collision_matches_single(platform):
+    checker = platform.collision()
+    checker.add_table(0.0)
+    kin = platform.kinematics()
+    Q = np.random.default_rng(7).uniform(kin.lower, kin.upper, (60, kin.n))
+    batch = checker.in_collision_batch(Q)
+    assert np.array_equal(batch, [checker.in_collision(q) for q in Q])
+    assert batch.any() and not batch.all()
+
+
+def test_bad_configuration_is_rejected(platform):
+    checker = platform.collision()
+    with pytest.raises(KinematicsError, match="shape"):
+        checker.in_collision(np.zeros(platform.n_arm + 2))
+    with pytest.raises(KinematicsError, match="finite"):
+        checker.in_collision(np.full(platform.n_arm, np.nan))
+
+
+def test_synergies_move_only_gripper_joints_within_limits(platform):
+    g = platform.gripper
+    robot = PybulletRobot(platform)
+    try:
+        robot.set_arm(platform.home)
+        robot.set(g.posture(g.default_synergy, 0.0))
+        gripper_links = _links_moved_by(robot, g.joints)
+        before = {link: robot.link_pose(link) for link in robot.link if link not in gripper_links}
+        for syn in g.synergy_names:
+            for closing in (0.0, 0.5, 1.0):
+                posture = g.posture(syn, closing)
+                assert set(posture) == set(g.joints)
+                assert not set(posture) & set(platform.arm_joints)
+                for j, v in posture.items():
+                    lo, hi, _ = platform.description.joint_limits[j]
+                    assert lo - 1e-9 <= v <= hi + 1e-9, f"{syn}: {j}={v} outside [{lo}, {hi}]"
+                robot.set(posture)
+                for link, T in before.items():
+                    np.testing.assert_allclose(robot.link_pose(link), T, atol=1e-9, err_msg=link)
+        # and the closing target really differs from the pre-shape for every synergy that closes
+        for syn in g.synergy_names:
+            pre, end = g.actuated_targets(syn, "preshape"), g.actuated_targets(syn, "close")
+            assert syn == "open" or any(abs(pre[j] - end[j]) > 1e-3 for j in pre)
+    finally:
+        robot.close()
+
+
+def _links_moved_by(robot, joints) -> set[str]:
+    """Links downstream of the given joints (pybullet link i is the child of joint i)."""
+    import pybullet as pb
+
+    moved = {robot.joint[j] for j in joints}
+    changed = True
+    while changed:
+        changed = False
+        for i in range(pb.getNumJoints(robot.body, physicsClientId=robot.client)):
+            parent = pb.getJointInfo(robot.body, i, physicsClientId=robot.client)[16]
+            if parent in moved and i not in moved:
+                moved.add(i)
+                changed = True
+    return {name for name, i in robot.link.items() if i in moved}
+
+
+def test_unknown_synergy_lists_the_known_ones(platform):
+    with pytest.raises(NotFoundError, match=platform.gripper.synergy_names[0]):
+        platform.gripper.posture("jazz_hands")

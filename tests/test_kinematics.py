@@ -1,0 +1,149 @@
+"""FK against pybullet, IK success and limits, batched vs single verdicts, and the other backends."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from qdgrasp.errors import KinematicsError, NotFoundError
+from qdgrasp.platforms.kinematics.solver import rotation_log
+
+from pybullet_oracle import PybulletRobot
+
+N_TARGETS = 200
+
+
+def random_configurations(kin, n, seed=0):
+    return np.random.default_rng(seed).uniform(kin.lower, kin.upper, (n, kin.n))
+
+
+def rotation_angle(Ra, Rb):
+    return np.arccos(np.clip((np.trace(Ra.T @ Rb, axis1=-2, axis2=-1) - 1) / 2, -1, 1))
+
+
+def test_fk_matches_pybullet(platform):
+    kin = platform.kinematics()
+    robot = PybulletRobot(platform)
+    try:
+        robot.set(platform.gripper.posture(platform.gripper.default_synergy, 0.0))
+        Q = random_configurations(kin, 50, seed=1)
+        batch = kin.fk(Q)
+        for q, T_batch in zip(Q, batch, strict=True):
+            robot.set_arm(q)
+            T_ref = robot.tcp_pose()
+            T = kin.fk(q)
+            assert np.linalg.norm(T[:3, 3] - T_ref[:3, 3]) < 1e-6
+            assert rotation_angle(T[:3, :3], T_ref[:3, :3]) < 1e-5
+            np.testing.assert_allclose(T_batch, T, atol=1e-12)
+    finally:
+        robot.close()
+
+
+def test_batch_jacobian_matches_pinocchio_and_finite_differences(platform):
+    kin = platform.kinematics()
+    Q = random_configurations(kin, 20, seed=2)
+    J_batch = kin.jacobian(Q)
+    eps = 1e-6
+    for q, Jb in zip(Q, J_batch, strict=True):
+        J = kin.jacobian(q)
+        np.testing.assert_allclose(Jb, J, atol=1e-12)
+        T0 = kin.fk(q)
+        for i in range(kin.n):
+            dq = np.zeros(kin.n)
+            dq[i] = eps
+            T1 = kin.fk(q + dq)
+            np.testing.assert_allclose((T1[:3, 3] - T0[:3, 3]) / eps, J[:3, i], atol=1e-5)
+            w = pin.log3(T1[:3, :3] @ T0[:3, :3].T) / eps
+            np.testing.assert_allclose(w, J[3:, i], atol=1e-5)
+
+
+@pytest.mark.parametrize("angle", [0.0, 1e-8, 0.3, 2.0, np.pi - 1e-6, np.pi])
+def test_rotation_log_matches_pinocchio(angle):
+    rng = np.random.default_rng(5)
+    for _ in range(20):
+        axis = rng.normal(size=3)
+        axis /= np.linalg.norm(axis)
+        R = pin.exp3(axis * angle)
+        out = np.empty(3)
+        rotation_log(R, out)
+        np.testing.assert_allclose(pin.exp3(out), R, atol=1e-9)
+        assert np.linalg.norm(out) == pytest.approx(angle, abs=1e-7)
+
+
+def test_ik_solves_random_reachable_targets_within_limits(platform):
+    kin = platform.kinematics()
+    Q = random_configurations(kin, N_TARGETS, seed=3)
+    targets = kin.fk(Q)
+    results = [kin.ik(T) for T in targets]
+    success = np.array([r.success for r in results])
+    assert success.mean() >= 0.99, f"IK solved only {success.mean():.1%}"
+    for r, T in zip(results, targets, strict=True):
+        assert kin.within_limits(r.q), "an IK result left the joint limits"
+        if r.success:  # verify independently of the solver's own error bookkeeping
+            T_sol = kin.fk(r.q)
+            assert np.linalg.norm(T_sol[:3, 3] - T[:3, 3]) < 1e-3
+            assert rotation_angle(T_sol[:3, :3], T[:3, :3]) < np.radians(1.0)
+
+    batch = kin.ik_batch(targets)
+    assert np.all(kin.within_limits(batch.q))
+    assert np.array_equal(batch.success, success), "batched and single IK disagree"
+    np.testing.assert_allclose(batch.q[success], np.array([r.q for r in results])[success], atol=1e-9)
+
+
+def test_ik_warm_start_stays_near_the_seed(platform):
+    kin = platform.kinematics()
+    q = platform.home
+    T = kin.fk(q + 0.02)
+    res = kin.ik(T, q0=q)
+    assert res.success
+    assert np.abs(res.q - (q + 0.02)).max() < 0.05  # the nearby branch, not another IK solution
+    assert res.iterations <= 10
+
+
+def test_ik_reports_unreachable_targets(platform):
+    kin = platform.kinematics()
+    T = np.eye(4)
+    T[:3, 3] = [3.0, 0.0, 0.5]  # metres beyond any arm here
+    res = kin.ik(T)
+    assert not res.success
+    assert res.position_error > 1.0
+    assert kin.within_limits(res.q)
+
+
+@pytest.mark.parametrize("backend", ["placo", "pybullet"])
+def test_other_backends_agree(platform, backend):
+    ref = platform.kinematics()
+    kin = platform.kinematics(backend)
+    Q = random_configurations(ref, 20, seed=4)
+    for q in Q[:5]:
+        assert np.linalg.norm(kin.fk(q)[:3, 3] - ref.fk(q)[:3, 3]) < 1e-6
+        np.testing.assert_allclose(kin.jacobian(q), ref.jacobian(q), atol=1e-5)
+    targets = ref.fk(Q)
+    res = kin.ik_batch(targets)
+    assert np.all(kin.within_limits(res.q))
+    assert res.success.mean() >= 0.8
+    for q, ok, T in zip(res.q, res.success, targets, strict=True):
+        if ok:
+            assert np.linalg.norm(ref.fk(q)[:3, 3] - T[:3, 3]) < 1e-3
+
+
+def test_bad_input_is_rejected_clearly(platform):
+    kin = platform.kinematics()
+    with pytest.raises(KinematicsError, match="NaN"):
+        kin.fk(np.full(kin.n, np.nan))
+    with pytest.raises(KinematicsError, match="shape"):
+        kin.fk(np.zeros(kin.n + 1))
+    T = kin.fk(platform.home)
+    bad = T.copy()
+    bad[0, 3] = np.nan
+    with pytest.raises(KinematicsError, match="NaN"):
+        kin.ik(bad)
+    skew = T.copy()
+    skew[:3, :3] *= 1.5
+    with pytest.raises(KinematicsError, match="orthonormal"):
+        kin.ik(skew)
+    with pytest.raises(KinematicsError, match="shape"):
+        kin.ik_batch(T)
+    with pytest.raises(NotFoundError, match="pinocchio, placo, pybullet"):
+        platform.kinematics("trac_ik")
