@@ -11,17 +11,22 @@ from pathlib import Path
 
 import pytest
 
-_scaffold_root = Path(tempfile.mkdtemp(prefix="qdgrasp-platforms-"))
-atexit.register(shutil.rmtree, _scaffold_root, ignore_errors=True)
-os.environ["QDGRASP_PLATFORM_PATH"] = os.pathsep.join(
-    p for p in (str(_scaffold_root), os.environ.get("QDGRASP_PLATFORM_PATH", "")) if p
-)
+SCAFFOLDED = "scaffolded_from_template"
+# pytest-xdist workers inherit the environment: the first process creates the folder, the workers reuse it
+_inherited = os.environ.get("QDGRASP_TEST_SCAFFOLD_DIR")
+_scaffold_root = Path(_inherited or tempfile.mkdtemp(prefix="qdgrasp-platforms-"))
+if not _inherited:
+    atexit.register(shutil.rmtree, _scaffold_root, ignore_errors=True)
+    os.environ["QDGRASP_TEST_SCAFFOLD_DIR"] = str(_scaffold_root)
+    os.environ["QDGRASP_PLATFORM_PATH"] = os.pathsep.join(
+        p for p in (str(_scaffold_root), os.environ.get("QDGRASP_PLATFORM_PATH", "")) if p
+    )
 
 from qdgrasp.platforms import available, load_platform  # noqa: E402
 from qdgrasp.platforms.scaffold import new_platform  # noqa: E402
 
-SCAFFOLDED = "scaffolded_from_template"
-new_platform(SCAFFOLDED, "template", _scaffold_root)
+if not _inherited:
+    new_platform(SCAFFOLDED, "template", _scaffold_root)
 PLATFORMS = available()
 
 

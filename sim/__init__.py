@@ -1,0 +1,1 @@
+"""Simulation: the pybullet world, cameras, the sim driver and robot-side protocol simulators."""
