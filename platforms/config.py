@@ -145,19 +145,30 @@ class Gripper(Strict):
 
 class LcmTransport(Strict):
     kind: Literal["lcm"]
+    protocol: Literal["drake_panda", "joint"] = Field(
+        description="drake_panda: drake's lcmt_panda_command/status; joint: qdgrasp_lcm.lcmt_joint_command/status"
+    )
     url: Name = "udpm://239.255.76.67:7667?ttl=0"
     command_channel: Name
     status_channel: Name
-    status_timeout: float = Field(0.2, gt=0, description="s without status before the driver raises")
+    status_timeout: float = Field(0.1, gt=0, description="s without status before the driver raises")
 
 
 class CanTransport(Strict):
     kind: Literal["can"]
+    protocol: Literal["sih"] = Field(description="sih: the SIH hand frames (see platforms/ur5_sih/README.md)")
     interface: Literal["virtual", "udp_multicast", "socketcan", "pcan", "kvaser", "slcan"] = "udp_multicast"
     channel: Name
     bitrate: int = Field(1_000_000, gt=0)
     node_ids: dict[Name, int] = Field(description="CAN ids of the frames (command, status, heartbeat, ...)")
-    status_timeout: float = Field(0.2, gt=0)
+    status_timeout: float = Field(0.1, gt=0, description="s without a status frame before the driver raises")
+
+    @model_validator(mode="after")
+    def _ids(self) -> CanTransport:
+        missing = sorted({"command", "status", "heartbeat"} - set(self.node_ids))
+        if missing:
+            raise ValueError(f"node_ids must give the {missing} frame id(s)")
+        return self
 
 
 Transport = Annotated[LcmTransport | CanTransport, Field(discriminator="kind")]
@@ -169,7 +180,8 @@ class Driver(Strict):
         pattern=r"^[\w./-]+\.py:[A-Za-z_]\w*$",
         description="'driver.py:ClassName', relative to the platform folder",
     )
-    transports: dict[Name, Transport] = {}
+    command_rate: float = Field(250.0, gt=0, description="Hz at which arm commands are streamed")
+    transports: dict[Name, Transport] = Field({}, description="named endpoints: 'arm' and 'hand'")
 
 
 class Camera(Strict):

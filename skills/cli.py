@@ -106,6 +106,14 @@ def _platform_schema(args) -> int:
     return 0
 
 
+def _sim_server(args) -> int:
+    from qdgrasp.platforms import load_platform
+    from qdgrasp.sim.server import serve
+
+    serve(load_platform(args.platform), gui=args.gui, seed=args.seed, duration=args.duration)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="qdgrasp", description="Plug-and-play vision-based grasping.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -128,6 +136,12 @@ def build_parser() -> argparse.ArgumentParser:
     schema = psub.add_parser("schema", help="the JSON Schema of platform.yaml")
     schema.add_argument("--out", help="write to this file instead of stdout")
     schema.set_defaults(func=_platform_schema)
+    srv = sub.add_parser("sim-server", help="a simulated robot speaking the platform's real wire protocols")
+    srv.add_argument("--platform", required=True)
+    srv.add_argument("--gui", action="store_true")
+    srv.add_argument("--seed", type=int, default=0)
+    srv.add_argument("--duration", type=float, help="stop after this many seconds (default: until Ctrl-C)")
+    srv.set_defaults(func=_sim_server)
     return parser
 
 

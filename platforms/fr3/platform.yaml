@@ -42,8 +42,8 @@ gripper:
 driver:
   class: driver.py:FR3Driver
   transports:
-    arm:  {kind: lcm, command_channel: franka_0_cmd, status_channel: franka_0_status}
-    hand: {kind: lcm, command_channel: franka_0_hand_cmd, status_channel: franka_0_hand_status}
+    arm:  {kind: lcm, protocol: drake_panda, command_channel: franka_0_cmd, status_channel: franka_0_status}
+    hand: {kind: lcm, protocol: joint, command_channel: franka_0_hand_cmd, status_channel: franka_0_hand_status}
 
 cameras:   # Intel RealSense D435 at 640x480; optical frame z forward, x right, y down
   front_45:

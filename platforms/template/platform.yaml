@@ -68,7 +68,7 @@ driver:
   # Named transports the driver opens. LCM: url, command_channel, status_channel, status_timeout.
   # CAN: interface (virtual, udp_multicast, socketcan, ...), channel, bitrate, node_ids {name: id}.
   transports:
-    arm: {kind: lcm, url: "udpm://239.255.76.67:7667?ttl=0", command_channel: robot_cmd, status_channel: robot_status}
+    arm: {kind: lcm, protocol: joint, url: "udpm://239.255.76.67:7667?ttl=0", command_channel: robot_cmd, status_channel: robot_status}
 
 # RGB-D cameras: pinhole intrinsics (pixels) and the extrinsic T_W_C (hand-eye calibration) of the optical frame
 # (z forward, x right, y down). depth_noise: none, d435 or d455.

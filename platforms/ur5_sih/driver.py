@@ -1,7 +1,7 @@
-"""UR5 + SIH driver: the arm over LCM (joint command/status types of qdgrasp), the hand over CAN."""
+"""UR5 + SIH driver: the arm over qdgrasp's joint LCM messages, the SIH hand over CAN (frames: README.md)."""
 
-from qdgrasp.platforms.driver import Driver
+from qdgrasp.platforms.transport_driver import TransportDriver
 
 
-class UR5SIHDriver(Driver):
-    """Universal Robots UR5 (CB3) with a Schunk SIH 5-finger hand."""
+class UR5SIHDriver(TransportDriver):
+    """Universal Robots UR5 (CB3) with a Schunk SIH 5-finger hand; endpoints configured in platform.yaml."""

@@ -53,9 +53,10 @@ gripper:
 driver:
   class: driver.py:UR5SIHDriver
   transports:
-    arm:  {kind: lcm, command_channel: ur5_0_cmd, status_channel: ur5_0_status}
+    arm:  {kind: lcm, protocol: joint, command_channel: ur5_0_cmd, status_channel: ur5_0_status}
     hand:
       kind: can
+      protocol: sih
       interface: udp_multicast
       channel: 239.74.163.2
       bitrate: 1000000

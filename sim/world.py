@@ -1,0 +1,218 @@
+"""The pybullet world: a table, one platform's robot at its base pose, catalogue objects, cameras.
+
+Deterministic for a seed (DIRECT by default, GUI on request), stepped at 240 Hz, with cheap save/restore for resets
+between evaluations. Everything in SI units and the world frame of the platform (REP-103, z up).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pybullet as pb
+from scipy.spatial.transform import Rotation
+
+from qdgrasp.errors import NotFoundError
+from qdgrasp.platforms.platform import Platform
+from qdgrasp.sim.camera import Frame, render
+
+TIME_STEP = 1.0 / 240.0
+
+
+def pose_to_pb(T: np.ndarray) -> tuple[list[float], list[float]]:
+    return T[:3, 3].tolist(), Rotation.from_matrix(T[:3, :3]).as_quat().tolist()
+
+
+def pb_to_pose(pos, orn) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_quat(orn).as_matrix()
+    T[:3, 3] = pos
+    return T
+
+
+class World:
+    def __init__(
+        self,
+        platform: Platform,
+        *,
+        gui: bool = False,
+        table_height: float = 0.0,
+        table_size=(1.6, 1.6, 0.05),
+        table_center=(0.45, 0.0),
+        seed: int = 0,
+        self_collision: bool = False,
+    ):
+        self.platform = platform
+        self.client = pb.connect(pb.GUI if gui else pb.DIRECT)
+        self.rng = np.random.default_rng(seed)
+        self.time = 0.0
+        pb.setGravity(0, 0, -9.81, physicsClientId=self.client)
+        pb.setTimeStep(TIME_STEP, physicsClientId=self.client)
+        pb.setPhysicsEngineParameter(deterministicOverlappingPairs=1, physicsClientId=self.client)
+        self.table_height = table_height
+        half = [s / 2 for s in table_size]
+        shape = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=half, physicsClientId=self.client)
+        visual = pb.createVisualShape(
+            pb.GEOM_BOX, halfExtents=half, rgbaColor=[0.76, 0.64, 0.5, 1], physicsClientId=self.client
+        )
+        self.table = pb.createMultiBody(
+            0, shape, visual, [table_center[0], table_center[1], table_height - half[2]], physicsClientId=self.client
+        )
+        pb.changeDynamics(self.table, -1, lateralFriction=0.8, physicsClientId=self.client)
+        pos, orn = pose_to_pb(platform.T_W_B)
+        flags = pb.URDF_USE_INERTIA_FROM_FILE | (pb.URDF_USE_SELF_COLLISION if self_collision else 0)
+        self.robot = pb.loadURDF(
+            str(platform.description.urdf_path), pos, orn, useFixedBase=True, flags=flags, physicsClientId=self.client
+        )
+        self.joint_index: dict[str, int] = {}
+        self.link_index: dict[str, int] = {pb.getBodyInfo(self.robot, physicsClientId=self.client)[0].decode(): -1}
+        self.max_force: dict[str, float] = {}
+        for i in range(pb.getNumJoints(self.robot, physicsClientId=self.client)):
+            info = pb.getJointInfo(self.robot, i, physicsClientId=self.client)
+            self.joint_index[info[1].decode()] = i
+            self.link_index[info[12].decode()] = i
+            self.max_force[info[1].decode()] = float(info[10]) if info[10] > 0 else 100.0
+        self.arm = [self.joint_index[j] for j in platform.arm_joints]
+        self.gripper_joints = platform.gripper.joints
+        for j in self.gripper_joints:
+            pb.changeDynamics(
+                self.robot, self.joint_index[j], lateralFriction=1.0, spinningFriction=0.01, physicsClientId=self.client
+            )
+        self.objects: dict[str, int] = {}
+        self.reset_robot(platform.home, platform.gripper.posture(platform.gripper.default_synergy, 0.0))
+
+    def close(self) -> None:
+        if self.client is not None:
+            pb.disconnect(self.client)
+            self.client = None
+
+    def __enter__(self) -> World:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # -- robot --------------------------------------------------------------------------------------------------
+    def reset_robot(self, q: np.ndarray, gripper: dict[str, float] | None = None) -> None:
+        """Teleport the arm (and gripper) and hold there."""
+        for i, v in zip(self.arm, q, strict=True):
+            pb.resetJointState(self.robot, i, float(v), 0.0, physicsClientId=self.client)
+        self.command_arm(np.asarray(q, float))
+        if gripper is not None:
+            full = self.platform.gripper.expand({j: gripper[j] for j in self.platform.gripper.actuated})
+            for j, v in full.items():
+                pb.resetJointState(self.robot, self.joint_index[j], v, 0.0, physicsClientId=self.client)
+            self.command_gripper(gripper)
+
+    def arm_state(self) -> tuple[np.ndarray, np.ndarray]:
+        states = pb.getJointStates(self.robot, self.arm, physicsClientId=self.client)
+        return np.array([s[0] for s in states]), np.array([s[1] for s in states])
+
+    def gripper_state(self) -> dict[str, float]:
+        idx = [self.joint_index[j] for j in self.platform.gripper.actuated]
+        states = pb.getJointStates(self.robot, idx, physicsClientId=self.client)
+        return {j: s[0] for j, s in zip(self.platform.gripper.actuated, states, strict=True)}
+
+    def command_arm(self, q: np.ndarray, dq: np.ndarray | None = None) -> None:
+        """Position targets for the arm's joint controllers (velocity feed-forward if given)."""
+        dq = np.zeros(len(self.arm)) if dq is None else dq
+        forces = [self.max_force[j] for j in self.platform.arm_joints]
+        pb.setJointMotorControlArray(
+            self.robot,
+            self.arm,
+            pb.POSITION_CONTROL,
+            targetPositions=list(q),
+            targetVelocities=list(dq),
+            forces=forces,
+            positionGains=[0.3] * len(self.arm),
+            velocityGains=[1.0] * len(self.arm),
+            physicsClientId=self.client,
+        )
+
+    def command_gripper(self, actuated: dict[str, float], force: float | None = None) -> None:
+        """Position targets for the actuated gripper joints; mimic joints get their coupled targets."""
+        full = self.platform.gripper.expand({j: actuated[j] for j in self.platform.gripper.actuated})
+        idx = [self.joint_index[j] for j in full]
+        forces = [force or min(self.max_force[j], 40.0) for j in full]
+        pb.setJointMotorControlArray(
+            self.robot,
+            idx,
+            pb.POSITION_CONTROL,
+            targetPositions=list(full.values()),
+            forces=forces,
+            positionGains=[0.2] * len(idx),
+            physicsClientId=self.client,
+        )
+
+    def link_pose(self, link: str) -> np.ndarray:
+        s = pb.getLinkState(
+            self.robot, self.link_index[link], computeForwardKinematics=True, physicsClientId=self.client
+        )
+        return pb_to_pose(s[4], s[5])
+
+    def tcp_pose(self) -> np.ndarray:
+        tcp = self.platform.config.arm.tcp
+        return self.link_pose(tcp.link) @ tcp.offset.matrix()
+
+    # -- objects ------------------------------------------------------------------------------------------------
+    def add_object(self, name: str, T_W_O: np.ndarray, key: str | None = None) -> int:
+        """Place a catalogue object (by name or alias) at ``T_W_O``; returns its pybullet body id."""
+        from qdgrasp.objects import load_object, object_urdf
+
+        obj = load_object(name)
+        key = key or obj.name
+        if key in self.objects:
+            raise ValueError(f"an object named '{key}' is already in the world")
+        pos, orn = pose_to_pb(np.asarray(T_W_O, float))
+        body = pb.loadURDF(
+            str(object_urdf(obj)), pos, orn, flags=pb.URDF_USE_INERTIA_FROM_FILE, physicsClientId=self.client
+        )
+        self.objects[key] = body
+        return body
+
+    def object_body(self, key: str) -> int:
+        if key not in self.objects:
+            raise NotFoundError(f"no object '{key}' in the world; objects: {sorted(self.objects)}")
+        return self.objects[key]
+
+    def object_pose(self, key: str) -> np.ndarray:
+        """Pose of the object's frame (the mesh frame), not of its centre of mass."""
+        body = self.object_body(key)
+        pos, orn = pb.getBasePositionAndOrientation(body, physicsClientId=self.client)
+        T_W_com = pb_to_pose(pos, orn)
+        info = pb.getDynamicsInfo(body, -1, physicsClientId=self.client)
+        T_O_com = pb_to_pose(info[3], info[4])
+        return T_W_com @ np.linalg.inv(T_O_com)
+
+    def set_object_pose(self, key: str, T_W_O: np.ndarray) -> None:
+        body = self.object_body(key)
+        info = pb.getDynamicsInfo(body, -1, physicsClientId=self.client)
+        pos, orn = pose_to_pb(np.asarray(T_W_O, float) @ pb_to_pose(info[3], info[4]))
+        pb.resetBasePositionAndOrientation(body, pos, orn, physicsClientId=self.client)
+        pb.resetBaseVelocity(body, [0, 0, 0], [0, 0, 0], physicsClientId=self.client)
+
+    def remove_object(self, key: str) -> None:
+        pb.removeBody(self.object_body(key), physicsClientId=self.client)
+        del self.objects[key]
+
+    def contacts(self, a: int, b: int | None = None) -> list:
+        kwargs = {} if b is None else {"bodyB": b}
+        return pb.getContactPoints(bodyA=a, physicsClientId=self.client, **kwargs)
+
+    # -- time and state -----------------------------------------------------------------------------------------
+    def step(self, n: int = 1) -> None:
+        for _ in range(n):
+            pb.stepSimulation(physicsClientId=self.client)
+        self.time += n * TIME_STEP
+
+    def save(self) -> int:
+        return pb.saveState(physicsClientId=self.client)
+
+    def restore(self, state: int) -> None:
+        pb.restoreState(stateId=state, physicsClientId=self.client)
+
+    # -- cameras ------------------------------------------------------------------------------------------------
+    def render(self, camera: str, noise: str | None = None) -> Frame:
+        """An RGB-D frame from one of the platform's cameras (seeded noise: reproducible per world seed)."""
+        cams = self.platform.config.cameras
+        if camera not in cams:
+            raise NotFoundError(f"platform '{self.platform.name}' has no camera '{camera}'; cameras: {sorted(cams)}")
+        return render(self.client, cams[camera], noise=noise, rng=self.rng, stamp=self.time)
