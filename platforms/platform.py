@@ -78,6 +78,22 @@ class Platform:
     def gripper(self) -> GripperModel:
         return GripperModel(self.config.gripper, self.description.mimics)
 
+    def with_endpoints(
+        self, lcm_url: str | None = None, can_channel: str | None = None, can_interface: str | None = None
+    ) -> Platform:
+        """The same platform with its LCM URL and/or CAN bus replaced (e.g. to run two simulators side by side)."""
+        transports = {}
+        for name, t in self.config.driver.transports.items():
+            update = {}
+            if t.kind == "lcm" and lcm_url:
+                update["url"] = lcm_url
+            if t.kind == "can":
+                update.update({k: v for k, v in (("channel", can_channel), ("interface", can_interface)) if v})
+            transports[name] = t.model_copy(update=update)
+        driver = self.config.driver.model_copy(update={"transports": transports})
+        config = self.config.model_copy(update={"driver": driver})
+        return Platform(config, self.folder, self.lines, self.description)
+
     def driver_class(self) -> type:
         """Import the class named by ``driver.class`` from the platform folder (no package import by name)."""
         file, cls = self.config.driver.class_.split(":")

@@ -110,7 +110,8 @@ def _sim_server(args) -> int:
     from qdgrasp.platforms import load_platform
     from qdgrasp.sim.server import serve
 
-    serve(load_platform(args.platform), gui=args.gui, seed=args.seed, duration=args.duration)
+    platform = load_platform(args.platform).with_endpoints(args.lcm_url, args.can_channel, args.can_interface)
+    serve(platform, gui=args.gui, seed=args.seed, duration=args.duration)
     return 0
 
 
@@ -141,6 +142,9 @@ def build_parser() -> argparse.ArgumentParser:
     srv.add_argument("--gui", action="store_true")
     srv.add_argument("--seed", type=int, default=0)
     srv.add_argument("--duration", type=float, help="stop after this many seconds (default: until Ctrl-C)")
+    srv.add_argument("--lcm-url", help="override the platform's LCM URL (e.g. another udpm port)")
+    srv.add_argument("--can-channel", help="override the platform's CAN channel")
+    srv.add_argument("--can-interface", help="override the platform's python-can interface")
     srv.set_defaults(func=_sim_server)
     return parser
 
