@@ -78,7 +78,12 @@ def render(
     kind = cam.depth_noise if noise is None else noise
     if kind != "none":
         depth = add_depth_noise(depth, cam, kind, rng or np.random.default_rng(0))
-    return Frame(rgb, depth.astype(np.float32), body, intrinsic_matrix(cam), T, stamp)
+    K = intrinsic_matrix(cam)
+    # pybullet's rasteriser samples at pixel corners, not centres (measured against known surfaces): report the
+    # principal point the rendered image really has, in the usual pixel-centre convention
+    K[0, 2] += 0.5
+    K[1, 2] -= 0.5
+    return Frame(rgb, depth.astype(np.float32), body, K, T, stamp)
 
 
 def add_depth_noise(depth: np.ndarray, cam: Camera, kind: str, rng: np.random.Generator) -> np.ndarray:

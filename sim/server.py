@@ -7,6 +7,7 @@ Its watchdog holds the arm where it is when commands stop arriving for ``watchdo
 
 from __future__ import annotations
 
+import json
 import signal
 import threading
 import time
@@ -50,6 +51,12 @@ class SimServer:
         self.hold, _ = self.world.arm_state()
         self.q_des, self.dq_des = self.hold.copy(), np.zeros(platform.n_arm)
         self.stats = {"status_sent": 0, "watchdog_stops": 0}
+
+    def summary(self) -> dict:
+        """Counters for logs and benchmarks: statuses sent, commands received and rejected, watchdog stops."""
+        bus = getattr(self.arm, "bus", None)
+        received = dict(bus.received) if hasattr(bus, "received") else {}
+        return {**self.stats, "commands_received": received, "rejected": dict(self.arm.rejected)}
 
     def close(self) -> None:
         self.arm.close()
@@ -125,4 +132,4 @@ def serve(platform: Platform, gui: bool = False, seed: int = 0, duration: float 
         )
     finally:
         server.close()
-        print(f"qdgrasp sim-server stopped: {server.stats}", flush=True)
+        print(f"qdgrasp sim-server stopped: {json.dumps(server.summary())}", flush=True)

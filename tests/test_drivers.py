@@ -67,7 +67,7 @@ def test_status_loss_mid_trajectory_raises_within_200ms(endpoints, server):
         with pytest.raises(DriverError, match="status lost"):
             motion.wait(timeout=2.0)
         assert time.monotonic() - t_kill <= 0.2
-        with pytest.raises(DriverError, match="old|no state"):
+        with pytest.raises(DriverError, match=r"old|no state"):
             driver.read_state()
 
 

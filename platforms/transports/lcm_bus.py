@@ -15,6 +15,7 @@ class LcmBus:
         self.lc = lcm.LCM(url)
         self.rejected: Counter[str] = Counter()  # channel -> messages that failed to decode or validate
         self.received: Counter[str] = Counter()
+        self.sent: Counter[str] = Counter()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._spin, name=f"lcm:{url}", daemon=True)
         self._subs = []
@@ -37,6 +38,7 @@ class LcmBus:
 
     def publish(self, channel: str, msg) -> None:
         self.lc.publish(channel, msg.encode())
+        self.sent[channel] += 1
 
     def start(self) -> LcmBus:
         self._thread.start()
