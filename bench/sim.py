@@ -61,16 +61,28 @@ def main() -> None:
     T[:3, 3] = [0.55, 0.0, 0.0]
     world.add_object(args.object, T)
     world.step(240)  # let it settle
-    result = {"date": str(date.today()), "cpus": os.cpu_count(), "platform": args.platform, "object": args.object,
-              "baseline_bare_steps_per_s": bare_baseline(platform, args.steps),
-              "world_steps_per_s": steps_per_s(world, args.steps, control=False),
-              "world_with_arm_control_steps_per_s": steps_per_s(world, args.steps, control=True)}
+    result = {
+        "date": str(date.today()),
+        "cpus": os.cpu_count(),
+        "platform": args.platform,
+        "object": args.object,
+        "baseline_bare_steps_per_s": bare_baseline(platform, args.steps),
+        "world_steps_per_s": steps_per_s(world, args.steps, control=False),
+        "world_with_arm_control_steps_per_s": steps_per_s(world, args.steps, control=True),
+    }
     result["ratio_to_baseline"] = result["world_with_arm_control_steps_per_s"] / result["baseline_bare_steps_per_s"]
     cam = platform.config.cameras[next(iter(platform.config.cameras))]
     for w, h in ((320, 240), (640, 480)):
-        scaled = Camera(width=w, height=h, fx=cam.fx * w / cam.width, fy=cam.fy * h / cam.height,
-                        cx=cam.cx * w / cam.width, cy=cam.cy * h / cam.height, T_W_C=Pose(**cam.T_W_C.model_dump()),
-                        depth_noise="d435")
+        scaled = Camera(
+            width=w,
+            height=h,
+            fx=cam.fx * w / cam.width,
+            fy=cam.fy * h / cam.height,
+            cx=cam.cx * w / cam.width,
+            cy=cam.cy * h / cam.height,
+            T_W_C=Pose(**cam.T_W_C.model_dump()),
+            depth_noise="d435",
+        )
         times = []
         rng = np.random.default_rng(0)
         for _ in range(args.frames):

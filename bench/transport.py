@@ -24,12 +24,10 @@ import can
 import lcm
 import numpy as np
 
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "tests"))
-from robot_side import SimServerProcess, private_endpoints  # noqa: E402
-
-from qdgrasp.platforms import load_platform  # noqa: E402
-from qdgrasp.platforms.transports.lcm_bus import LcmBus  # noqa: E402
-from qdgrasp.platforms.transports.lcmtypes.drake import lcmt_panda_status  # noqa: E402
+from qdgrasp.platforms import load_platform
+from qdgrasp.platforms.transports.lcm_bus import LcmBus
+from qdgrasp.platforms.transports.lcmtypes.drake import lcmt_panda_status
+from qdgrasp.sim.process import SimServerProcess, private_endpoints
 
 
 def lcm_stream(seconds: float) -> dict:
@@ -58,11 +56,18 @@ def lcm_stream(seconds: float) -> dict:
     lat = np.array(latencies) * 1e3
     cmd_rx = stats["commands_received"].get(arm.command_channel, 0)
     return {
-        "seconds": seconds, "status_sent": stats["status_sent"], "status_received": received,
-        "status_rate_hz": stats["status_sent"] / span, "status_loss": 1 - received / stats["status_sent"],
-        "command_sent": sent_cmd, "command_received": cmd_rx, "command_rate_hz": sent_cmd / seconds,
-        "command_loss": 1 - cmd_rx / sent_cmd, "latency_ms_median": float(np.median(lat)),
-        "latency_ms_p99": float(np.percentile(lat, 99)), "latency_ms_max": float(lat.max()),
+        "seconds": seconds,
+        "status_sent": stats["status_sent"],
+        "status_received": received,
+        "status_rate_hz": stats["status_sent"] / span,
+        "status_loss": 1 - received / stats["status_sent"],
+        "command_sent": sent_cmd,
+        "command_received": cmd_rx,
+        "command_rate_hz": sent_cmd / seconds,
+        "command_loss": 1 - cmd_rx / sent_cmd,
+        "latency_ms_median": float(np.median(lat)),
+        "latency_ms_p99": float(np.percentile(lat, 99)),
+        "latency_ms_max": float(lat.max()),
     }
 
 
@@ -70,8 +75,16 @@ def memq_baseline(n: int = 20000) -> dict:
     lc = lcm.LCM("memq://")
     msg = lcmt_panda_status()
     msg.num_joints = 7
-    for f in ("joint_position", "joint_position_desired", "joint_velocity", "joint_velocity_desired",
-              "joint_acceleration_desired", "joint_torque", "joint_torque_desired", "joint_torque_external"):
+    for f in (
+        "joint_position",
+        "joint_position_desired",
+        "joint_velocity",
+        "joint_velocity_desired",
+        "joint_acceleration_desired",
+        "joint_torque",
+        "joint_torque_desired",
+        "joint_torque_external",
+    ):
         setattr(msg, f, [0.0] * 7)
     got = []
     lc.subscribe("s", lambda _c, d: got.append(time.perf_counter() - lcmt_panda_status.decode(d).utime * 1e-9))
@@ -96,8 +109,9 @@ while True:
 
 def can_round_trip(frames: int) -> dict:
     channel = "239.74.163.77"
-    echo = subprocess.Popen([sys.executable, "-c", textwrap.dedent(ECHO).format(channel=channel)],
-                            stdout=subprocess.PIPE, text=True)
+    echo = subprocess.Popen(
+        [sys.executable, "-c", textwrap.dedent(ECHO).format(channel=channel)], stdout=subprocess.PIPE, text=True
+    )
     try:
         assert echo.stdout.readline().strip() == "ready"
         bus = can.Bus(interface="udp_multicast", channel=channel)
@@ -118,8 +132,13 @@ def can_round_trip(frames: int) -> dict:
     finally:
         echo.kill()
     r = np.array(rtts) * 1e3
-    return {"frames": frames, "lost": lost, "rtt_ms_median": float(np.median(r)), "rtt_ms_p99": float(np.percentile(r, 99)),
-            "rtt_ms_max": float(r.max())}
+    return {
+        "frames": frames,
+        "lost": lost,
+        "rtt_ms_median": float(np.median(r)),
+        "rtt_ms_p99": float(np.percentile(r, 99)),
+        "rtt_ms_max": float(r.max()),
+    }
 
 
 def main() -> None:
@@ -128,8 +147,13 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=2000)
     ap.add_argument("--out")
     args = ap.parse_args()
-    result = {"date": str(date.today()), "cpus": os.cpu_count(), "lcm_stream": lcm_stream(args.seconds),
-              "lcm_memq_baseline": memq_baseline(), "can_udp_multicast": can_round_trip(args.frames)}
+    result = {
+        "date": str(date.today()),
+        "cpus": os.cpu_count(),
+        "lcm_stream": lcm_stream(args.seconds),
+        "lcm_memq_baseline": memq_baseline(),
+        "can_udp_multicast": can_round_trip(args.frames),
+    }
     print(json.dumps(result, indent=2))
     if args.out:
         with open(args.out, "w") as f:

@@ -9,11 +9,11 @@ import time
 
 import numpy as np
 import pytest
-from robot_side import SimServerProcess, private_endpoints
 
 from qdgrasp.errors import DriverError
 from qdgrasp.platforms.trajectory import JointTrajectory
 from qdgrasp.platforms.transports.lcm_bus import LcmBus
+from qdgrasp.sim.process import SimServerProcess, private_endpoints
 
 
 @pytest.fixture
@@ -95,6 +95,7 @@ def test_driver_reconnects_after_a_server_restart(endpoints, server):
 DRIVER_SCRIPT = """
 import sys, time
 from qdgrasp.platforms import load_platform
+from qdgrasp.sim.process import SimServerProcess, private_endpoints
 from qdgrasp.platforms.trajectory import JointTrajectory
 p = load_platform({folder!r}).with_endpoints(lcm_url={url!r}, can_channel={channel!r})
 d = p.driver_class()(p)

@@ -13,10 +13,10 @@ from pathlib import Path
 import lcm
 import numpy as np
 import pytest
-from robot_side import SimServerProcess, private_endpoints
 
 from qdgrasp.platforms import load_platform
 from qdgrasp.platforms.transports import sih_can
+from qdgrasp.sim.process import SimServerProcess, private_endpoints
 
 TRANSPORTS = Path(__file__).resolve().parents[1] / "platforms" / "transports"
 LCM_GEN = shutil.which("lcm-gen") or str(Path(sys.executable).parent / "lcm-gen")

@@ -1,4 +1,6 @@
-"""Start ``qdgrasp sim-server`` as a real subprocess on endpoints of its own, so tests never hear each other."""
+"""``qdgrasp sim-server`` as a child process, on endpoints of its own so that several never hear each other.
+
+Used by the tests, the benchmarks and anyone who wants a simulated robot behind the real driver."""
 
 from __future__ import annotations
 
@@ -13,6 +15,7 @@ from qdgrasp.platforms.platform import Platform
 
 
 def private_endpoints(platform: Platform) -> Platform:
+    """The platform on a random LCM port and CAN multicast group (loopback only, ttl=0)."""
     rng = random.Random(os.getpid() * 7919 + time.monotonic_ns())
     port = rng.randrange(20000, 60000)
     group = f"239.74.{rng.randrange(1, 254)}.{rng.randrange(1, 254)}"
@@ -28,12 +31,11 @@ class SimServerProcess:
 
     def start(self, timeout: float = 60.0) -> SimServerProcess:
         args = [sys.executable, "-m", "qdgrasp.skills.cli", "sim-server", "--platform", str(self.platform.folder)]
-        for name, t in self.platform.config.driver.transports.items():
+        for t in self.platform.config.driver.transports.values():
             if t.kind == "lcm":
                 args += ["--lcm-url", t.url]
             else:
                 args += ["--can-channel", t.channel, "--can-interface", t.interface]
-            del name
         self.proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         deadline = time.monotonic() + timeout
         lines = []
