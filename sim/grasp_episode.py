@@ -1,0 +1,162 @@
+"""One open-loop reach-and-grasp episode in the ``World``: the rollout that QD training evaluates and that
+deployment checks replay.
+
+The arm starts at the approach configuration (deployment plans the way there), moves to the prehension pose, closes
+the gripper at the first gripper-object contact (the arm held still while it closes), lifts, then holds still for
+``hold`` seconds. Success (facts §3): the object is off the table and still in the hand at the end; it was touching
+the table when the closing began (not knocked into the air); the robot never touched the table.
+Everything deployment needs is recorded: the TCP poses, the synergy and the index where the closing began.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import pybullet as pb
+
+from qdgrasp.sim.world import TIME_STEP, World
+
+RECORD_EVERY = 10  # steps between recorded TCP poses (24 Hz)
+LIFT_MIN = 0.03  # m above the resting height to count as lifted
+
+
+@dataclass
+class Episode:
+    success: bool
+    reason: str
+    touched: bool = False
+    touch_position_O: np.ndarray | None = None  # TCP position at first touch (or at closing), object frame
+    closing_index: int = -1
+    tcp_poses: np.ndarray = field(default_factory=lambda: np.zeros((0, 4, 4)))  # world frame
+    joint_positions: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    energy: float = 0.0  # sum over steps of sum |joint torque| * dt (N m s)
+    contact_stability: float = 0.0  # fraction of gripper links touching the object at the end of the hold
+    object_lift: float = 0.0
+
+
+class GraspEpisode:
+    """Reusable episode runner on one world; ``run`` restores the saved start state first (cheap resets)."""
+
+    def __init__(self, world: World, object_key: str, close_time: float = 0.5, lift_time: float = 0.8,
+                 hold: float = 1.0, speed: float = 0.3):
+        self.world = world
+        self.key = object_key
+        self.body = world.object_body(object_key)
+        self.close_time, self.lift_time, self.hold, self.speed = close_time, lift_time, hold, speed
+        p = world.platform
+        tcp_link = world.link_index[p.config.arm.tcp.link]
+        self.gripper_links = _subtree(world, tcp_link)
+        self.base_links = {world.link_index[b] for b in p.config.robot.base_links}
+        self.rest_z = world.object_pose(object_key)[2, 3]
+        self.start_state = world.save()
+
+    def run(self, q_path: np.ndarray, synergy: str) -> Episode:
+        """Follow the joint-space via-points ``q_path`` (approach, ..., prehension), close, lift to ``q_lift``.
+
+        ``q_path`` rows: the approach configuration first, the prehension configuration, then the lift one.
+        """
+        w, p = self.world, self.world.platform
+        w.restore(self.start_state)
+        g = p.gripper
+        w.reset_robot(q_path[0], g.posture(synergy, 0.0))
+        if self._robot_contacts(w.table) or self._gripper_object_contacts():
+            return Episode(False, "start pose in contact")
+        poses, qs = [w.tcp_pose()], [q_path[0]]
+        energy = 0.0
+        step = 0
+
+        def advance(q_cmd, dq_cmd=None):
+            nonlocal energy, step
+            w.command_arm(q_cmd, dq_cmd)
+            w.step()
+            step += 1
+            energy += sum(abs(s[3]) for s in pb.getJointStates(w.robot, w.arm, physicsClientId=w.client)) * TIME_STEP
+            if step % RECORD_EVERY == 0:
+                poses.append(w.tcp_pose())
+                qs.append(w.arm_state()[0])
+
+        # reach: joint-linear from approach to prehension, stop at the first gripper-object contact
+        q_a, q_p, q_l = q_path[0], q_path[1], q_path[2]
+        dist = np.linalg.norm(w.tcp_pose()[:3, 3] - _fk_hint(p, q_p, w))
+        n = max(int(dist / self.speed / TIME_STEP), 24)
+        touched = False
+        for k in range(1, n + 1):
+            advance(q_a + (q_p - q_a) * _smooth(k / n))
+            if self._robot_contacts(w.table):
+                return self._fail("robot touched the table", poses, qs, energy)
+            if self._gripper_object_contacts():
+                touched = True
+                break
+        T_W_O = w.object_pose(self.key)
+        touch = (np.linalg.inv(T_W_O) @ np.append(w.tcp_pose()[:3, 3], 1.0))[:3]
+        closing_index = len(poses)
+        poses.append(w.tcp_pose())
+        qs.append(w.arm_state()[0])
+        on_table = bool(w.contacts(self.body, w.table))
+        # close with the arm held where it is
+        q_hold = w.arm_state()[0]
+        w.command_gripper(g.posture(synergy, 1.0))
+        for _ in range(int(self.close_time / TIME_STEP)):
+            advance(q_hold)
+        # lift
+        m = int(self.lift_time / TIME_STEP)
+        for k in range(1, m + 1):
+            advance(q_hold + (q_l - q_hold) * _smooth(k / m))
+            if self._robot_contacts(w.table):
+                return self._fail("robot touched the table", poses, qs, energy, touched, touch, closing_index)
+        for _ in range(int(self.hold / TIME_STEP)):
+            advance(q_l)
+        lift = w.object_pose(self.key)[2, 3] - self.rest_z
+        held = self._gripper_object_contacts()
+        links_in_contact = {c[3] for c in pb.getContactPoints(w.robot, self.body, physicsClientId=w.client)}
+        stability = len(links_in_contact & self.gripper_links) / max(1, len(self.gripper_links))
+        ok = bool(lift > LIFT_MIN and held and on_table and not w.contacts(self.body, w.table))
+        reason = "success" if ok else ("object knocked before closing" if not on_table else
+                                       "object not held" if not held else "object not lifted")
+        return Episode(ok, reason, touched, touch, closing_index, np.array(poses), np.array(qs), energy, stability,
+                       float(lift))
+
+    def _fail(self, reason, poses, qs, energy, touched=False, touch=None, closing_index=-1) -> Episode:
+        return Episode(False, reason, touched, touch, closing_index, np.array(poses), np.array(qs), energy)
+
+    def _gripper_object_contacts(self) -> bool:
+        pts = pb.getContactPoints(self.world.robot, self.body, physicsClientId=self.world.client)
+        return any(c[3] in self.gripper_links for c in pts)
+
+    def _robot_contacts(self, other: int) -> bool:
+        pts = pb.getContactPoints(self.world.robot, other, physicsClientId=self.world.client)
+        return any(c[3] not in self.base_links for c in pts)
+
+
+def _smooth(s: float) -> float:
+    return 10 * s**3 - 15 * s**4 + 6 * s**5
+
+
+def _fk_hint(platform, q, world: World) -> np.ndarray:
+    """TCP position at ``q`` (for timing only): the kinematics model, cached per world."""
+    kin = getattr(world, "_kin", None)
+    if kin is None:
+        kin = world._kin = platform.kinematics()
+    return kin.fk(q)[:3, 3]
+
+
+def _subtree(world: World, link: int) -> set[int]:
+    links = {link}
+    changed = True
+    while changed:
+        changed = False
+        for i in range(pb.getNumJoints(world.robot, physicsClientId=world.client)):
+            if pb.getJointInfo(world.robot, i, physicsClientId=world.client)[16] in links and i not in links:
+                links.add(i)
+                changed = True
+    return links
+
+
+def rest_pose(obj, xy=(0.55, 0.0), yaw: float = 0.0, table_height: float = 0.0) -> np.ndarray:
+    """The object frame resting on the table at ``xy`` with ``yaw``: its lowest vertex on the table top."""
+    T = np.eye(4)
+    c, s = np.cos(yaw), np.sin(yaw)
+    T[:3, :3] = [[c, -s, 0], [s, c, 0], [0, 0, 1]]
+    T[:3, 3] = [xy[0], xy[1], table_height - obj.bounds[0][2] + 1e-4]
+    return T

@@ -1,0 +1,118 @@
+"""Catalogue objects in the physics world: they rest stably, and scripted FR3 grasps lift what the hand can hold.
+
+The grasp episodes here are the same rollout QD training evaluates; a miss and a table strike fail.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from qdgrasp.objects import catalogue, load_object
+from qdgrasp.platforms import load_platform
+from qdgrasp.sim.grasp_episode import GraspEpisode, rest_pose
+from qdgrasp.sim.world import World
+
+
+@pytest.fixture(scope="module")
+def fr3():
+    return load_platform("fr3")
+
+
+@pytest.mark.parametrize("name", catalogue())
+def test_object_rests_stably_on_the_table(fr3, name):
+    obj = load_object(name)
+    with World(fr3) as world:
+        world.add_object(name, rest_pose(obj, (0.6, 0.2), yaw=0.4))
+        world.step(120)
+        before = world.object_pose(name)
+        world.step(480)  # 2 s more
+        after = world.object_pose(name)
+        assert np.linalg.norm(after[:3, 3] - before[:3, 3]) < 3e-3, "the object drifts or rolls"
+        angle = np.linalg.norm(Rotation.from_matrix(before[:3, :3].T @ after[:3, :3]).as_rotvec())
+        assert angle < np.radians(2.0), "the object tips"
+        assert abs(after[2, 3] - rest_pose(obj)[2, 3]) < 5e-3, "the object sinks into or floats above the table"
+
+
+def _top_down(p_W, yaw=0.0):
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_euler("z", yaw).as_matrix() @ np.diag([1.0, -1.0, -1.0])
+    T[:3, 3] = p_W
+    return T
+
+
+def _grasp(platform, name, T_W_O, p_O, approach=0.12, lift=0.15, synergy="close"):
+    """A top-down grasp at point ``p_O`` (object frame): approach above, descend, close, lift."""
+    kin = platform.kinematics()
+    with World(platform) as world:
+        world.add_object(name, T_W_O)
+        world.step(240)
+        T_W_O = world.object_pose(name)
+        P = _top_down((T_W_O @ np.append(p_O, 1.0))[:3])
+        A, L = P.copy(), P.copy()
+        A[2, 3] += approach
+        L[2, 3] += lift
+        qa = kin.ik(A)
+        qp = kin.ik(P, qa.q)
+        ql = kin.ik(L, qp.q)
+        assert qa.success and qp.success and ql.success
+        return GraspEpisode(world, name).run(np.array([qa.q, qp.q, ql.q]), synergy)
+
+
+def _standing_on_edge(obj, xy=(0.55, 0.0)):
+    """The box on its long edge, its thinnest side facing the fingers (world y)."""
+    obb = obj.mesh.bounding_box_oriented.primitive
+    thin, mid, long = np.argsort(obb.extents)
+    R_W_obb = np.zeros((3, 3))
+    R_W_obb[1, thin], R_W_obb[0, long], R_W_obb[2, mid] = 1.0, 1.0, 1.0
+    if np.linalg.det(R_W_obb) < 0:
+        R_W_obb[0] *= -1
+    R = R_W_obb @ obb.transform[:3, :3].T
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = [xy[0], xy[1], -(obj.mesh.vertices @ R.T)[:, 2].min() + 1e-4]
+    return T, obb.transform[:3, 3] + R.T @ [0.0, 0.0, 0.01]
+
+
+def test_pudding_box_is_lifted_by_its_narrow_side(fr3):
+    obj = load_object("pudding_box")
+    T, grasp_point = _standing_on_edge(obj)
+    ep = _grasp(fr3, "pudding_box", T, grasp_point)
+    assert ep.success, ep.reason
+    assert ep.touched and ep.closing_index > 0 and ep.object_lift > 0.1
+
+
+def test_soup_can_is_lifted(fr3):
+    obj = load_object("tomato_soup_can")
+    ep = _grasp(fr3, "tomato_soup_can", rest_pose(obj), obj.bounds.mean(axis=0))
+    assert ep.success, ep.reason
+    assert len(ep.tcp_poses) > 20 and ep.contact_stability > 0
+
+
+def test_mug_is_lifted_by_its_rim(fr3):
+    obj = load_object("mug")
+    b = obj.bounds
+    rim = np.array([b[1][0] - 0.0465, b.mean(axis=0)[1] + 0.036, b[1][2] - 0.02])  # body wall, away from the handle
+    ep = _grasp(fr3, "mug", rest_pose(obj), rim)
+    assert ep.success, ep.reason
+
+
+def test_a_miss_fails(fr3):
+    obj = load_object("tomato_soup_can")
+    ep = _grasp(fr3, "tomato_soup_can", rest_pose(obj), obj.bounds.mean(axis=0) + [0.0, 0.15, 0.0])
+    assert not ep.success and not ep.touched and ep.reason == "object not held"
+
+
+def test_a_table_strike_fails(fr3):
+    obj = load_object("tomato_soup_can")
+    ep = _grasp(fr3, "tomato_soup_can", rest_pose(obj), obj.bounds.mean(axis=0) + [0.12, 0.0, -0.09])
+    assert not ep.success and ep.reason == "robot touched the table"
+
+
+def test_episodes_are_deterministic(fr3):
+    obj = load_object("tomato_soup_can")
+    a = _grasp(fr3, "tomato_soup_can", rest_pose(obj), obj.bounds.mean(axis=0))
+    b = _grasp(fr3, "tomato_soup_can", rest_pose(obj), obj.bounds.mean(axis=0))
+    np.testing.assert_array_equal(a.tcp_poses, b.tcp_poses)
+    assert a.energy == b.energy and a.closing_index == b.closing_index
