@@ -100,13 +100,13 @@ def test_mug_is_lifted_by_its_rim(fr3):
 
 def test_a_miss_fails(fr3):
     obj = load_object("tomato_soup_can")
-    ep = _grasp(fr3, "tomato_soup_can", rest_pose(obj), obj.bounds.mean(axis=0) + [0.0, 0.15, 0.0])
+    ep = _grasp(fr3, "tomato_soup_can", rest_pose(obj), obj.bounds.mean(axis=0) + np.array([0.0, 0.15, 0.0]))
     assert not ep.success and not ep.touched and ep.reason == "object not held"
 
 
 def test_a_table_strike_fails(fr3):
     obj = load_object("tomato_soup_can")
-    ep = _grasp(fr3, "tomato_soup_can", rest_pose(obj), obj.bounds.mean(axis=0) + [0.12, 0.0, -0.09])
+    ep = _grasp(fr3, "tomato_soup_can", rest_pose(obj), obj.bounds.mean(axis=0) + np.array([0.12, 0.0, -0.09]))
     assert not ep.success and ep.reason == "robot touched the table"
 
 
