@@ -20,7 +20,7 @@ from qdgrasp.platforms.config import PlatformConfig
 from qdgrasp.platforms.description import build_description
 from qdgrasp.platforms.driver import Driver
 from qdgrasp.platforms.platform import Platform
-from qdgrasp.platforms.yamlio import LineMap, load_yaml, validate
+from qdgrasp.yamlio import LineMap, load_yaml, validate
 
 BUILTIN_DIR = Path(__file__).resolve().parent
 TEMPLATE_DIR = BUILTIN_DIR / "template"

@@ -16,7 +16,7 @@ import numpy as np
 from qdgrasp.platforms.config import PlatformConfig
 from qdgrasp.platforms.description import Description
 from qdgrasp.platforms.gripper import GripperModel
-from qdgrasp.platforms.yamlio import LineMap
+from qdgrasp.yamlio import LineMap
 
 
 @dataclass(frozen=True)

@@ -38,12 +38,12 @@ class Episode:
 class GraspEpisode:
     """Reusable episode runner on one world; ``run`` restores the saved start state first (cheap resets)."""
 
-    def __init__(self, world: World, object_key: str, close_time: float = 0.5, lift_time: float = 0.8,
-                 hold: float = 1.0, speed: float = 0.3):
+    def __init__(self, world: World, object_key: str, close_time: float = 0.5, hold: float = 1.0,
+                 speed: float = 0.3, lift_speed: float = 0.12):
         self.world = world
         self.key = object_key
         self.body = world.object_body(object_key)
-        self.close_time, self.lift_time, self.hold, self.speed = close_time, lift_time, hold, speed
+        self.close_time, self.hold, self.speed, self.lift_speed = close_time, hold, speed, lift_speed
         p = world.platform
         tcp_link = world.link_index[p.config.arm.tcp.link]
         self.gripper_links = _subtree(world, tcp_link)
@@ -51,14 +51,17 @@ class GraspEpisode:
         self.rest_z = world.object_pose(object_key)[2, 3]
         self.start_state = world.save()
 
-    def run(self, q_path: np.ndarray, synergy: str) -> Episode:
-        """Follow the joint-space via-points ``q_path`` (approach, ..., prehension), close, lift to ``q_lift``.
+    def run(self, q_path: np.ndarray, synergy: str, closing_index: int = 1) -> Episode:
+        """Follow the joint-space path ``q_path`` and grasp.
 
-        ``q_path`` rows: the approach configuration first, the prehension configuration, then the lift one.
+        Rows up to ``closing_index`` are the reach (stopped early at the first gripper-object contact); the gripper
+        closes there with the arm still; the remaining rows are the lift, followed by the hold. Genome rollouts pass
+        [approach, prehension, lift]; replays of a recorded trajectory pass its IK solutions and closing index.
         """
         w, p = self.world, self.world.platform
         w.restore(self.start_state)
         g = p.gripper
+        q_path = np.asarray(q_path, float)
         w.reset_robot(q_path[0], g.posture(synergy, 0.0))
         if self._robot_contacts(w.table) or self._gripper_object_contacts():
             return Episode(False, "start pose in contact")
@@ -66,9 +69,9 @@ class GraspEpisode:
         energy = 0.0
         step = 0
 
-        def advance(q_cmd, dq_cmd=None):
+        def advance(q_cmd):
             nonlocal energy, step
-            w.command_arm(q_cmd, dq_cmd)
+            w.command_arm(q_cmd)
             w.step()
             step += 1
             energy += sum(abs(s[3]) for s in pb.getJointStates(w.robot, w.arm, physicsClientId=w.client)) * TIME_STEP
@@ -76,13 +79,15 @@ class GraspEpisode:
                 poses.append(w.tcp_pose())
                 qs.append(w.arm_state()[0])
 
-        # reach: joint-linear from approach to prehension, stop at the first gripper-object contact
-        q_a, q_p, q_l = q_path[0], q_path[1], q_path[2]
-        dist = np.linalg.norm(w.tcp_pose()[:3, 3] - _fk_hint(p, q_p, w))
-        n = max(int(dist / self.speed / TIME_STEP), 24)
+        def segments(rows, speed):
+            for q0, q1 in zip(rows[:-1], rows[1:], strict=True):
+                n = max(int(np.linalg.norm(self._fk(q1) - self._fk(q0)) / speed / TIME_STEP), RECORD_EVERY)
+                for k in range(1, n + 1):
+                    yield q0 + (q1 - q0) * _smooth(k / n)
+
         touched = False
-        for k in range(1, n + 1):
-            advance(q_a + (q_p - q_a) * _smooth(k / n))
+        for q in segments(q_path[: closing_index + 1], self.speed):
+            advance(q)
             if self._robot_contacts(w.table):
                 return self._fail("robot touched the table", poses, qs, energy)
             if self._gripper_object_contacts():
@@ -90,23 +95,21 @@ class GraspEpisode:
                 break
         T_W_O = w.object_pose(self.key)
         touch = (np.linalg.inv(T_W_O) @ np.append(w.tcp_pose()[:3, 3], 1.0))[:3]
-        closing_index = len(poses)
-        poses.append(w.tcp_pose())
-        qs.append(w.arm_state()[0])
         on_table = bool(w.contacts(self.body, w.table))
-        # close with the arm held where it is
         q_hold = w.arm_state()[0]
+        poses.append(w.tcp_pose())
+        qs.append(q_hold)
+        closing = len(poses) - 1
         w.command_gripper(g.posture(synergy, 1.0))
         for _ in range(int(self.close_time / TIME_STEP)):
             advance(q_hold)
-        # lift
-        m = int(self.lift_time / TIME_STEP)
-        for k in range(1, m + 1):
-            advance(q_hold + (q_l - q_hold) * _smooth(k / m))
+        lift_rows = np.vstack([q_hold, q_path[closing_index + 1 :]])
+        for q in segments(lift_rows, self.lift_speed):
+            advance(q)
             if self._robot_contacts(w.table):
-                return self._fail("robot touched the table", poses, qs, energy, touched, touch, closing_index)
+                return self._fail("robot touched the table", poses, qs, energy, touched, touch, closing)
         for _ in range(int(self.hold / TIME_STEP)):
-            advance(q_l)
+            advance(lift_rows[-1])
         lift = w.object_pose(self.key)[2, 3] - self.rest_z
         held = self._gripper_object_contacts()
         links_in_contact = {c[3] for c in pb.getContactPoints(w.robot, self.body, physicsClientId=w.client)}
@@ -114,8 +117,11 @@ class GraspEpisode:
         ok = bool(lift > LIFT_MIN and held and on_table and not w.contacts(self.body, w.table))
         reason = "success" if ok else ("object knocked before closing" if not on_table else
                                        "object not held" if not held else "object not lifted")
-        return Episode(ok, reason, touched, touch, closing_index, np.array(poses), np.array(qs), energy, stability,
+        return Episode(ok, reason, touched, touch, closing, np.array(poses), np.array(qs), energy, stability,
                        float(lift))
+
+    def _fk(self, q) -> np.ndarray:
+        return _fk_hint(self.world.platform, q, self.world)
 
     def _fail(self, reason, poses, qs, energy, touched=False, touch=None, closing_index=-1) -> Episode:
         return Episode(False, reason, touched, touch, closing_index, np.array(poses), np.array(qs), energy)

@@ -1,0 +1,81 @@
+"""Evaluation of genomes in simulation: one persistent world per worker, the object resting at ``O_sim``.
+
+``Evaluator`` is built from names only (platform, object, seed), so worker processes and Ray actors can rebuild it
+without pickling worlds; it is deterministic: the same genome always gives the same ``Evaluation``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from qdgrasp.objects import load_object
+from qdgrasp.platforms import load_platform
+from qdgrasp.sim.grasp_episode import GraspEpisode, rest_pose
+from qdgrasp.sim.world import World
+from qdgrasp.skills.grasp.train.genome import GenomeSpace
+
+O_SIM_XY = (0.55, 0.0)  # where the object rests during training, in the robot's world frame
+ENERGY_REF = 400.0  # N m s: the energy that scores 0 in the quality's energy term
+
+
+@dataclass
+class Evaluation:
+    """What one rollout yields; ``descriptor`` is None when the genome could not be executed (IK)."""
+
+    success: bool
+    reason: str
+    descriptor: np.ndarray | None
+    quality: float
+    energy: float
+    stability: float
+    synergy: str
+    closing_index: int
+    tcp_poses: np.ndarray  # (M,4,4) world frame
+
+    def compact(self) -> Evaluation:
+        """Without the pose sequence unless it succeeded: what an archive of failures needs is small."""
+        if self.success:
+            return self
+        return Evaluation(self.success, self.reason, self.descriptor, self.quality, self.energy, self.stability,
+                          self.synergy, self.closing_index, np.zeros((0, 4, 4)))
+
+
+def quality(energy: float, stability: float) -> float:
+    """The published mix: 0.5 normalised energy (less is better) + 0.5 contact stability, in [0, 1]."""
+    return 0.5 * max(0.0, 1.0 - energy / ENERGY_REF) + 0.5 * stability
+
+
+class Evaluator:
+    def __init__(self, platform: str, obj: str, o_sim_xy=O_SIM_XY, o_sim_yaw: float = 0.0):
+        self.platform = load_platform(platform)
+        self.obj = load_object(obj)
+        self.kin = self.platform.kinematics()
+        self.world = World(self.platform)
+        self.world.add_object(self.obj.name, rest_pose(self.obj, o_sim_xy, o_sim_yaw, self.world.table_height))
+        self.world.step(240)  # settle, then this is O_sim
+        self.T_W_Osim = self.world.object_pose(self.obj.name)
+        self.episode = GraspEpisode(self.world, self.obj.name)
+        self.space = GenomeSpace(self.obj.bounds, tuple(self.platform.gripper.synergy_names))
+
+    def waypoints_W(self, genome: np.ndarray) -> tuple[list[np.ndarray], str]:
+        A, P, L, synergy = self.space.decode(genome)
+        return [self.T_W_Osim @ A, self.T_W_Osim @ P, self.T_W_Osim @ L], synergy
+
+    def evaluate(self, genome: np.ndarray) -> Evaluation:
+        (A, P, L), synergy = self.waypoints_W(genome)
+        qa = self.kin.ik(A)
+        qp = self.kin.ik(P, qa.q) if qa.success else None
+        ql = self.kin.ik(L, qp.q) if qp is not None and qp.success else None
+        if ql is None or not ql.success:
+            return Evaluation(False, "unreachable", None, 0.0, 0.0, 0.0, synergy, -1, np.zeros((0, 4, 4)))
+        ep = self.episode.run(np.array([qa.q, qp.q, ql.q]), synergy)
+        if ep.touch_position_O is None:
+            return Evaluation(False, ep.reason, None, 0.0, ep.energy, 0.0, synergy, -1, np.zeros((0, 4, 4)))
+        q = quality(ep.energy, ep.contact_stability) if ep.success else 0.0
+        return Evaluation(ep.success, ep.reason, ep.touch_position_O, q, ep.energy, ep.contact_stability, synergy,
+                          ep.closing_index, ep.tcp_poses)
+
+    def close(self) -> None:
+        self.world.close()

@@ -1,0 +1,130 @@
+"""The QD search loop: ME-scs (success-greedy MAP-Elites), ME-rand and random sampling under the same budget.
+
+Population N per generation, Gaussian mutation (sigma 0.5) on 30% of the genes, clipped to [-1, 1], no crossover;
+re-initialisation after ``reinit_after`` generations without any success (facts §3). Checkpoints every
+``checkpoint_every`` evaluations; ``resume=True`` continues from the checkpoint exactly where it stopped.
+"""
+
+from __future__ import annotations
+
+import os
+import pickle
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from qdgrasp.errors import ConfigError
+from qdgrasp.skills.grasp.train.archive import Elite, GridArchive
+from qdgrasp.skills.grasp.train.evaluate import Evaluator
+from qdgrasp.skills.grasp.train.workers import make_pool
+
+ALGORITHMS = ("me-scs", "me-rand", "random")
+
+
+@dataclass
+class TrainConfig:
+    platform: str
+    object: str
+    budget: int = 20000
+    algorithm: str = "me-scs"
+    population: int = 100
+    seed: int = 0
+    cell_size: float = 0.01
+    mutation_sigma: float = 0.5
+    mutation_rate: float = 0.3
+    reinit_after: int = 500
+    workers: int = 2
+    cluster: str | None = None
+    checkpoint: str | None = None
+    checkpoint_every: int = 1000
+
+    def __post_init__(self):
+        if self.algorithm not in ALGORITHMS:
+            raise ConfigError(f"unknown algorithm '{self.algorithm}'; choose one of {', '.join(ALGORITHMS)}")
+        if self.budget < 1 or self.population < 1:
+            raise ConfigError("budget and population must be positive")
+
+
+@dataclass
+class TrainResult:
+    config: TrainConfig
+    archive: GridArchive
+    T_W_Osim: np.ndarray
+    evaluations: int
+    history: list[tuple[int, int, float, float]] = field(default_factory=list)  # evals, success cells, cov., s
+
+
+def mutate(parents: np.ndarray, rng: np.random.Generator, sigma: float, rate: float) -> np.ndarray:
+    mask = rng.random(parents.shape) < rate
+    return np.clip(parents + mask * rng.normal(0.0, sigma, parents.shape), -1.0, 1.0)
+
+
+def train(cfg: TrainConfig, resume: bool = False, progress: Callable[[str], None] | None = None) -> TrainResult:
+    local = Evaluator(cfg.platform, cfg.object)
+    space, T_W_Osim = local.space, local.T_W_Osim
+    local.close()
+    archive = GridArchive.around(space.box, cfg.cell_size)
+    rng = np.random.default_rng(cfg.seed)
+    evals, dry, history, elapsed0 = 0, 0, [], 0.0
+    if resume and cfg.checkpoint and Path(cfg.checkpoint).exists():
+        with open(cfg.checkpoint, "rb") as f:
+            ck = pickle.load(f)
+        if ck["config"] != asdict(cfg) | {"workers": ck["config"]["workers"], "cluster": ck["config"]["cluster"]}:
+            raise ConfigError(f"checkpoint {cfg.checkpoint} was written by another configuration: {ck['config']}")
+        archive.load_state(ck["archive"])
+        rng.bit_generator.state = ck["rng"]
+        evals, dry, history, elapsed0 = ck["evals"], ck["dry"], ck["history"], ck["elapsed"]
+    pool = make_pool(cfg.platform, cfg.object, cfg.workers, cfg.cluster)
+    t0 = time.monotonic() - elapsed0
+    last_ck = evals
+    try:
+        while evals < cfg.budget:
+            n = min(cfg.population, cfg.budget - evals)
+            if cfg.algorithm == "random" or not archive.cells or dry >= cfg.reinit_after:
+                genomes = space.random(rng, n)
+                dry = 0 if dry >= cfg.reinit_after else dry
+            else:
+                parents = archive.select(n, rng, success_greedy=cfg.algorithm == "me-scs")
+                genomes = mutate(np.array([p.genome for p in parents]), rng, cfg.mutation_sigma, cfg.mutation_rate)
+            results = pool.map(genomes)
+            any_success = False
+            for g, r in zip(genomes, results, strict=True):
+                if r.descriptor is None:
+                    continue
+                any_success |= r.success
+                archive.insert(Elite(g, r.success, r.quality, r.descriptor, r if r.success else None), rng)
+            dry = 0 if archive.n_success else dry + 1
+            del any_success
+            evals += n
+            history.append((evals, archive.n_success, archive.coverage, time.monotonic() - t0))
+            if progress:
+                dt = time.monotonic() - t0
+                progress(f"{cfg.algorithm} {cfg.platform}/{cfg.object}: {evals}/{cfg.budget} evals "
+                         f"({evals / max(dt, 1e-9):.0f}/s), {archive.n_success} successful cells, "
+                         f"coverage {100 * archive.coverage:.1f}%")
+            if cfg.checkpoint and evals - last_ck >= cfg.checkpoint_every:
+                _checkpoint(cfg, archive, rng, evals, dry, history, time.monotonic() - t0)
+                last_ck = evals
+    finally:
+        pool.close()
+    if cfg.checkpoint:
+        _checkpoint(cfg, archive, rng, evals, dry, history, time.monotonic() - t0)
+    return TrainResult(cfg, archive, T_W_Osim, evals, history)
+
+
+def _checkpoint(cfg, archive, rng, evals, dry, history, elapsed) -> None:
+    path = Path(cfg.checkpoint)
+    tmp = path.with_suffix(f".{os.getpid()}.tmp")
+    with open(tmp, "wb") as f:
+        pickle.dump({"config": asdict(cfg), "archive": archive.state(), "rng": rng.bit_generator.state,
+                     "evals": evals, "dry": dry, "history": history, "elapsed": elapsed}, f)
+    tmp.replace(path)
+
+
+def print_progress(line: str) -> None:
+    sys.stderr.write("\r" + line.ljust(100))
+    sys.stderr.flush()

@@ -1,0 +1,88 @@
+"""Parallel evaluation: persistent pybullet workers in a local process pool, or Ray actors on a cluster.
+
+Both map a list of genomes to evaluations in order; evaluations are deterministic per genome, so for a fixed seed
+the archive is identical whichever backend (and however many workers) ran it.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+from collections.abc import Sequence
+
+import numpy as np
+
+from qdgrasp.errors import QDGraspError
+from qdgrasp.skills.grasp.train.evaluate import Evaluation, Evaluator
+
+_worker: Evaluator | None = None
+
+
+def _init(platform: str, obj: str) -> None:
+    global _worker
+    _worker = Evaluator(platform, obj)
+
+
+def _evaluate_chunk(genomes: np.ndarray) -> list[Evaluation]:
+    return [_worker.evaluate(g).compact() for g in genomes]
+
+
+class LocalPool:
+    """``workers`` processes, each with its own world (0: evaluate in this process)."""
+
+    def __init__(self, platform: str, obj: str, workers: int):
+        self.workers = workers
+        if workers <= 0:
+            _init(platform, obj)
+            self.pool = None
+        else:
+            self.pool = mp.get_context("spawn").Pool(workers, initializer=_init, initargs=(platform, obj))
+
+    def map(self, genomes: np.ndarray) -> list[Evaluation]:
+        if self.pool is None:
+            return _evaluate_chunk(genomes)
+        chunks = np.array_split(genomes, max(1, self.workers * 4))
+        return [e for part in self.pool.map(_evaluate_chunk, [c for c in chunks if len(c)]) for e in part]
+
+    def close(self) -> None:
+        if self.pool is not None:
+            self.pool.close()
+            self.pool.join()
+
+
+class RayPool:
+    """The same evaluations on Ray actors (``address``: 'auto', 'ray://host:port', or None for a local instance)."""
+
+    def __init__(self, platform: str, obj: str, workers: int, address: str | None):
+        try:
+            import ray
+        except ImportError as exc:
+            raise QDGraspError("--cluster needs Ray: pip install 'qdgrasp[ray]'") from exc
+        self.ray = ray
+        if not ray.is_initialized():
+            ray.init(address=address, include_dashboard=False, log_to_driver=False,
+                     **({} if address else {"num_cpus": max(1, workers)}))
+        actor = ray.remote(_RayWorker)
+        self.actors = [actor.remote(platform, obj) for _ in range(max(1, workers))]
+
+    def map(self, genomes: np.ndarray) -> list[Evaluation]:
+        chunks = [c for c in np.array_split(genomes, len(self.actors) * 4) if len(c)]
+        futures = [self.actors[i % len(self.actors)].evaluate.remote(c) for i, c in enumerate(chunks)]
+        return [e for part in self.ray.get(futures) for e in part]
+
+    def close(self) -> None:
+        for a in self.actors:
+            self.ray.kill(a)
+
+
+class _RayWorker:
+    def __init__(self, platform: str, obj: str):
+        self.evaluator = Evaluator(platform, obj)
+
+    def evaluate(self, genomes: Sequence[np.ndarray]) -> list[Evaluation]:
+        return [self.evaluator.evaluate(g).compact() for g in genomes]
+
+
+def make_pool(platform: str, obj: str, workers: int, cluster: str | None):
+    if cluster is None:
+        return LocalPool(platform, obj, workers)
+    return RayPool(platform, obj, workers, None if cluster == "local" else cluster)
