@@ -38,8 +38,15 @@ class Episode:
 class GraspEpisode:
     """Reusable episode runner on one world; ``run`` restores the saved start state first (cheap resets)."""
 
-    def __init__(self, world: World, object_key: str, close_time: float = 0.5, hold: float = 1.0,
-                 speed: float = 0.3, lift_speed: float = 0.12):
+    def __init__(
+        self,
+        world: World,
+        object_key: str,
+        close_time: float = 0.5,
+        hold: float = 1.0,
+        speed: float = 0.3,
+        lift_speed: float = 0.12,
+    ):
         self.world = world
         self.key = object_key
         self.body = world.object_body(object_key)
@@ -51,7 +58,7 @@ class GraspEpisode:
         self.rest_z = world.object_pose(object_key)[2, 3]
         self.start_state = world.save()
 
-    def run(self, q_path: np.ndarray, synergy: str, closing_index: int = 1) -> Episode:
+    def run(self, q_path: np.ndarray, synergy: str, closing_index: int = 1, start_state: int | None = None) -> Episode:
         """Follow the joint-space path ``q_path`` and grasp.
 
         Rows up to ``closing_index`` are the reach (stopped early at the first gripper-object contact); the gripper
@@ -59,7 +66,7 @@ class GraspEpisode:
         [approach, prehension, lift]; replays of a recorded trajectory pass its IK solutions and closing index.
         """
         w, p = self.world, self.world.platform
-        w.restore(self.start_state)
+        w.restore(self.start_state if start_state is None else start_state)
         g = p.gripper
         q_path = np.asarray(q_path, float)
         w.reset_robot(q_path[0], g.posture(synergy, 0.0))
@@ -115,10 +122,20 @@ class GraspEpisode:
         links_in_contact = {c[3] for c in pb.getContactPoints(w.robot, self.body, physicsClientId=w.client)}
         stability = len(links_in_contact & self.gripper_links) / max(1, len(self.gripper_links))
         ok = bool(lift > LIFT_MIN and held and on_table and not w.contacts(self.body, w.table))
-        reason = "success" if ok else ("object knocked before closing" if not on_table else
-                                       "object not held" if not held else "object not lifted")
-        return Episode(ok, reason, touched, touch, closing, np.array(poses), np.array(qs), energy, stability,
-                       float(lift))
+        reason = (
+            "success"
+            if ok
+            else (
+                "object knocked before closing"
+                if not on_table
+                else "object not held"
+                if not held
+                else "object not lifted"
+            )
+        )
+        return Episode(
+            ok, reason, touched, touch, closing, np.array(poses), np.array(qs), energy, stability, float(lift)
+        )
 
     def _fk(self, q) -> np.ndarray:
         return _fk_hint(self.world.platform, q, self.world)

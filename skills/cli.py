@@ -4,8 +4,11 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
+
+import numpy as np
 
 from qdgrasp.errors import QDGraspError
 
@@ -115,6 +118,71 @@ def _sim_server(args) -> int:
     return 0
 
 
+def _train(args) -> int:
+    from qdgrasp.platforms import load_platform
+    from qdgrasp.skills.grasp.train.build import build_repertoire
+    from qdgrasp.skills.grasp.train.search import TrainConfig, print_progress, train
+
+    platform = load_platform(args.platform)
+    out = Path(args.out) if args.out else platform.folder / "repertoires" / f"{args.object}.npz"
+    cfg = TrainConfig(
+        args.platform,
+        args.object,
+        args.budget,
+        args.algorithm,
+        seed=args.seed,
+        workers=args.workers,
+        cluster=args.cluster,
+        checkpoint=args.checkpoint or str(out.with_suffix(".ckpt")),
+        cell_size=args.cell_size,
+        target_cells=args.target_cells,
+    )
+    result = train(cfg, resume=args.resume, progress=print_progress)
+    print(file=sys.stderr)
+    rep, stats = build_repertoire(result, args.robustness, progress=print_progress)
+    print(file=sys.stderr)
+    rep.save(out)
+    Path(cfg.checkpoint).unlink(missing_ok=True)
+    print(
+        f"{out}: {stats['kept']} verified trajectories ({stats['dropped']} dropped on replay) from "
+        f"{result.evaluations} evaluations in {result.history[-1][3]:.0f} s"
+    )
+    return 0
+
+
+def _repertoire_show(args) -> int:
+    from qdgrasp.skills.grasp.repertoire import Repertoire
+
+    rep = Repertoire.load(args.file)
+    q = np.array([t.quality for t in rep]) if len(rep) else np.zeros(1)
+    rob = np.array([t.robustness for t in rep]) if len(rep) else np.full(1, np.nan)
+    cells = {tuple(np.floor(t.descriptor / rep.meta.get("cell_size", 0.01)).astype(int)) for t in rep}
+    print(f"{args.file}: platform {rep.platform}, object {rep.object}, {len(rep)} trajectories in {len(cells)} cells")
+    print(
+        f"  made by {rep.meta.get('algorithm')} with {rep.meta.get('evaluations')} evaluations "
+        f"(seed {rep.meta.get('seed')}), {rep.meta.get('created')}"
+    )
+    print(f"  quality: min {q.min():.3f}, median {np.median(q):.3f}, max {q.max():.3f}")
+    if np.isfinite(rob).any():
+        print(f"  robustness ({rep.meta.get('robustness_trials')} noisy replays): median {np.nanmedian(rob):.2f}")
+    for syn in rep.synergies:
+        print(f"  synergy {syn}: {sum(t.synergy == syn for t in rep)}")
+    lengths = [len(t.tcp_poses) for t in rep]
+    if lengths:
+        print(f"  poses per trajectory: {min(lengths)}..{max(lengths)}")
+    print(f"  T_W_Osim translation: {np.round(rep.T_W_Osim[:3, 3], 4).tolist()}")
+    return 0
+
+
+def _repertoire_plot(args) -> int:
+    from qdgrasp.skills.grasp.plot import plot_repertoire
+    from qdgrasp.skills.grasp.repertoire import Repertoire
+
+    out = args.out or str(Path(args.file).with_suffix(".png"))
+    print(f"wrote {plot_repertoire(Repertoire.load(args.file), out)}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="qdgrasp", description="Plug-and-play vision-based grasping.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -146,6 +214,32 @@ def build_parser() -> argparse.ArgumentParser:
     srv.add_argument("--can-channel", help="override the platform's CAN channel")
     srv.add_argument("--can-interface", help="override the platform's python-can interface")
     srv.set_defaults(func=_sim_server)
+
+    tr = sub.add_parser("train", help="generate a grasp repertoire by Quality-Diversity search in simulation")
+    tr.add_argument("--platform", required=True)
+    tr.add_argument("--object", required=True)
+    tr.add_argument("--budget", type=int, default=20000, help="evaluations")
+    tr.add_argument("--algorithm", default="me-scs", choices=["me-scs", "me-rand", "random"])
+    tr.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    tr.add_argument("--cluster", help="run on Ray: 'auto', 'ray://HOST:PORT', or 'local' (a local Ray instance)")
+    tr.add_argument("--seed", type=int, default=0)
+    tr.add_argument("--cell-size", type=float, default=0.01, help="descriptor grid cell (m)")
+    tr.add_argument("--target-cells", type=int, help="stop early once this many successful cells are filled")
+    tr.add_argument("--robustness", type=int, default=0, help="noisy replays per kept trajectory (0: skip)")
+    tr.add_argument("--out", help="repertoire file (default: platforms/NAME/repertoires/OBJECT.npz)")
+    tr.add_argument("--checkpoint", help="checkpoint file (default: next to --out)")
+    tr.add_argument("--resume", action="store_true", help="continue from the checkpoint")
+    tr.set_defaults(func=_train)
+
+    rep = sub.add_parser("repertoire", help="inspect repertoire files")
+    rsub = rep.add_subparsers(dest="action", required=True)
+    show = rsub.add_parser("show", help="counts, quality spread, coverage")
+    show.add_argument("file")
+    show.set_defaults(func=_repertoire_show)
+    plot = rsub.add_parser("plot", help="archive heatmaps and a 3-D view of the grasps (PNG)")
+    plot.add_argument("file")
+    plot.add_argument("--out")
+    plot.set_defaults(func=_repertoire_plot)
     return parser
 
 

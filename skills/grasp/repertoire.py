@@ -62,10 +62,19 @@ class Repertoire:
         path.parent.mkdir(parents=True, exist_ok=True)
         syn = self.synergies
         lengths = [len(t.tcp_poses) for t in self.trajectories]
-        header = {"format": FORMAT, "version": VERSION, "platform": self.platform, "object": self.object,
-                  "T_W_Osim": np.asarray(self.T_W_Osim).tolist(), "synergies": syn, "count": len(self), **self.meta}
+        header = {
+            "format": FORMAT,
+            "version": VERSION,
+            "platform": self.platform,
+            "object": self.object,
+            "T_W_Osim": np.asarray(self.T_W_Osim).tolist(),
+            "synergies": syn,
+            "count": len(self),
+            **self.meta,
+        }
         arrays = {
-            "poses": np.concatenate([t.tcp_poses for t in self.trajectories]) if self.trajectories
+            "poses": np.concatenate([t.tcp_poses for t in self.trajectories])
+            if self.trajectories
             else np.zeros((0, 4, 4)),
             "offsets": np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64),
             "synergy": np.array([syn.index(t.synergy) for t in self.trajectories], np.int16),
@@ -96,8 +105,10 @@ class Repertoire:
         if header.get("format") != FORMAT:
             raise RepertoireError(f"{path}: not a qdgrasp repertoire (format {header.get('format')!r})")
         if header.get("version", 0) > VERSION:
-            raise RepertoireError(f"{path}: written by a newer qdgrasp (format version {header['version']}; this "
-                                  f"one reads up to {VERSION}): upgrade qdgrasp")
+            raise RepertoireError(
+                f"{path}: written by a newer qdgrasp (format version {header['version']}; this "
+                f"one reads up to {VERSION}): upgrade qdgrasp"
+            )
         if platform is not None and header["platform"] != platform:
             raise RepertoireError(f"{path}: repertoire is for platform '{header['platform']}', not '{platform}'")
         if obj is not None and header["object"] != obj:
@@ -110,11 +121,21 @@ class Repertoire:
             raise RepertoireError(f"{path}: TCP poses are not finite 4x4 transforms (corrupt file?)")
         syn = header["synergies"]
         trajectories = [
-            Trajectory(T[off[i]:off[i + 1]], syn[int(arrays["synergy"][i])], int(arrays["closing_index"][i]),
-                       float(arrays["quality"][i]), bool(arrays["success"][i]), arrays["descriptor"][i],
-                       float(arrays["robustness"][i]), arrays["genome"][i])
+            Trajectory(
+                T[off[i] : off[i + 1]],
+                syn[int(arrays["synergy"][i])],
+                int(arrays["closing_index"][i]),
+                float(arrays["quality"][i]),
+                bool(arrays["success"][i]),
+                arrays["descriptor"][i],
+                float(arrays["robustness"][i]),
+                arrays["genome"][i],
+            )
             for i in range(n)
         ]
-        meta = {k: v for k, v in header.items()
-                if k not in ("format", "version", "platform", "object", "T_W_Osim", "synergies", "count")}
+        meta = {
+            k: v
+            for k, v in header.items()
+            if k not in ("format", "version", "platform", "object", "T_W_Osim", "synergies", "count")
+        }
         return cls(header["platform"], header["object"], np.array(header["T_W_Osim"]), trajectories, meta)

@@ -38,13 +38,33 @@ class Evaluation:
         """Without the pose sequence unless it succeeded: what an archive of failures needs is small."""
         if self.success:
             return self
-        return Evaluation(self.success, self.reason, self.descriptor, self.quality, self.energy, self.stability,
-                          self.synergy, self.closing_index, np.zeros((0, 4, 4)))
+        return Evaluation(
+            self.success,
+            self.reason,
+            self.descriptor,
+            self.quality,
+            self.energy,
+            self.stability,
+            self.synergy,
+            self.closing_index,
+            np.zeros((0, 4, 4)),
+        )
 
 
 def quality(energy: float, stability: float) -> float:
     """The published mix: 0.5 normalised energy (less is better) + 0.5 contact stability, in [0, 1]."""
     return 0.5 * max(0.0, 1.0 - energy / ENERGY_REF) + 0.5 * stability
+
+
+def grasp_synergies(platform) -> tuple[str, ...]:
+    """The synergies that close (an 'open' synergy whose target equals its pre-shape cannot grasp)."""
+    g = platform.gripper
+    closing = tuple(
+        s
+        for s in g.synergy_names
+        if any(abs(g.actuated_targets(s, "preshape")[j] - g.actuated_targets(s, "close")[j]) > 1e-6 for j in g.actuated)
+    )
+    return closing or tuple(g.synergy_names)
 
 
 class Evaluator:
@@ -57,7 +77,7 @@ class Evaluator:
         self.world.step(240)  # settle, then this is O_sim
         self.T_W_Osim = self.world.object_pose(self.obj.name)
         self.episode = GraspEpisode(self.world, self.obj.name)
-        self.space = GenomeSpace(self.obj.bounds, tuple(self.platform.gripper.synergy_names))
+        self.space = GenomeSpace(self.obj.bounds, grasp_synergies(self.platform))
 
     def waypoints_W(self, genome: np.ndarray) -> tuple[list[np.ndarray], str]:
         A, P, L, synergy = self.space.decode(genome)
@@ -74,8 +94,76 @@ class Evaluator:
         if ep.touch_position_O is None:
             return Evaluation(False, ep.reason, None, 0.0, ep.energy, 0.0, synergy, -1, np.zeros((0, 4, 4)))
         q = quality(ep.energy, ep.contact_stability) if ep.success else 0.0
-        return Evaluation(ep.success, ep.reason, ep.touch_position_O, q, ep.energy, ep.contact_stability, synergy,
-                          ep.closing_index, ep.tcp_poses)
+        return Evaluation(
+            ep.success,
+            ep.reason,
+            ep.touch_position_O,
+            q,
+            ep.energy,
+            ep.contact_stability,
+            synergy,
+            ep.closing_index,
+            ep.tcp_poses,
+        )
+
+    def replay(
+        self, tcp_poses: np.ndarray, closing_index: int, synergy: str, object_offset: np.ndarray | None = None
+    ) -> Evaluation:
+        """Execute a recorded trajectory (TCP poses, world frame) again: IK along it, then the same episode.
+
+        ``object_offset`` (4x4, object frame) perturbs where the object rests, for robustness scores.
+        """
+        q, path = self.platform.home, []
+        for T in tcp_poses:
+            r = self.kin.ik(T, q)
+            if not r.success:
+                return Evaluation(False, "unreachable", None, 0.0, 0.0, 0.0, synergy, -1, np.zeros((0, 4, 4)))
+            q = r.q
+            path.append(q)
+        state = None
+        if object_offset is not None:
+            self.world.restore(self.episode.start_state)
+            self.world.set_object_pose(self.obj.name, self.T_W_Osim @ object_offset)
+            self.world.step(24)
+            state = self.world.save()
+        ep = self.episode.run(np.array(path), synergy, closing_index, start_state=state)
+        if state is not None:
+            import pybullet as pb
+
+            pb.removeState(state, physicsClientId=self.world.client)
+        q_score = quality(ep.energy, ep.contact_stability) if ep.success else 0.0
+        return Evaluation(
+            ep.success,
+            ep.reason,
+            ep.touch_position_O,
+            q_score,
+            ep.energy,
+            ep.contact_stability,
+            synergy,
+            ep.closing_index,
+            ep.tcp_poses,
+        )
+
+    def robustness(
+        self,
+        tcp_poses,
+        closing_index,
+        synergy,
+        n: int,
+        rng: np.random.Generator,
+        sigma_xy: float = 0.005,
+        sigma_deg: float = 0.2,
+    ) -> float:
+        """Success fraction of ``n`` replays with the object pose perturbed (x, y ~ N(0, 5 mm), Euler ~ N(0, 0.2°))."""
+        from scipy.spatial.transform import Rotation
+
+        wins = 0
+        for _ in range(n):
+            T = np.eye(4)
+            T[:2, 3] = rng.normal(0.0, sigma_xy, 2)
+            T[:3, :3] = Rotation.from_euler("xyz", rng.normal(0.0, np.radians(sigma_deg), 3)).as_matrix()
+            wins += self.replay(tcp_poses, closing_index, synergy, object_offset=T).success
+        return wins / max(n, 1)
 
     def close(self) -> None:
         self.world.close()

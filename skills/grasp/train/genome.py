@@ -43,6 +43,28 @@ class GenomeSpace:
     def random(self, rng: np.random.Generator, n: int) -> np.ndarray:
         return rng.uniform(-1.0, 1.0, size=(n, self.dim))
 
+    def encode(
+        self,
+        prehension_O: np.ndarray,
+        approach: float = 0.1,
+        lift: float = 0.15,
+        synergy: str | None = None,
+    ) -> np.ndarray:
+        """The genome whose prehension pose is ``prehension_O`` (4x4, object frame), approaching straight along
+        the TCP axis from ``approach`` m and lifting ``lift`` m straight up: to seed a search with known grasps."""
+        lo, hi = self.box
+        g = np.zeros(self.dim)
+        g[0:3] = 2.0 * (prehension_O[:3, 3] - lo) / (hi - lo) - 1.0
+        g[3:6] = Rotation.from_matrix(prehension_O[:3, :3] @ TOP_DOWN.T).as_rotvec() / np.pi
+        g[6] = 2.0 * (approach - self.approach_min) / (self.approach_max - self.approach_min) - 1.0
+        g[9] = 2.0 * (lift - self.lift_min) / (self.lift_max - self.lift_min) - 1.0
+        if len(self.synergies) > 1:
+            k = self.synergies.index(synergy or self.synergies[0])
+            g[12] = 2.0 * (k + 0.5) / len(self.synergies) - 1.0
+        if np.any(np.abs(g) > 1.0 + 1e-9):
+            raise ValueError("pose outside the genome's box")
+        return g
+
     def decode(self, g: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, str]:
         """Approach, prehension and lift TCP poses ``T_O_TCP`` (object frame) and the synergy name."""
         g = np.clip(np.asarray(g, float), -1.0, 1.0)

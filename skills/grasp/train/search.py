@@ -41,6 +41,7 @@ class TrainConfig:
     cluster: str | None = None
     checkpoint: str | None = None
     checkpoint_every: int = 1000
+    target_cells: int | None = None  # stop early once this many successful cells are filled
 
     def __post_init__(self):
         if self.algorithm not in ALGORITHMS:
@@ -82,7 +83,7 @@ def train(cfg: TrainConfig, resume: bool = False, progress: Callable[[str], None
     t0 = time.monotonic() - elapsed0
     last_ck = evals
     try:
-        while evals < cfg.budget:
+        while evals < cfg.budget and not (cfg.target_cells and archive.n_success >= cfg.target_cells):
             n = min(cfg.population, cfg.budget - evals)
             if cfg.algorithm == "random" or not archive.cells or dry >= cfg.reinit_after:
                 genomes = space.random(rng, n)
@@ -103,9 +104,11 @@ def train(cfg: TrainConfig, resume: bool = False, progress: Callable[[str], None
             history.append((evals, archive.n_success, archive.coverage, time.monotonic() - t0))
             if progress:
                 dt = time.monotonic() - t0
-                progress(f"{cfg.algorithm} {cfg.platform}/{cfg.object}: {evals}/{cfg.budget} evals "
-                         f"({evals / max(dt, 1e-9):.0f}/s), {archive.n_success} successful cells, "
-                         f"coverage {100 * archive.coverage:.1f}%")
+                progress(
+                    f"{cfg.algorithm} {cfg.platform}/{cfg.object}: {evals}/{cfg.budget} evals "
+                    f"({evals / max(dt, 1e-9):.0f}/s), {archive.n_success} successful cells, "
+                    f"coverage {100 * archive.coverage:.1f}%"
+                )
             if cfg.checkpoint and evals - last_ck >= cfg.checkpoint_every:
                 _checkpoint(cfg, archive, rng, evals, dry, history, time.monotonic() - t0)
                 last_ck = evals
@@ -118,10 +121,21 @@ def train(cfg: TrainConfig, resume: bool = False, progress: Callable[[str], None
 
 def _checkpoint(cfg, archive, rng, evals, dry, history, elapsed) -> None:
     path = Path(cfg.checkpoint)
+    path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(f".{os.getpid()}.tmp")
     with open(tmp, "wb") as f:
-        pickle.dump({"config": asdict(cfg), "archive": archive.state(), "rng": rng.bit_generator.state,
-                     "evals": evals, "dry": dry, "history": history, "elapsed": elapsed}, f)
+        pickle.dump(
+            {
+                "config": asdict(cfg),
+                "archive": archive.state(),
+                "rng": rng.bit_generator.state,
+                "evals": evals,
+                "dry": dry,
+                "history": history,
+                "elapsed": elapsed,
+            },
+            f,
+        )
     tmp.replace(path)
 
 

@@ -59,8 +59,12 @@ class RayPool:
             raise QDGraspError("--cluster needs Ray: pip install 'qdgrasp[ray]'") from exc
         self.ray = ray
         if not ray.is_initialized():
-            ray.init(address=address, include_dashboard=False, log_to_driver=False,
-                     **({} if address else {"num_cpus": max(1, workers)}))
+            ray.init(
+                address=address,
+                include_dashboard=False,
+                log_to_driver=False,
+                **({} if address else {"num_cpus": max(1, workers)}),
+            )
         actor = ray.remote(_RayWorker)
         self.actors = [actor.remote(platform, obj) for _ in range(max(1, workers))]
 

@@ -1,0 +1,101 @@
+"""QD benchmark: successful cells vs evaluations for ME-scs, ME-rand and random sampling at equal budget, wall time
+to 100 successful cells, and evaluations/s per core against the raw pybullet stepping rate of the same scene.
+
+    python bench/qd.py [--platform fr3] [--object mug] [--budget 20000] [--workers 2] [--out docs/bench/qd]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+from datetime import date
+from pathlib import Path
+
+import numpy as np
+import pybullet as pb
+
+from qdgrasp.skills.grasp.plot import plot_history
+from qdgrasp.skills.grasp.train.evaluate import Evaluator
+from qdgrasp.skills.grasp.train.search import ALGORITHMS, TrainConfig, print_progress, train
+
+
+def per_core_rates(platform: str, obj: str, n: int = 200) -> dict:
+    """One process: evaluations/s on random genomes, and raw steps/s of the same world (the limit)."""
+    ev = Evaluator(platform, obj)
+    rng = np.random.default_rng(0)
+    genomes = ev.space.random(rng, n)
+    t0 = time.perf_counter()
+    steps_before = 0
+    results = [ev.evaluate(g) for g in genomes]
+    dt = time.perf_counter() - t0
+    del steps_before
+    state = ev.world.save()
+    t0 = time.perf_counter()
+    for _ in range(5000):
+        pb.stepSimulation(physicsClientId=ev.world.client)
+    raw = 5000 / (time.perf_counter() - t0)
+    ev.world.restore(state)
+    executed = [r for r in results if r.reason != "unreachable"]
+    ev.close()
+    return {
+        "evals_per_s_per_core": n / dt,
+        "raw_steps_per_s": raw,
+        "executed_fraction": len(executed) / n,
+        "random_success_rate": sum(r.success for r in results) / n,
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--platform", default="fr3")
+    ap.add_argument("--object", default="mug")
+    ap.add_argument("--budget", type=int, default=20000)
+    ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", default="docs/bench/qd")
+    args = ap.parse_args()
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    result = {
+        "date": str(date.today()),
+        "cpus": os.cpu_count(),
+        "platform": args.platform,
+        "object": args.object,
+        "budget": args.budget,
+        "workers": args.workers,
+        **per_core_rates(args.platform, args.object),
+    }
+    histories = {}
+    for algo in ALGORITHMS:
+        r = train(
+            TrainConfig(args.platform, args.object, args.budget, algo, seed=args.seed, workers=args.workers),
+            progress=print_progress,
+        )
+        print()
+        h = np.array(r.history)
+        histories[algo] = r.history
+        to100 = h[h[:, 1] >= 100]
+        result[algo] = {
+            "successful_cells": int(r.archive.n_success),
+            "filled_cells": len(r.archive.cells),
+            "wall_s": float(h[-1, 3]),
+            "evals_per_s": float(h[-1, 0] / h[-1, 3]),
+            "evals_to_100_cells": int(to100[0, 0]) if len(to100) else None,
+            "wall_s_to_100_cells": float(to100[0, 3]) if len(to100) else None,
+        }
+    best_other = max(result["me-rand"]["successful_cells"], result["random"]["successful_cells"], 1)
+    result["me_scs_over_next"] = result["me-scs"]["successful_cells"] / best_other
+    result["history"] = histories
+    plot_history(
+        histories,
+        out / f"{args.platform}_{args.object}_cells.png",
+        f"{args.platform}/{args.object}: successful cells vs evaluations",
+    )
+    (out / f"{args.platform}_{args.object}.json").write_text(json.dumps(result, indent=2))
+    print(json.dumps({k: v for k, v in result.items() if k != "history"}, indent=2))
+
+
+if __name__ == "__main__":
+    main()

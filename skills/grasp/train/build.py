@@ -1,0 +1,62 @@
+"""From a trained archive to a shipped repertoire: every successful elite replayed once more in a fresh
+simulation at ``O_sim`` from its recorded TCP poses (what deployment will execute), kept only if it succeeds again.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from datetime import date
+
+import numpy as np
+
+from qdgrasp.skills.grasp.repertoire import Repertoire, Trajectory
+from qdgrasp.skills.grasp.train.evaluate import Evaluator
+from qdgrasp.skills.grasp.train.search import TrainResult
+
+
+def build_repertoire(
+    result: TrainResult, robustness_trials: int = 0, progress: Callable[[str], None] | None = None
+) -> tuple[Repertoire, dict]:
+    cfg = result.config
+    fresh = Evaluator(cfg.platform, cfg.object)
+    rng = np.random.default_rng(cfg.seed + 1)
+    kept, dropped = [], 0
+    elites = result.archive.successes()
+    try:
+        for i, e in enumerate(elites):
+            ev = e.payload
+            again = fresh.replay(ev.tcp_poses, ev.closing_index, ev.synergy)
+            if not again.success:
+                dropped += 1
+                continue
+            rob = (
+                fresh.robustness(ev.tcp_poses, ev.closing_index, ev.synergy, robustness_trials, rng)
+                if robustness_trials
+                else float("nan")
+            )
+            kept.append(
+                Trajectory(ev.tcp_poses, ev.synergy, ev.closing_index, e.quality, True, e.descriptor, rob, e.genome)
+            )
+            if progress:
+                progress(
+                    f"verifying {cfg.platform}/{cfg.object}: {i + 1}/{len(elites)} replayed, "
+                    f"{len(kept)} kept, {dropped} dropped"
+                )
+    finally:
+        fresh.close()
+    meta = {
+        "algorithm": cfg.algorithm,
+        "budget": cfg.budget,
+        "evaluations": result.evaluations,
+        "seed": cfg.seed,
+        "cell_size": cfg.cell_size,
+        "archive_shape": list(result.archive.shape),
+        "archive_lower": result.archive.lower.tolist(),
+        "archive_upper": result.archive.upper.tolist(),
+        "created": str(date.today()),
+        "verified_replays": len(elites),
+        "dropped_on_replay": dropped,
+        "robustness_trials": robustness_trials,
+        "history": [list(map(float, h)) for h in result.history],
+    }
+    return Repertoire(cfg.platform, cfg.object, result.T_W_Osim, kept, meta), {"kept": len(kept), "dropped": dropped}
