@@ -10,6 +10,7 @@ Everything deployment needs is recorded: the TCP poses, the synergy and the inde
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -87,7 +88,7 @@ class GraspEpisode:
                 qs.append(w.arm_state()[0])
 
         def segments(rows, speed):
-            for q0, q1 in zip(rows[:-1], rows[1:], strict=True):
+            for q0, q1 in itertools.pairwise(rows):
                 n = max(int(np.linalg.norm(self._fk(q1) - self._fk(q0)) / speed / TIME_STEP), RECORD_EVERY)
                 for k in range(1, n + 1):
                     yield q0 + (q1 - q0) * _smooth(k / n)

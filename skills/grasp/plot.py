@@ -1,4 +1,4 @@
-"""Pictures of a repertoire: archive heatmaps (descriptor projections) and a 3-D view of the grasps around the object."""
+"""Pictures of a repertoire: archive heatmaps (descriptor projections) and a 3-D view of its grasps."""
 
 from __future__ import annotations
 
