@@ -156,7 +156,7 @@ def _repertoire_show(args) -> int:
     rep = Repertoire.load(args.file)
     q = np.array([t.quality for t in rep]) if len(rep) else np.zeros(1)
     rob = np.array([t.robustness for t in rep]) if len(rep) else np.full(1, np.nan)
-    cells = {tuple(np.floor(t.descriptor / rep.meta.get("cell_size", 0.01)).astype(int)) for t in rep}
+    cells = rep.cells()
     print(f"{args.file}: platform {rep.platform}, object {rep.object}, {len(rep)} trajectories in {len(cells)} cells")
     print(
         f"  made by {rep.meta.get('algorithm')} with {rep.meta.get('evaluations')} evaluations "

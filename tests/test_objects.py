@@ -71,11 +71,9 @@ def test_metadata_loads(name):
     assert obj.com.flags.writeable is False and obj.inertia.flags.writeable is False
 
 
-@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("name", [n for n in NAMES if load_object(n).ycb_id in YCB])
 def test_mass_and_extents_are_the_ycb_ones(name):
     obj = load_object(name)
-    if obj.ycb_id not in YCB:
-        pytest.skip(f"{name} is not a YCB object with reference values")
     mass, extents_mm = YCB[obj.ycb_id]
     assert obj.mass == pytest.approx(mass, abs=1e-9)
     if extents_mm is not None:
@@ -186,11 +184,9 @@ def _symmetry_tolerance(obj: ObjectModel) -> float:
     return 4e-3 + 0.02 * obj.diameter  # scans are lumpy: a cracker box bulges by ~6 mm
 
 
-@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("name", [n for n in NAMES if not load_object(n).symmetry.trivial])
 def test_declared_symmetries_map_the_mesh_onto_itself(name):
     obj = load_object(name)
-    if obj.symmetry.trivial:
-        pytest.skip(f"{name} declares no symmetry")
     for T in obj.symmetry.transforms(steps=3):
         assert _symmetry_error(name, T) < _symmetry_tolerance(obj)
 

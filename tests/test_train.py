@@ -260,8 +260,7 @@ def test_shipped_repertoire_replays(path):
     platform = path.parent.parent.name
     rep = Repertoire.load(path, platform=platform, obj=path.stem)
     assert len(rep) >= 100, "a shipped repertoire keeps at least 100 verified trajectories"
-    cells = {tuple(np.floor(t.descriptor / rep.meta["cell_size"]).astype(int)) for t in rep}
-    assert len(cells) >= 100
+    assert len(rep.cells()) >= 100, "in distinct descriptor cells"
     ev = Evaluator(platform, rep.object)
     try:
         np.testing.assert_allclose(ev.T_W_Osim, rep.T_W_Osim, atol=1e-6)

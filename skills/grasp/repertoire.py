@@ -53,6 +53,17 @@ class Repertoire:
     def __iter__(self):
         return iter(self.trajectories)
 
+    def cells(self) -> set[tuple[int, ...]]:
+        """The distinct archive cells (descriptor grid of the training run) the trajectories occupy."""
+        lower = np.array(self.meta.get("archive_lower", [0.0, 0.0, 0.0]))
+        upper = np.array(self.meta.get("archive_upper", [1.0, 1.0, 1.0]))
+        shape = np.array(self.meta.get("archive_shape", [1, 1, 1]))
+        out = set()
+        for t in self.trajectories:
+            idx = np.clip(np.floor((t.descriptor - lower) / (upper - lower) * shape).astype(int), 0, shape - 1)
+            out.add(tuple(int(i) for i in idx))
+        return out
+
     @property
     def synergies(self) -> list[str]:
         return sorted({t.synergy for t in self.trajectories})
