@@ -15,6 +15,14 @@ import pinocchio as pin
 from qdgrasp.errors import KinematicsError, NotFoundError
 
 
+def _descends(model, j: int, ancestor: int) -> bool:
+    while j > 0:
+        j = model.parents[j]
+        if j == ancestor:
+            return True
+    return False
+
+
 @dataclass
 class CollisionReport:
     in_collision: bool
@@ -108,6 +116,40 @@ class CollisionChecker:
     def _rebuild_data(self) -> None:
         self.data = self.model.createData()
         self.gdata = pin.GeometryData(self.geom)
+        self._allowed: set[tuple[str, frozenset[str]]] = getattr(self, "_allowed", set())
+        for body, links in self._allowed:
+            self._toggle(body, links, active=False)
+
+    def allow_contact(self, body: str, links, allowed: bool = True) -> None:
+        """Stop (or resume) checking ``links`` against environment ``body``: e.g. the fingers against the object
+        once the grasp closes, where contact is the point."""
+        key = (body, frozenset(links))
+        if body not in self.bodies:
+            raise NotFoundError(f"no environment body '{body}'; bodies: {sorted(self.bodies)}")
+        self._toggle(body, key[1], active=not allowed)
+        (self._allowed.add if allowed else self._allowed.discard)(key)
+
+    def _toggle(self, body: str, links, active: bool) -> None:
+        gid = self.geom.getGeometryId(body)
+        for k, pair in enumerate(self.geom.collisionPairs):
+            if pair.second == gid and self._link_of[pair.first] in links:
+                (self.gdata.activateCollisionPair if active else self.gdata.deactivateCollisionPair)(k)
+
+    def gripper_links(self) -> set[str]:
+        """The TCP link and every link below it (the hand): the links allowed to touch a grasped object."""
+        tcp = self.platform.config.arm.tcp.link
+        model = self.model
+        fid = model.getFrameId(tcp)
+        joint = model.frames[fid].parentJoint
+        below = {j for j in range(model.njoints) if j == joint or _descends(model, j, joint)}
+        links = {tcp}
+        for f in model.frames:
+            if f.type == pin.FrameType.BODY and f.parentJoint in below and f.parentJoint != joint:
+                links.add(f.name)
+        for k, g in enumerate(self.geom.geometryObjects[: self.n_robot_geoms]):
+            if self._link_of[k] == tcp or g.parentJoint in below - {joint}:
+                links.add(self._link_of[k])
+        return links
 
     # -- configuration ------------------------------------------------------------------------------------------
     def set_gripper(self, posture: dict[str, float]) -> None:

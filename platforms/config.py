@@ -108,6 +108,7 @@ class IkParams(Strict):
     position_tolerance: float = Field(1e-4, gt=0, description="m")
     orientation_tolerance: float = Field(1e-3, gt=0, description="rad")
     max_iterations: int = Field(30, ge=1, description="iterations per attempt")
+    local_restarts: int = Field(4, ge=0, description="restarts near the seed (small perturbations) tried first")
     restarts: int = Field(64, ge=0, description="random restart seeds tried after the seeded attempt")
     parallel_seeds: int = Field(8, ge=1, description="restart seeds tried at once per target (vectorised)")
     damping: float = Field(1e-4, gt=0, description="Levenberg-Marquardt damping")

@@ -224,6 +224,12 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--cluster", help="run on Ray: 'auto', 'ray://HOST:PORT', or 'local' (a local Ray instance)")
     tr.add_argument("--seed", type=int, default=0)
     tr.add_argument("--cell-size", type=float, default=0.01, help="descriptor grid cell (m)")
+    tr.add_argument(
+        "--stance",
+        default="mesh",
+        choices=["mesh", "edge"],
+        help="how the object rests at O_sim: its mesh's up axis, or a flat object on its long edge",
+    )
     tr.add_argument("--target-cells", type=int, help="stop early once this many successful cells are filled")
     tr.add_argument("--robustness", type=int, default=0, help="noisy replays per kept trajectory (0: skip)")
     tr.add_argument("--out", help="repertoire file (default: platforms/NAME/repertoires/OBJECT.npz)")

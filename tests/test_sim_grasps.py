@@ -60,25 +60,11 @@ def _grasp(platform, name, T_W_O, p_O, approach=0.12, lift=0.15, synergy="close"
         return GraspEpisode(world, name).run(np.array([qa.q, qp.q, ql.q]), synergy)
 
 
-def _standing_on_edge(obj, xy=(0.55, 0.0)):
-    """The box on its long edge, its thinnest side facing the fingers (world y)."""
-    obb = obj.mesh.bounding_box_oriented.primitive
-    thin, mid, long = np.argsort(obb.extents)
-    R_W_obb = np.zeros((3, 3))
-    R_W_obb[1, thin], R_W_obb[0, long], R_W_obb[2, mid] = 1.0, 1.0, 1.0
-    if np.linalg.det(R_W_obb) < 0:
-        R_W_obb[0] *= -1
-    R = R_W_obb @ obb.transform[:3, :3].T
-    T = np.eye(4)
-    T[:3, :3] = R
-    T[:3, 3] = [xy[0], xy[1], -(obj.mesh.vertices @ R.T)[:, 2].min() + 1e-4]
-    return T, obb.transform[:3, 3] + R.T @ [0.0, 0.0, 0.01]
-
-
 def test_pudding_box_is_lifted_by_its_narrow_side(fr3):
     obj = load_object("pudding_box")
-    T, grasp_point = _standing_on_edge(obj)
-    ep = _grasp(fr3, "pudding_box", T, grasp_point)
+    centre = obj.mesh.bounding_box_oriented.primitive.transform[:3, 3]
+    T = rest_pose(obj, stance="edge")
+    ep = _grasp(fr3, "pudding_box", T, centre + T[:3, :3].T @ [0.0, 0.0, 0.01])
     assert ep.success, ep.reason
     assert ep.touched and ep.closing_index > 0 and ep.object_lift > 0.1
 

@@ -11,7 +11,7 @@ import abc
 import numpy as np
 
 from qdgrasp.errors import KinematicsError
-from qdgrasp.platforms.kinematics.solver import IKResult, restart_seeds
+from qdgrasp.platforms.kinematics.solver import IKResult, local_offsets, restart_seeds
 
 
 class Kinematics(abc.ABC):
@@ -25,6 +25,7 @@ class Kinematics(abc.ABC):
         self.upper = platform.limits.upper.copy()
         self.params = platform.config.ik.params
         self.seeds = restart_seeds(self.lower, self.upper, self.params.restarts, self.params.seed)
+        self.local = local_offsets(self.n, self.params.local_restarts, self.params.seed)
 
     # -- per-backend evaluation -------------------------------------------------------------------------------
     @abc.abstractmethod

@@ -66,4 +66,4 @@ class PinocchioKinematics(Kinematics):
         return self._R6 @ J
 
     def _ik(self, T_targets, q0) -> IKResult:
-        return solve(self.chain, T_targets, q0, self.lower, self.upper, self.params, self.seeds)
+        return solve(self.chain, T_targets, q0, self.lower, self.upper, self.params, self.seeds, self.local)

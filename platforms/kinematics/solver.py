@@ -38,10 +38,24 @@ def restart_seeds(lower: np.ndarray, upper: np.ndarray, count: int, seed: int) -
     return rng.uniform(lo, hi, size=(count, lower.size))
 
 
+def local_offsets(n: int, count: int, seed: int, scale: float = 0.3) -> np.ndarray:
+    """Fixed small perturbations tried around the seed before the global restarts: along a trajectory the solution
+    nearest the previous waypoint's is the one wanted, and a far restart would read as a joint jump."""
+    return np.random.default_rng(seed + 1).normal(0.0, scale, size=(count, n))
+
+
 def solve(
-    chain: Chain, T_targets: np.ndarray, q0: np.ndarray, lower: np.ndarray, upper: np.ndarray, params, seeds: np.ndarray
+    chain: Chain,
+    T_targets: np.ndarray,
+    q0: np.ndarray,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    params,
+    seeds: np.ndarray,
+    local: np.ndarray | None = None,
 ) -> IKResult:
     B, n = q0.shape
+    local = np.zeros((0, n)) if local is None else local
     q = np.empty((B, n))
     ok = np.empty(B, np.bool_)
     ep, er = np.empty(B), np.empty(B)
@@ -55,6 +69,7 @@ def solve(
         np.ascontiguousarray(T_targets, dtype=float),
         np.ascontiguousarray(q0, dtype=float),
         np.ascontiguousarray(seeds, dtype=float),
+        np.ascontiguousarray(local, dtype=float),
         lower,
         upper,
         params.position_tolerance,
@@ -156,6 +171,7 @@ def _solve_one(
     Tt,
     q0,
     seeds,
+    local,
     lower,
     upper,
     tol_p,
@@ -176,9 +192,15 @@ def _solve_one(
     best = 1e300
     best_p, best_r = np.inf, np.inf
     total = 0
-    for attempt in range(seeds.shape[0] + 1):
+    n_local = local.shape[0]
+    for attempt in range(1 + n_local + seeds.shape[0]):
         for k in range(n):
-            v = q0[k] if attempt == 0 else seeds[attempt - 1, k]
+            if attempt == 0:
+                v = q0[k]
+            elif attempt <= n_local:
+                v = q0[k] + local[attempt - 1, k]
+            else:
+                v = seeds[attempt - 1 - n_local, k]
             q[k] = min(upper[k], max(lower[k], v))
         for _ in range(max_iter):
             fk_jac(placements, axes, revolute, tcp, T_W_B, q, T, J)
@@ -221,6 +243,7 @@ def _solve_batch(
     T_targets,
     q0,
     seeds,
+    local,
     lower,
     upper,
     tol_p,
@@ -244,6 +267,7 @@ def _solve_batch(
             T_targets[b],
             q0[b],
             seeds,
+            local,
             lower,
             upper,
             tol_p,

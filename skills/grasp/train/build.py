@@ -18,7 +18,7 @@ def build_repertoire(
     result: TrainResult, robustness_trials: int = 0, progress: Callable[[str], None] | None = None
 ) -> tuple[Repertoire, dict]:
     cfg = result.config
-    fresh = Evaluator(cfg.platform, cfg.object)
+    fresh = Evaluator(cfg.platform, cfg.object, stance=cfg.stance)
     rng = np.random.default_rng(cfg.seed + 1)
     kept, dropped = [], 0
     elites = result.archive.successes()

@@ -68,12 +68,13 @@ def grasp_synergies(platform) -> tuple[str, ...]:
 
 
 class Evaluator:
-    def __init__(self, platform: str, obj: str, o_sim_xy=O_SIM_XY, o_sim_yaw: float = 0.0):
+    def __init__(self, platform: str, obj: str, o_sim_xy=O_SIM_XY, o_sim_yaw: float = 0.0, stance: str = "mesh"):
         self.platform = load_platform(platform)
         self.obj = load_object(obj)
         self.kin = self.platform.kinematics()
         self.world = World(self.platform)
-        self.world.add_object(self.obj.name, rest_pose(self.obj, o_sim_xy, o_sim_yaw, self.world.table_height))
+        T = rest_pose(self.obj, o_sim_xy, o_sim_yaw, self.world.table_height, stance)
+        self.world.add_object(self.obj.name, T)
         self.world.step(240)  # settle, then this is O_sim
         self.T_W_Osim = self.world.object_pose(self.obj.name)
         self.episode = GraspEpisode(self.world, self.obj.name)

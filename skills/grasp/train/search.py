@@ -42,6 +42,7 @@ class TrainConfig:
     checkpoint: str | None = None
     checkpoint_every: int = 1000
     target_cells: int | None = None  # stop early once this many successful cells are filled
+    stance: str = "mesh"  # how the object rests at O_sim: "mesh" (its own up axis) or "edge" (flat objects on edge)
 
     def __post_init__(self):
         if self.algorithm not in ALGORITHMS:
@@ -65,7 +66,7 @@ def mutate(parents: np.ndarray, rng: np.random.Generator, sigma: float, rate: fl
 
 
 def train(cfg: TrainConfig, resume: bool = False, progress: Callable[[str], None] | None = None) -> TrainResult:
-    local = Evaluator(cfg.platform, cfg.object)
+    local = Evaluator(cfg.platform, cfg.object, stance=cfg.stance)
     space, T_W_Osim = local.space, local.T_W_Osim
     local.close()
     archive = GridArchive.around(space.box, cfg.cell_size)
@@ -79,7 +80,7 @@ def train(cfg: TrainConfig, resume: bool = False, progress: Callable[[str], None
         archive.load_state(ck["archive"])
         rng.bit_generator.state = ck["rng"]
         evals, dry, history, elapsed0 = ck["evals"], ck["dry"], ck["history"], ck["elapsed"]
-    pool = make_pool(cfg.platform, cfg.object, cfg.workers, cfg.cluster)
+    pool = make_pool(cfg.platform, cfg.object, cfg.workers, cfg.cluster, cfg.stance)
     t0 = time.monotonic() - elapsed0
     last_ck = evals
     try:

@@ -17,9 +17,9 @@ from qdgrasp.skills.grasp.train.evaluate import Evaluation, Evaluator
 _worker: Evaluator | None = None
 
 
-def _init(platform: str, obj: str) -> None:
+def _init(platform: str, obj: str, stance: str = "mesh") -> None:
     global _worker
-    _worker = Evaluator(platform, obj)
+    _worker = Evaluator(platform, obj, stance=stance)
 
 
 def _evaluate_chunk(genomes: np.ndarray) -> list[Evaluation]:
@@ -29,13 +29,13 @@ def _evaluate_chunk(genomes: np.ndarray) -> list[Evaluation]:
 class LocalPool:
     """``workers`` processes, each with its own world (0: evaluate in this process)."""
 
-    def __init__(self, platform: str, obj: str, workers: int):
+    def __init__(self, platform: str, obj: str, workers: int, stance: str = "mesh"):
         self.workers = workers
         if workers <= 0:
-            _init(platform, obj)
+            _init(platform, obj, stance)
             self.pool = None
         else:
-            self.pool = mp.get_context("spawn").Pool(workers, initializer=_init, initargs=(platform, obj))
+            self.pool = mp.get_context("spawn").Pool(workers, initializer=_init, initargs=(platform, obj, stance))
 
     def map(self, genomes: np.ndarray) -> list[Evaluation]:
         if self.pool is None:
@@ -52,7 +52,7 @@ class LocalPool:
 class RayPool:
     """The same evaluations on Ray actors (``address``: 'auto', 'ray://host:port', or None for a local instance)."""
 
-    def __init__(self, platform: str, obj: str, workers: int, address: str | None):
+    def __init__(self, platform: str, obj: str, workers: int, address: str | None, stance: str = "mesh"):
         try:
             import ray
         except ImportError as exc:
@@ -66,7 +66,7 @@ class RayPool:
                 **({} if address else {"num_cpus": max(1, workers)}),
             )
         actor = ray.remote(_RayWorker)
-        self.actors = [actor.remote(platform, obj) for _ in range(max(1, workers))]
+        self.actors = [actor.remote(platform, obj, stance) for _ in range(max(1, workers))]
 
     def map(self, genomes: np.ndarray) -> list[Evaluation]:
         chunks = [c for c in np.array_split(genomes, len(self.actors) * 4) if len(c)]
@@ -79,14 +79,14 @@ class RayPool:
 
 
 class _RayWorker:
-    def __init__(self, platform: str, obj: str):
-        self.evaluator = Evaluator(platform, obj)
+    def __init__(self, platform: str, obj: str, stance: str = "mesh"):
+        self.evaluator = Evaluator(platform, obj, stance=stance)
 
     def evaluate(self, genomes: Sequence[np.ndarray]) -> list[Evaluation]:
         return [self.evaluator.evaluate(g).compact() for g in genomes]
 
 
-def make_pool(platform: str, obj: str, workers: int, cluster: str | None):
+def make_pool(platform: str, obj: str, workers: int, cluster: str | None, stance: str = "mesh"):
     if cluster is None:
-        return LocalPool(platform, obj, workers)
-    return RayPool(platform, obj, workers, None if cluster == "local" else cluster)
+        return LocalPool(platform, obj, workers, stance)
+    return RayPool(platform, obj, workers, None if cluster == "local" else cluster, stance)

@@ -1,0 +1,98 @@
+"""The feasibility filter on adapted repertoire trajectories: known verdicts, reasons, batched vs reference."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from qdgrasp.platforms import load_platform
+from qdgrasp.skills.grasp.adapt import adapt
+from qdgrasp.skills.grasp.feasibility import FeasibilityFilter, FilterConfig
+from qdgrasp.skills.grasp.repertoire import Repertoire
+
+REPERTOIRE = Path(__file__).resolve().parents[1] / "platforms" / "fr3" / "repertoires" / "mug.npz"
+
+
+@pytest.fixture(scope="module")
+def setup():
+    p = load_platform("fr3")
+    rep = Repertoire.load(REPERTOIRE, platform="fr3", obj="mug")
+    checker = p.collision()
+    checker.add_table(0.0)
+    return p, rep, FeasibilityFilter(p, checker)
+
+
+def _at(rep, x, y, z=None, yaw=0.0):
+    T = rep.T_W_Osim.copy()
+    c, s = np.cos(yaw), np.sin(yaw)
+    T[:3, :3] = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]]) @ T[:3, :3]
+    T[0, 3], T[1, 3] = x, y
+    if z is not None:
+        T[2, 3] = z
+    return T
+
+
+def _verdicts(f, rep, T_W_O, ks):
+    trajs = [adapt(rep.trajectories[k].tcp_poses, rep.T_W_Osim, T_W_O) for k in ks]
+    return f.filter_batch(
+        trajs, [rep.trajectories[k].closing_index for k in ks], [rep.trajectories[k].synergy for k in ks]
+    )
+
+
+def test_the_training_pose_in_front_of_the_robot_is_feasible(setup):
+    p, rep, f = setup
+    verdicts = _verdicts(f, rep, rep.T_W_Osim, range(10))
+    assert sum(v.feasible for v in verdicts) >= 8
+    v = next(v for v in verdicts if v.feasible)
+    assert v.q.shape == (len(v.waypoints), p.n_arm) and np.all(f.kin.within_limits(v.q))
+    k = verdicts.index(v)
+    target = rep.trajectories[k].tcp_poses[v.waypoints]
+    np.testing.assert_allclose(f.kin.fk(v.q)[:, :3, 3], target[:, :3, 3], atol=1e-3)
+
+
+def test_out_of_reach_is_rejected_by_ik(setup):
+    _, rep, f = setup
+    for v in _verdicts(f, rep, _at(rep, 1.6, 0.0), range(5)):
+        assert not v.feasible and v.check == "ik" and "no IK solution at waypoint" in v.reason
+
+
+def test_on_top_of_the_base_is_rejected(setup):
+    """The FR3 reaches behind itself (joint 1 spans +-157 degrees and it can bend backwards), so 'behind the base'
+    is mostly feasible; an object where the base stands is not, whichever check catches it first."""
+    _, rep, f = setup
+    for v in _verdicts(f, rep, _at(rep, 0.0, 0.0), range(5)):
+        assert not v.feasible and v.check in ("ik", "joint_jump", "self_collision") and "waypoint" in v.reason
+
+
+def test_under_the_table_is_rejected_by_collision(setup):
+    _, rep, f = setup
+    verdicts = _verdicts(f, rep, _at(rep, 0.5, 0.0, z=-0.15), range(5))
+    assert all(not v.feasible for v in verdicts)
+    assert any(v.check == "environment_collision" and "table" in v.reason for v in verdicts)
+
+
+def test_a_forced_wrist_flip_is_rejected_as_a_joint_jump(setup):
+    p, rep, f = setup
+    tight = FeasibilityFilter(p, f.checker, cfg=FilterConfig(max_joint_jump=0.05))
+    verdicts = _verdicts(tight, rep, rep.T_W_Osim, range(5))
+    assert any(v.check == "joint_jump" for v in verdicts)
+    assert all("rad on panda_joint" in v.reason for v in verdicts if v.check == "joint_jump")
+
+
+def test_batched_and_reference_filters_agree(setup):
+    _, rep, f = setup
+    rng = np.random.default_rng(0)
+    trajs, closing, syn = [], [], []
+    for _ in range(60):
+        k = int(rng.integers(len(rep)))
+        T = _at(rep, rng.uniform(-0.4, 0.4), rng.uniform(0.2, 0.9), yaw=rng.uniform(0, np.pi))
+        trajs.append(adapt(rep.trajectories[k].tcp_poses, rep.T_W_Osim, T))
+        closing.append(rep.trajectories[k].closing_index)
+        syn.append(rep.trajectories[k].synergy)
+    batch = f.filter_batch(trajs, closing, syn)
+    ref = [f.filter_reference(T, c, s) for T, c, s in zip(trajs, closing, syn, strict=True)]
+    agree = np.mean([a.feasible == b.feasible for a, b in zip(batch, ref, strict=True)])
+    assert agree >= 0.99
+    assert any(v.feasible for v in batch) and not all(v.feasible for v in batch)
