@@ -136,6 +136,8 @@ def _train(args) -> int:
         checkpoint=args.checkpoint or str(out.with_suffix(".ckpt")),
         cell_size=args.cell_size,
         target_cells=args.target_cells,
+        stance=args.stance,
+        init=args.init,
     )
     result = train(cfg, resume=args.resume, progress=print_progress)
     print(file=sys.stderr)
@@ -180,6 +182,24 @@ def _repertoire_plot(args) -> int:
 
     out = args.out or str(Path(args.file).with_suffix(".png"))
     print(f"wrote {plot_repertoire(Repertoire.load(args.file), out)}")
+    return 0
+
+
+def _bench_adapt(args) -> int:
+    from qdgrasp.skills.grasp.experiment import run_experiment
+
+    heights = tuple(float(h) for h in args.heights.split(","))
+    run_experiment(
+        args.platform,
+        args.objects.split(","),
+        Path(args.out),
+        args.grid,
+        args.trajectories,
+        heights,
+        args.execute,
+        args.seed,
+    )
+    print(f"wrote {args.out}/adaptation.csv, adaptation.json and the heatmaps")
     return 0
 
 
@@ -230,6 +250,12 @@ def build_parser() -> argparse.ArgumentParser:
         choices=["mesh", "edge"],
         help="how the object rests at O_sim: its mesh's up axis, or a flat object on its long edge",
     )
+    tr.add_argument(
+        "--init",
+        default="random",
+        choices=["random", "topdown"],
+        help="first population: random (as published) or top-down orientations (narrow objects)",
+    )
     tr.add_argument("--target-cells", type=int, help="stop early once this many successful cells are filled")
     tr.add_argument("--robustness", type=int, default=0, help="noisy replays per kept trajectory (0: skip)")
     tr.add_argument("--out", help="repertoire file (default: platforms/NAME/repertoires/OBJECT.npz)")
@@ -246,6 +272,19 @@ def build_parser() -> argparse.ArgumentParser:
     plot.add_argument("file")
     plot.add_argument("--out")
     plot.set_defaults(func=_repertoire_plot)
+
+    bench = sub.add_parser("bench", help="the paper's experiments")
+    bsub = bench.add_subparsers(dest="experiment", required=True)
+    ad = bsub.add_parser("adapt", help="adaptation heatmaps (facts §2) and the execution check")
+    ad.add_argument("--platform", default="fr3")
+    ad.add_argument("--objects", default="mug,power_drill,pudding_box")
+    ad.add_argument("--out", default="runs/bench_adapt")
+    ad.add_argument("--grid", type=int, default=50, help="positions per axis (the rotation grid uses half)")
+    ad.add_argument("--trajectories", type=int, default=5)
+    ad.add_argument("--heights", default="0,0.2,0.4")
+    ad.add_argument("--execute", type=int, default=20, help="feasible adapted grasps executed in simulation")
+    ad.add_argument("--seed", type=int, default=0)
+    ad.set_defaults(func=_bench_adapt)
     return parser
 
 

@@ -35,15 +35,14 @@ class Verdict:
 
 
 def compress(T: np.ndarray, closing: int, cfg: FilterConfig) -> tuple[np.ndarray, int]:
-    """Indices of the waypoints that move (repeats during closing and holding dropped) and the new closing index."""
-    keep = [0]
-    for i in range(1, len(T)):
-        a, b = T[keep[-1]], T[i]
-        dp = np.linalg.norm(a[:3, 3] - b[:3, 3])
-        da = np.arccos(np.clip((np.trace(a[:3, :3].T @ b[:3, :3]) - 1) / 2, -1, 1))
-        if dp > cfg.dedup_position or da > cfg.dedup_angle or i == closing or i == len(T) - 1:
-            keep.append(i)
-    idx = np.array(keep)
+    """Indices of the waypoints that move (repeats while closing and holding dropped; the first, the closing and
+    the last waypoint always kept) and the closing index among them. Rigid adaptation leaves them unchanged."""
+    dp = np.linalg.norm(np.diff(T[:, :3, 3], axis=0), axis=1)
+    cos = (np.einsum("kij,kij->k", T[:-1, :3, :3], T[1:, :3, :3]) - 1) / 2
+    moving = (dp > cfg.dedup_position) | (np.arccos(np.clip(cos, -1, 1)) > cfg.dedup_angle)
+    keep = np.concatenate([[True], moving])
+    keep[[closing, len(T) - 1]] = True
+    idx = np.flatnonzero(keep)
     return idx, int(np.searchsorted(idx, closing))
 
 

@@ -43,10 +43,13 @@ class TrainConfig:
     checkpoint_every: int = 1000
     target_cells: int | None = None  # stop early once this many successful cells are filled
     stance: str = "mesh"  # how the object rests at O_sim: "mesh" (its own up axis) or "edge" (flat objects on edge)
+    init: str = "random"  # first population: "random" (as published) or "topdown" (orientation genes at top-down)
 
     def __post_init__(self):
         if self.algorithm not in ALGORITHMS:
             raise ConfigError(f"unknown algorithm '{self.algorithm}'; choose one of {', '.join(ALGORITHMS)}")
+        if self.init not in ("random", "topdown"):
+            raise ConfigError(f"init must be 'random' or 'topdown'; found '{self.init}'")
         if self.budget < 1 or self.population < 1:
             raise ConfigError("budget and population must be positive")
 
@@ -88,6 +91,8 @@ def train(cfg: TrainConfig, resume: bool = False, progress: Callable[[str], None
             n = min(cfg.population, cfg.budget - evals)
             if cfg.algorithm == "random" or not archive.cells or dry >= cfg.reinit_after:
                 genomes = space.random(rng, n)
+                if cfg.init == "topdown" and cfg.algorithm != "random":
+                    genomes[:, 3:6] = 0.0  # a prior for narrow objects: start from top-down grasps
                 dry = 0 if dry >= cfg.reinit_after else dry
             else:
                 parents = archive.select(n, rng, success_greedy=cfg.algorithm == "me-scs")

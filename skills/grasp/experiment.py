@@ -1,0 +1,208 @@
+"""The paper's adaptation experiment (facts §2), plus the check it lacks.
+
+For each object, ``trajectories`` repertoire trajectories are drawn at random and adapted to every object pose of a
+grid in front of the robot; a pose scores the number of adapted trajectories the feasibility filter keeps:
+translation only (``grid`` x ``grid`` positions, counts 0..5) and translation + rotation (``grid/2`` squared
+positions x 2 rotations about y in [0, pi/6] x 3 about z in [0, 4 pi/3], counts 0..30), at each height. Then a random
+sample of the feasible adapted grasps is executed in simulation at its new pose, beside the same trajectories at
+``O_sim``: the grasp success rate the paper did not measure.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from scipy.spatial.transform import Rotation  # noqa: E402
+
+from qdgrasp.platforms import load_platform  # noqa: E402
+from qdgrasp.skills.grasp.adapt import adapt  # noqa: E402
+from qdgrasp.skills.grasp.feasibility import FeasibilityFilter  # noqa: E402
+from qdgrasp.skills.grasp.repertoire import Repertoire  # noqa: E402
+
+X_RANGE, Y_RANGE = (-0.4, 0.4), (0.2, 0.9)
+
+
+@dataclass
+class GridResult:
+    object: str
+    kind: str  # "translation" or "rotation"
+    height: float
+    xs: np.ndarray
+    ys: np.ndarray
+    counts: np.ndarray  # (len(xs), len(ys)) feasible trajectories per position
+    maximum: int
+    seconds: float
+    feasible_examples: list  # (T_W_O, trajectory index, verdict) for the execution check
+
+
+def _poses(rep: Repertoire, xs, ys, height, rotations):
+    out = []
+    for x in xs:
+        for y in ys:
+            for R in rotations:
+                T = rep.T_W_Osim.copy()
+                T[:3, :3] = R @ T[:3, :3]
+                T[:3, 3] = [x, y, rep.T_W_Osim[2, 3] + height]
+                out.append(T)
+    return np.array(out)
+
+
+def run_grid(platform, rep: Repertoire, kind: str, grid: int, height: float, picks: np.ndarray) -> GridResult:
+    checker = platform.collision()
+    checker.add_table(0.0)
+    filt = FeasibilityFilter(platform, checker)
+    if kind == "translation":
+        n = grid
+        rotations = [np.eye(3)]
+    else:
+        n = max(2, grid // 2)
+        rotations = [
+            Rotation.from_euler("zy", [rz, ry]).as_matrix()
+            for ry in np.linspace(0, np.pi / 6, 2)
+            for rz in np.linspace(0, 4 * np.pi / 3, 3)
+        ]
+    xs, ys = np.linspace(*X_RANGE, n), np.linspace(*Y_RANGE, n)
+    poses = _poses(rep, xs, ys, height, rotations)
+    trajs = [rep.trajectories[k] for k in picks]
+    t0 = time.perf_counter()
+    adapted = [adapt(t.tcp_poses, rep.T_W_Osim, poses) for t in trajs]  # each (P, M, 4, 4)
+    flat, closing, syn, keys = [], [], [], []
+    for j, t in enumerate(trajs):
+        for p in range(len(poses)):
+            flat.append(adapted[j][p])
+            closing.append(t.closing_index)
+            syn.append(t.synergy)
+            keys.append((p, j))
+    verdicts = filt.filter_batch(flat, closing, syn)
+    seconds = time.perf_counter() - t0
+    counts = np.zeros(len(poses), int)
+    examples = []
+    for (p, j), v in zip(keys, verdicts, strict=True):
+        if v.feasible:
+            counts[p] += 1
+            examples.append((poses[p], int(picks[j]), v))
+    per_position = counts.reshape(n, n, len(rotations)).sum(axis=2)
+    return GridResult(rep.object, kind, height, xs, ys, per_position, len(trajs) * len(rotations), seconds, examples)
+
+
+def plot_grid(res: GridResult, out: Path) -> Path:
+    fig, ax = plt.subplots(figsize=(5.2, 4.4))
+    im = ax.imshow(
+        res.counts.T,
+        origin="lower",
+        cmap="viridis",
+        vmin=0,
+        vmax=res.maximum,
+        aspect="auto",
+        extent=[res.xs[0], res.xs[-1], res.ys[0], res.ys[-1]],
+    )
+    fig.colorbar(im, ax=ax, label=f"valid trajectories (of {res.maximum})")
+    ax.set_xlabel("x (m, robot base)")
+    ax.set_ylabel("y (m)")
+    ax.set_title(f"{res.object}: {res.kind}, z = {res.height:.1f} m")
+    fig.tight_layout()
+    path = out / f"{res.object}_{res.kind}_z{res.height:.1f}.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def execute_sample(platform_name: str, rep: Repertoire, examples: list, n: int, rng) -> dict:
+    """Run ``n`` feasible adapted grasps (object resting on the table, rotated about z only) in simulation, and the
+    same trajectories at ``O_sim``; return both success rates."""
+    from qdgrasp.skills.grasp.train.evaluate import Evaluator
+
+    on_table = [
+        e
+        for e in examples
+        if abs(e[0][2, 3] - rep.T_W_Osim[2, 3]) < 1e-9
+        and abs(e[0][2, 2] * rep.T_W_Osim[2, 2] + e[0][1, 2] * rep.T_W_Osim[1, 2]) > 0.999
+    ]
+    if not on_table:
+        return {"executed": 0}
+    pick = rng.choice(len(on_table), size=min(n, len(on_table)), replace=False)
+    stance = rep.meta.get("stance", "mesh")
+    home = Evaluator(platform_name, rep.object, stance=stance)
+    adapted_ok = at_sim_ok = 0
+    try:
+        for i in pick:
+            T_W_O, k, v = on_table[i]
+            t = rep.trajectories[k]
+            at_sim_ok += home.replay(t.tcp_poses, t.closing_index, t.synergy).success
+            moved = np.linalg.inv(rep.T_W_Osim) @ T_W_O
+            adapted_ok += home.replay(
+                adapt(t.tcp_poses, rep.T_W_Osim, T_W_O), t.closing_index, t.synergy, object_offset=moved
+            ).success
+    finally:
+        home.close()
+    return {"executed": len(pick), "success_adapted": adapted_ok / len(pick), "success_at_O_sim": at_sim_ok / len(pick)}
+
+
+def run_experiment(
+    platform_name: str,
+    objects: list[str],
+    out: Path,
+    grid: int = 50,
+    trajectories: int = 5,
+    heights=(0.0, 0.2, 0.4),
+    execute: int = 20,
+    seed: int = 0,
+    progress=print,
+) -> dict:
+    platform = load_platform(platform_name)
+    out.mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng(seed)
+    summary = {
+        "platform": platform_name,
+        "grid": grid,
+        "trajectories": trajectories,
+        "heights": list(heights),
+        "objects": {},
+    }
+    rows = []
+    for obj in objects:
+        rep = Repertoire.load(platform.folder / "repertoires" / f"{obj}.npz", platform=platform_name, obj=obj)
+        picks = rng.choice(len(rep), size=min(trajectories, len(rep)), replace=False)
+        entry = {"picked": picks.tolist(), "grids": []}
+        examples = []
+        for kind in ("translation", "rotation"):
+            for h in heights:
+                res = run_grid(platform, rep, kind, grid, h, picks)
+                if kind == "translation" and h == 0.0:
+                    examples = res.feasible_examples
+                png = plot_grid(res, out)
+                n_pairs = res.counts.size * res.maximum
+                entry["grids"].append(
+                    {
+                        "kind": kind,
+                        "height": h,
+                        "seconds": res.seconds,
+                        "pairs": n_pairs,
+                        "feasible_fraction": float(res.counts.sum() / n_pairs),
+                        "png": png.name,
+                    }
+                )
+                for (i, x), (j, y) in ((a, b) for a in enumerate(res.xs) for b in enumerate(res.ys)):
+                    rows.append([obj, kind, h, f"{x:.4f}", f"{y:.4f}", int(res.counts[i, j]), res.maximum])
+                progress(
+                    f"{obj} {kind} z={h}: {100 * entry['grids'][-1]['feasible_fraction']:.1f}% feasible, "
+                    f"{n_pairs} (trajectory, pose) pairs in {res.seconds:.1f} s -> {png}"
+                )
+        entry["execution"] = execute_sample(platform_name, rep, examples, execute, rng) if execute else {}
+        progress(f"{obj} execution check: {entry['execution']}")
+        summary["objects"][obj] = entry
+    with open(out / "adaptation.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["object", "kind", "height", "x", "y", "valid", "max"])
+        w.writerows(rows)
+    (out / "adaptation.json").write_text(json.dumps(summary, indent=2))
+    return summary

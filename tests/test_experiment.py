@@ -1,0 +1,88 @@
+"""The adaptation experiment and the train / repertoire commands, run as a user runs them (small sizes)."""
+
+from __future__ import annotations
+
+import csv
+import json
+import subprocess
+import sys
+
+import numpy as np
+
+QDGRASP = [sys.executable, "-m", "qdgrasp.skills.cli"]
+
+
+def test_bench_adapt_writes_heatmaps_csv_and_the_execution_check(tmp_path):
+    out = tmp_path / "adapt"
+    proc = subprocess.run(
+        [
+            *QDGRASP,
+            "bench",
+            "adapt",
+            "--objects",
+            "mug",
+            "--grid",
+            "6",
+            "--heights",
+            "0",
+            "--trajectories",
+            "3",
+            "--execute",
+            "3",
+            "--out",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert (out / "mug_translation_z0.0.png").stat().st_size > 1000
+    assert (out / "mug_rotation_z0.0.png").stat().st_size > 1000
+    rows = list(csv.DictReader(open(out / "adaptation.csv")))
+    assert {r["kind"] for r in rows} == {"translation", "rotation"}
+    counts = np.array([int(r["valid"]) for r in rows])
+    maxima = np.array([int(r["max"]) for r in rows])
+    assert np.all((counts >= 0) & (counts <= maxima)) and counts.sum() > 0 and (counts < maxima).any()
+    summary = json.loads((out / "adaptation.json").read_text())
+    ex = summary["objects"]["mug"]["execution"]
+    assert ex["executed"] > 0 and 0.0 <= ex["success_adapted"] <= 1.0
+
+
+def test_train_then_show_and_plot(tmp_path):
+    rep = tmp_path / "can.npz"
+    proc = subprocess.run(
+        [
+            *QDGRASP,
+            "train",
+            "--platform",
+            "fr3",
+            "--object",
+            "tomato_soup_can",
+            "--budget",
+            "200",
+            "--workers",
+            "2",
+            "--out",
+            str(rep),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert "verified trajectories" in proc.stdout and rep.exists()
+    assert not rep.with_suffix(".ckpt").exists()
+    show = subprocess.run([*QDGRASP, "repertoire", "show", str(rep)], capture_output=True, text=True, timeout=60)
+    assert show.returncode == 0 and "platform fr3, object tomato_soup_can" in show.stdout
+    plot = subprocess.run(
+        [*QDGRASP, "repertoire", "plot", str(rep), "--out", str(tmp_path / "can.png")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert plot.returncode == 0 and (tmp_path / "can.png").stat().st_size > 1000
+    bad = subprocess.run(
+        [*QDGRASP, "repertoire", "show", str(tmp_path / "nope.npz")], capture_output=True, text=True, timeout=60
+    )
+    assert bad.returncode == 2 and "no such repertoire file" in bad.stderr
