@@ -39,7 +39,8 @@ def test_bench_adapt_writes_heatmaps_csv_and_the_execution_check(tmp_path):
     assert proc.returncode == 0, proc.stderr
     assert (out / "mug_translation_z0.0.png").stat().st_size > 1000
     assert (out / "mug_rotation_z0.0.png").stat().st_size > 1000
-    rows = list(csv.DictReader(open(out / "adaptation.csv")))
+    with open(out / "adaptation.csv") as f:
+        rows = list(csv.DictReader(f))
     assert {r["kind"] for r in rows} == {"translation", "rotation"}
     counts = np.array([int(r["valid"]) for r in rows])
     maxima = np.array([int(r["max"]) for r in rows])

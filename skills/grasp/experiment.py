@@ -19,14 +19,14 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from scipy.spatial.transform import Rotation  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+from scipy.spatial.transform import Rotation
 
-from qdgrasp.platforms import load_platform  # noqa: E402
-from qdgrasp.skills.grasp.adapt import adapt  # noqa: E402
-from qdgrasp.skills.grasp.feasibility import FeasibilityFilter  # noqa: E402
-from qdgrasp.skills.grasp.repertoire import Repertoire  # noqa: E402
+from qdgrasp.platforms import load_platform
+from qdgrasp.skills.grasp.adapt import adapt
+from qdgrasp.skills.grasp.feasibility import FeasibilityFilter
+from qdgrasp.skills.grasp.repertoire import Repertoire
 
 X_RANGE, Y_RANGE = (-0.4, 0.4), (0.2, 0.9)
 
@@ -135,7 +135,7 @@ def execute_sample(platform_name: str, rep: Repertoire, examples: list, n: int, 
     adapted_ok = at_sim_ok = 0
     try:
         for i in pick:
-            T_W_O, k, v = on_table[i]
+            T_W_O, k, _ = on_table[i]
             t = rep.trajectories[k]
             at_sim_ok += home.replay(t.tcp_poses, t.closing_index, t.synergy).success
             moved = np.linalg.inv(rep.T_W_Osim) @ T_W_O
