@@ -77,6 +77,29 @@ class JointTrajectory:
         return times, np.array(qs), np.array(dqs)
 
     @staticmethod
+    def through(path, limits, scale: float = 0.5, min_segment: float = 0.02) -> JointTrajectory:
+        """A smooth trajectory through every row of ``path`` (no stop at the via-points: Catmull-Rom velocities,
+        zero at both ends), timed by the slowest joint of each segment at ``scale`` of the velocity limits, then
+        stretched until the acceleration limits hold too. For dense waypoint paths (recorded grasps)."""
+        q = np.atleast_2d(np.asarray(path, float))
+        if len(q) == 1:
+            q = np.vstack([q, q])
+        vmax, amax = scale * np.asarray(limits.velocity), scale * np.asarray(limits.acceleration)
+        seg = np.maximum(np.max(np.abs(np.diff(q, axis=0)) / vmax, axis=1), min_segment)
+        for _ in range(8):
+            t = np.concatenate([[0.0], np.cumsum(seg)])
+            dq = np.zeros_like(q)
+            dq[1:-1] = (q[2:] - q[:-2]) / (t[2:] - t[:-2])[:, None]
+            traj = JointTrajectory(t, q, dq)
+            _, _, v = traj.dense(0.004)
+            a = np.abs(np.gradient(v, axis=0)) / 0.004
+            over = max(float(np.max(np.abs(v) / vmax)), float(np.sqrt(np.max(a / amax))))
+            if over <= 1.0:
+                return traj
+            seg = seg * over * 1.02
+        return traj
+
+    @staticmethod
     def linear(q_start, q_goal, velocity_limits, acceleration_limits, scale: float = 0.5) -> JointTrajectory:
         """A rest-to-rest trapezoid-profile move, synchronised over joints, at ``scale`` of the limits."""
         q0, q1 = np.asarray(q_start, float), np.asarray(q_goal, float)

@@ -1,0 +1,58 @@
+"""From a feasible adapted trajectory to motions a driver executes: the planned approach, the reach to the closing
+waypoint, the gripper event, and the lift, each a time-parameterised joint trajectory within the platform's limits.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from qdgrasp.platforms.collision import CollisionChecker
+from qdgrasp.platforms.driver import Driver
+from qdgrasp.platforms.trajectory import JointTrajectory
+from qdgrasp.skills.grasp.feasibility import Verdict
+from qdgrasp.skills.grasp.plan import plan_approach
+
+
+@dataclass
+class GraspPlan:
+    approach: JointTrajectory  # from the current configuration to the first waypoint (OMPL + toppra)
+    reach: JointTrajectory  # first waypoint to the closing waypoint, smoothly through the waypoints
+    lift: JointTrajectory  # closing waypoint to the end
+    synergy: str
+    events: list[tuple[str, str]]  # (after which segment, what): [("reach", "close <synergy>")]
+
+    @property
+    def duration(self) -> float:
+        return self.approach.duration + self.reach.duration + self.lift.duration
+
+
+def make_plan(
+    checker: CollisionChecker,
+    verdict: Verdict,
+    closing_waypoint: int,
+    synergy: str,
+    q_now: np.ndarray,
+    scale: float = 0.3,
+    **plan_kw,
+) -> GraspPlan:
+    """``verdict`` must be feasible; ``closing_waypoint`` is the trajectory's closing index (original numbering)."""
+    if not verdict.feasible:
+        raise ValueError(f"cannot plan an infeasible trajectory: {verdict.reason}")
+    limits = checker.platform.limits
+    c = int(np.searchsorted(verdict.waypoints, closing_waypoint))
+    q = verdict.q
+    approach = plan_approach(checker, q_now, q[0], limits, scale=scale, **plan_kw)
+    reach = JointTrajectory.through(q[: c + 1], limits, scale)
+    lift = JointTrajectory.through(q[c:], limits, scale)
+    return GraspPlan(approach, reach, lift, synergy, [("reach", f"close {synergy}")])
+
+
+def execute_plan(driver: Driver, plan: GraspPlan, close_duration: float = 0.8) -> None:
+    """Approach, reach, close the synergy, lift: each motion blocking, each raising the driver's error on failure."""
+    driver.command_gripper(plan.synergy, 0.0, duration=0.3)
+    driver.execute(plan.approach)
+    driver.execute(plan.reach)
+    driver.command_gripper(plan.synergy, 1.0, duration=close_duration)
+    driver.execute(plan.lift)
