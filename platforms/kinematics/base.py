@@ -92,3 +92,52 @@ class Kinematics(abc.ABC):
                 f"{self.platform.name}: target rotation is not orthonormal (max |R R^T - I| = {np.max(orth):.2e})"
             )
         return T
+
+
+class IterativeKinematics(Kinematics):
+    """A backend evaluated one configuration at a time whose IK is an external solver stepped from seeds.
+
+    Subclasses give ``_fk_one``, ``_jac_one``, ``_set`` (put the solver at q), ``_aim`` (take a target) and
+    ``_step`` (one solver step, returning the new q); the loop, the restarts and the verification are shared.
+    """
+
+    steps_per_attempt: int | None = None  # default: params.max_iterations
+
+    def fk(self, q):
+        q = self._check_q(q)
+        return np.array([self._fk_one(x) for x in q]) if q.ndim == 2 else self._fk_one(q)
+
+    def jacobian(self, q):
+        q = self._check_q(q)
+        return np.array([self._jac_one(x) for x in q]) if q.ndim == 2 else self._jac_one(q)
+
+    def _ik(self, T_targets, q0) -> IKResult:
+        B = T_targets.shape[0]
+        q = np.empty((B, self.n))
+        ok = np.zeros(B, bool)
+        ep, er, it = np.full(B, np.inf), np.full(B, np.inf), np.zeros(B, int)
+        p = self.params
+        for b in range(B):
+            self._aim(T_targets[b])
+            starts = [q0[b], *(q0[b] + d for d in self.local), *self.seeds]
+            for start in starts:
+                self._set(np.clip(start, self.lower, self.upper))
+                for _ in range(self.steps_per_attempt or p.max_iterations):
+                    qb = np.clip(self._step(), self.lower, self.upper)
+                    it[b] += 1
+                    pe, re = pose_errors(self._fk_one(qb), T_targets[b])
+                    if pe + 0.1 * re < ep[b] + 0.1 * er[b]:
+                        q[b], ep[b], er[b] = qb, pe, re
+                    if pe < p.position_tolerance and re < p.orientation_tolerance:
+                        ok[b] = True
+                        break
+                if ok[b]:
+                    break
+        return IKResult(q, ok, ep, er, it)
+
+
+def pose_errors(T: np.ndarray, T_target: np.ndarray) -> tuple[float, float]:
+    """Position (m) and rotation angle (rad) between two poses."""
+    R = T_target[:3, :3] @ T[:3, :3].T
+    angle = np.arccos(np.clip((np.trace(R) - 1) / 2, -1, 1))
+    return float(np.linalg.norm(T_target[:3, 3] - T[:3, 3])), float(angle)

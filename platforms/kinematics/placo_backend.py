@@ -8,11 +8,10 @@ from __future__ import annotations
 import numpy as np
 import placo
 
-from qdgrasp.platforms.kinematics.base import Kinematics
-from qdgrasp.platforms.kinematics.solver import IKResult
+from qdgrasp.platforms.kinematics.base import IterativeKinematics
 
 
-class PlacoKinematics(Kinematics):
+class PlacoKinematics(IterativeKinematics):
     backend = "placo"
 
     def __init__(self, platform):
@@ -63,41 +62,10 @@ class PlacoKinematics(Kinematics):
         Jv, Jw = R @ J[:3], R @ J[3:]
         return np.vstack([Jv + np.cross(Jw.T, r).T, Jw])  # shift the velocity point from the link to the TCP
 
-    def fk(self, q):
-        q = self._check_q(q)
-        return np.array([self._fk_one(x) for x in q]) if q.ndim == 2 else self._fk_one(q)
+    def _aim(self, T_target: np.ndarray) -> None:
+        self.task.T_world_frame = self.T_B_W @ T_target @ self.offset_inv
 
-    def jacobian(self, q):
-        q = self._check_q(q)
-        return np.array([self._jac_one(x) for x in q]) if q.ndim == 2 else self._jac_one(q)
-
-    def _ik(self, T_targets, q0) -> IKResult:
-        B = T_targets.shape[0]
-        q = np.empty((B, self.n))
-        ok = np.zeros(B, bool)
-        ep, er, it = np.full(B, np.inf), np.full(B, np.inf), np.zeros(B, int)
-        p = self.params
-        for b in range(B):
-            self.task.T_world_frame = self.T_B_W @ T_targets[b] @ self.offset_inv
-            for attempt in range(p.restarts + 1):
-                self._set(np.clip(q0[b] if attempt == 0 else self.seeds[attempt - 1], self.lower, self.upper))
-                for _ in range(p.max_iterations):
-                    self.solver.solve(True)
-                    self.robot.update_kinematics()
-                    it[b] += 1
-                    qb = np.clip(self._get(), self.lower, self.upper)
-                    pe, re = _errors(self._fk_one(qb), T_targets[b])
-                    if pe + 0.1 * re < ep[b] + 0.1 * er[b]:
-                        q[b], ep[b], er[b] = qb, pe, re
-                    if pe < p.position_tolerance and re < p.orientation_tolerance:
-                        ok[b] = True
-                        break
-                if ok[b]:
-                    break
-        return IKResult(q, ok, ep, er, it)
-
-
-def _errors(T: np.ndarray, T_target: np.ndarray) -> tuple[float, float]:
-    R = T_target[:3, :3] @ T[:3, :3].T
-    angle = np.arccos(np.clip((np.trace(R) - 1) / 2, -1, 1))
-    return float(np.linalg.norm(T_target[:3, 3] - T[:3, 3])), float(angle)
+    def _step(self) -> np.ndarray:
+        self.solver.solve(True)
+        self.robot.update_kinematics()
+        return self._get()

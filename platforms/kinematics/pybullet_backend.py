@@ -13,9 +13,7 @@ import numpy as np
 import pybullet as pb
 from scipy.spatial.transform import Rotation
 
-from qdgrasp.platforms.kinematics.base import Kinematics
-from qdgrasp.platforms.kinematics.placo_backend import _errors
-from qdgrasp.platforms.kinematics.solver import IKResult
+from qdgrasp.platforms.kinematics.base import IterativeKinematics
 
 
 def _pose(pos, orn) -> np.ndarray:
@@ -25,7 +23,8 @@ def _pose(pos, orn) -> np.ndarray:
     return T
 
 
-class PybulletKinematics(Kinematics):
+class PybulletKinematics(IterativeKinematics):
+    steps_per_attempt = 15  # each step is a full Bullet IK solve
     backend = "pybullet"
 
     def __init__(self, platform):
@@ -97,47 +96,22 @@ class PybulletKinematics(Kinematics):
         J = np.vstack([np.array(Jv), np.array(Jw)])[:, self._arm_in_dofs]
         return J
 
-    def fk(self, q):
-        q = self._check_q(q)
-        return np.array([self._fk_one(x) for x in q]) if q.ndim == 2 else self._fk_one(q)
+    def _aim(self, T_target: np.ndarray) -> None:
+        goal = T_target @ self.offset_inv
+        self._goal = goal[:3, 3].tolist(), Rotation.from_matrix(goal[:3, :3]).as_quat().tolist()
 
-    def jacobian(self, q):
-        q = self._check_q(q)
-        return np.array([self._jac_one(x) for x in q]) if q.ndim == 2 else self._jac_one(q)
-
-    def _ik(self, T_targets, q0) -> IKResult:
-        B = T_targets.shape[0]
-        q = np.empty((B, self.n))
-        ok = np.zeros(B, bool)
-        ep, er, it = np.full(B, np.inf), np.full(B, np.inf), np.zeros(B, int)
-        p = self.params
-        for b in range(B):
-            goal = T_targets[b] @ self.offset_inv
-            pos, orn = goal[:3, 3].tolist(), Rotation.from_matrix(goal[:3, :3]).as_quat().tolist()
-            for attempt in range(p.restarts + 1):
-                self._set(np.clip(q0[b] if attempt == 0 else self.seeds[attempt - 1], self.lower, self.upper))
-                for _ in range(max(1, p.max_iterations // 2)):
-                    # null-space IK with the rest pose at the current state: plain DLS drifts, a fixed rest pulls
-                    rest = [pb.getJointState(self.body, i, physicsClientId=self.client)[0] for i in self.dofs]
-                    sol = pb.calculateInverseKinematics(
-                        self.body,
-                        self.tcp_link,
-                        pos,
-                        orn,
-                        maxNumIterations=200,
-                        residualThreshold=1e-10,
-                        physicsClientId=self.client,
-                        **{**self._ik_limits, "restPoses": rest},
-                    )
-                    it[b] += 1
-                    qb = np.clip(np.array(sol)[self._arm_in_dofs], self.lower, self.upper)
-                    self._set(qb)
-                    pe, re = _errors(self._fk_one(qb), T_targets[b])
-                    if pe + 0.1 * re < ep[b] + 0.1 * er[b]:
-                        q[b], ep[b], er[b] = qb, pe, re
-                    if pe < p.position_tolerance and re < p.orientation_tolerance:
-                        ok[b] = True
-                        break
-                if ok[b]:
-                    break
-        return IKResult(q, ok, ep, er, it)
+    def _step(self) -> np.ndarray:
+        # null-space IK with the rest pose at the current state: plain DLS drifts, a fixed rest pulls away
+        rest = [pb.getJointState(self.body, i, physicsClientId=self.client)[0] for i in self.dofs]
+        sol = pb.calculateInverseKinematics(
+            self.body,
+            self.tcp_link,
+            *self._goal,
+            maxNumIterations=200,
+            residualThreshold=1e-10,
+            physicsClientId=self.client,
+            **{**self._ik_limits, "restPoses": rest},
+        )
+        q = np.clip(np.array(sol)[self._arm_in_dofs], self.lower, self.upper)
+        self._set(q)  # Bullet's IK starts from the current joint state
+        return q
