@@ -57,6 +57,7 @@ class GraspEpisode:
         self.gripper_links = _subtree(world, tcp_link)
         self.base_links = {world.link_index[b] for b in p.config.robot.base_links}
         self.rest_z = world.object_pose(object_key)[2, 3]
+        self.kin = p.kinematics()
         self.start_state = world.save()
 
     def run(self, q_path: np.ndarray, synergy: str, closing_index: int = 1, start_state: int | None = None) -> Episode:
@@ -139,7 +140,8 @@ class GraspEpisode:
         )
 
     def _fk(self, q) -> np.ndarray:
-        return _fk_hint(self.world.platform, q, self.world)
+        """TCP position at ``q``, to time the segments (the kinematics model, not the simulation)."""
+        return self.kin.fk(q)[:3, 3]
 
     def _fail(self, reason, poses, qs, energy, touched=False, touch=None, closing_index=-1) -> Episode:
         return Episode(False, reason, touched, touch, closing_index, np.array(poses), np.array(qs), energy)
@@ -155,14 +157,6 @@ class GraspEpisode:
 
 def _smooth(s: float) -> float:
     return 10 * s**3 - 15 * s**4 + 6 * s**5
-
-
-def _fk_hint(platform, q, world: World) -> np.ndarray:
-    """TCP position at ``q`` (for timing only): the kinematics model, cached per world."""
-    kin = getattr(world, "_kin", None)
-    if kin is None:
-        kin = world._kin = platform.kinematics()
-    return kin.fk(q)[:3, 3]
 
 
 def _subtree(world: World, link: int) -> set[int]:
