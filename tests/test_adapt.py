@@ -7,7 +7,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from qdgrasp.objects import load_object
-from qdgrasp.skills.grasp.adapt import AdaptError, adapt, nearest_symmetric, object_in_world
+from qdgrasp.skills.grasp.adapt import AdaptError, adapt, check_object_pose, nearest_symmetric, object_in_world
 
 
 def random_poses(rng, n):
@@ -87,3 +87,12 @@ def test_bad_object_poses_are_refused_clearly(traj, bad, match):
 def test_empty_trajectory_is_refused():
     with pytest.raises(AdaptError, match="empty"):
         adapt(np.zeros((0, 4, 4)), np.eye(4), np.eye(4))
+
+
+def test_object_under_the_table_is_refused():
+    T = np.eye(4)
+    T[2, 3] = -0.1
+    with pytest.raises(AdaptError, match="under the table"):
+        check_object_pose(T, table_height=0.0)
+    T[2, 3] = 0.001
+    np.testing.assert_array_equal(check_object_pose(T), T)

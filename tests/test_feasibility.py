@@ -73,19 +73,29 @@ def test_under_the_table_is_rejected_by_collision(setup):
     assert any(v.check == "environment_collision" and "table" in v.reason for v in verdicts)
 
 
-def test_a_forced_wrist_flip_is_rejected_as_a_joint_jump(setup):
-    p, rep, f = setup
-    tight = FeasibilityFilter(p, f.checker, cfg=FilterConfig(max_joint_jump=0.05))
-    verdicts = _verdicts(tight, rep, rep.T_W_Osim, range(5))
-    assert any(v.check == "joint_jump" for v in verdicts)
-    assert all("rad on panda_joint" in v.reason for v in verdicts if v.check == "joint_jump")
+def test_a_pose_forcing_a_wrist_flip_is_rejected_as_a_joint_jump(setup):
+    """Turning the object about its axis turns the grasp with it, until the wrist runs out of range mid-trajectory
+    and the IK has to jump to another branch."""
+    _, rep, f = setup
+    jumps = []
+    for yaw in np.linspace(0, 2 * np.pi, 12, endpoint=False):
+        jumps += [v for v in _verdicts(f, rep, _at(rep, 0.3, 0.4, yaw=yaw), range(10)) if v.check == "joint_jump"]
+    assert jumps, "some orientation must force a branch change"
+    assert all("rad on panda_joint" in v.reason and v.waypoint > 0 for v in jumps)
+    loose = FeasibilityFilter(f.platform, f.checker, cfg=FilterConfig(max_joint_jump=10.0))
+    assert loose.cfg.max_joint_jump > f.cfg.max_joint_jump  # the bound is the platform integrator's to tune
 
 
+def test_no_trajectories_gives_no_verdicts(setup):
+    assert setup[2].filter_batch([], [], []) == []
+
+
+@pytest.mark.slow
 def test_batched_and_reference_filters_agree(setup):
     _, rep, f = setup
     rng = np.random.default_rng(0)
     trajs, closing, syn = [], [], []
-    for _ in range(60):
+    for _ in range(2000):
         k = int(rng.integers(len(rep)))
         T = _at(rep, rng.uniform(-0.4, 0.4), rng.uniform(0.2, 0.9), yaw=rng.uniform(0, np.pi))
         trajs.append(adapt(rep.trajectories[k].tcp_poses, rep.T_W_Osim, T))

@@ -33,6 +33,18 @@ def check_transforms(T: np.ndarray, what: str, tol: float = 1e-6) -> np.ndarray:
     return T
 
 
+def check_object_pose(T_W_O: np.ndarray, table_height: float = 0.0, tolerance: float = 0.02) -> np.ndarray:
+    """Refuse an object pose whose origin lies more than ``tolerance`` below the table top (a perception error)."""
+    T = check_transforms(T_W_O, "T_W_O")
+    z = T[..., 2, 3]
+    if np.any(z < table_height - tolerance):
+        raise AdaptError(
+            f"object pose is under the table (z = {float(np.min(z)):.3f} m, table top at "
+            f"{table_height:.3f} m): re-detect the object"
+        )
+    return T
+
+
 def object_in_world(T_W_C: np.ndarray, T_C_O: np.ndarray) -> np.ndarray:
     """``T_W_O`` from the camera extrinsic and the perceived pose (the first half of eq. 3)."""
     return check_transforms(T_W_C, "T_W_C") @ check_transforms(T_C_O, "T_C_O")

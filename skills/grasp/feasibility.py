@@ -96,6 +96,8 @@ class FeasibilityFilter:
     ) -> list[Verdict]:
         """Verdicts for many adapted trajectories (each (M,4,4) world-frame TCP poses)."""
         B = len(trajectories)
+        if B == 0:
+            return []
         kept = [compress(T, c, self.cfg) for T, c in zip(trajectories, closing, strict=True)]
         lengths = np.array([len(k[0]) for k in kept])
         verdicts: list[Verdict | None] = [None] * B
