@@ -92,7 +92,7 @@ def train(cfg: TrainConfig, resume: bool = False, progress: Callable[[str], None
             if cfg.algorithm == "random" or not archive.cells or dry >= cfg.reinit_after:
                 genomes = space.random(rng, n)
                 if cfg.init == "topdown" and cfg.algorithm != "random":
-                    genomes[:, 3:6] = 0.0  # a prior for narrow objects: start from top-down grasps
+                    genomes[:, 3:6] = _world_top_down(T_W_Osim, rng, n)
                 dry = 0 if dry >= cfg.reinit_after else dry
             else:
                 parents = archive.select(n, rng, success_greedy=cfg.algorithm == "me-scs")
@@ -123,6 +123,20 @@ def train(cfg: TrainConfig, resume: bool = False, progress: Callable[[str], None
     if cfg.checkpoint:
         _checkpoint(cfg, archive, rng, evals, dry, history, time.monotonic() - t0)
     return TrainResult(cfg, archive, T_W_Osim, evals, history)
+
+
+def _world_top_down(T_W_Osim: np.ndarray, rng: np.random.Generator, n: int) -> np.ndarray:
+    """Orientation genes of TCPs pointing straight down in the world (random yaw), whatever way the object rests:
+    the decoded orientation is R_O_TCP = rot(genes) . TOP_DOWN, so rot(genes) = R_W_O^T . Rz(yaw)."""
+    from scipy.spatial.transform import Rotation
+
+    yaw = rng.uniform(-np.pi / 2, np.pi / 2, n)
+    R = T_W_Osim[:3, :3].T @ Rotation.from_euler("z", yaw[:, None]).as_matrix()
+    return Rotation.from_matrix(R).as_rotvec() / np.pi
+
+
+# what may differ between a run and its resumption
+RESUMABLE = ("budget", "workers", "cluster", "target_cells", "checkpoint_every")
 
 
 def _checkpoint(cfg, archive, rng, evals, dry, history, elapsed) -> None:
