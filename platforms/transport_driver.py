@@ -56,6 +56,12 @@ class TransportDriver(Driver):
         return float(self.options.get("status_timeout", self.platform.config.driver.transports["arm"].status_timeout))
 
     @property
+    def hand_timeout(self) -> float:
+        """Seconds without hand status before the hand counts as lost (its own transport's setting)."""
+        hand = self.platform.config.driver.transports.get("hand")
+        return float(hand.status_timeout) if hand is not None else self.status_timeout
+
+    @property
     def rejected(self) -> dict[str, int]:
         """Messages and frames the links refused (foreign, malformed), by channel or CAN id."""
         out = dict(self.arm.rejected)
@@ -70,7 +76,7 @@ class TransportDriver(Driver):
         state = RobotState(a.q, a.dq, stamp=a.stamp, healthy=a.healthy, message=a.message)
         if self.hand is not None:
             h = self.hand.latest
-            if h is None or time.monotonic() - h.stamp > self.status_timeout:
+            if h is None or time.monotonic() - h.stamp > self.hand_timeout:
                 state.healthy, state.message = False, "hand status missing or stale"
             else:
                 state.gripper = dict(zip(self.platform.gripper.actuated, h.q, strict=True))
@@ -142,7 +148,7 @@ class TransportDriver(Driver):
             return
         motion, t_end = self._hand_motion
         h = self.hand.latest
-        if h is None or now - h.stamp > self.status_timeout:
+        if h is None or now - h.stamp > self.hand_timeout:
             self._hand_motion = None
             motion._finish(DriverError(f"{self.platform.name}: gripper motion aborted: hand status lost"))
         elif now >= t_end:

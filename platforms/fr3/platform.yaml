@@ -43,7 +43,7 @@ driver:
   class: driver.py:FR3Driver
   transports:
     arm:  {kind: lcm, protocol: drake_panda, command_channel: franka_0_cmd, status_channel: franka_0_status}
-    hand: {kind: lcm, protocol: joint, command_channel: franka_0_hand_cmd, status_channel: franka_0_hand_status}
+    hand: {kind: lcm, protocol: joint, command_channel: franka_0_hand_cmd, status_channel: franka_0_hand_status, status_timeout: 0.25}
 
 cameras:   # Intel RealSense D435 at 640x480; optical frame z forward, x right, y down
   front_45:

@@ -50,6 +50,8 @@ def build_repertoire(
         "evaluations": result.evaluations,
         "seed": cfg.seed,
         "cell_size": cfg.cell_size,
+        "stance": cfg.stance,
+        "init": cfg.init,
         "archive_shape": list(result.archive.shape),
         "archive_lower": result.archive.lower.tolist(),
         "archive_upper": result.archive.upper.tolist(),

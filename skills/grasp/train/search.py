@@ -78,8 +78,11 @@ def train(cfg: TrainConfig, resume: bool = False, progress: Callable[[str], None
     if resume and cfg.checkpoint and Path(cfg.checkpoint).exists():
         with open(cfg.checkpoint, "rb") as f:
             ck = pickle.load(f)
-        if ck["config"] != asdict(cfg) | {"workers": ck["config"]["workers"], "cluster": ck["config"]["cluster"]}:
-            raise ConfigError(f"checkpoint {cfg.checkpoint} was written by another configuration: {ck['config']}")
+        mine = {k: v for k, v in asdict(cfg).items() if k not in RESUMABLE}
+        theirs = {k: v for k, v in ck["config"].items() if k not in RESUMABLE}
+        if mine != theirs:
+            differ = sorted(k for k in mine if mine[k] != theirs.get(k))
+            raise ConfigError(f"checkpoint {cfg.checkpoint} was written by another configuration ({differ} differ)")
         archive.load_state(ck["archive"])
         rng.bit_generator.state = ck["rng"]
         evals, dry, history, elapsed0 = ck["evals"], ck["dry"], ck["history"], ck["elapsed"]
