@@ -152,7 +152,7 @@ class LcmTransport(Strict):
     url: Name = "udpm://239.255.76.67:7667?ttl=0"
     command_channel: Name
     status_channel: Name
-    status_timeout: float = Field(0.1, gt=0, description="s without status before the driver raises")
+    status_timeout: float = Field(0.15, gt=0, description="s without status before the driver raises")
 
 
 class CanTransport(Strict):
@@ -162,7 +162,7 @@ class CanTransport(Strict):
     channel: Name
     bitrate: int = Field(1_000_000, gt=0)
     node_ids: dict[Name, int] = Field(description="CAN ids of the frames (command, status, heartbeat, ...)")
-    status_timeout: float = Field(0.1, gt=0, description="s without a status frame before the driver raises")
+    status_timeout: float = Field(0.15, gt=0, description="s without a status frame before the driver raises")
 
     @model_validator(mode="after")
     def _ids(self) -> CanTransport:

@@ -138,7 +138,7 @@ class Driver(abc.ABC):
     @property
     def status_timeout(self) -> float:
         """Seconds without a state update before the driver reports a fault."""
-        return float(self.options.get("status_timeout", 0.1))
+        return float(self.options.get("status_timeout", 0.15))
 
     def read_state(self) -> RobotState:
         """The latest measured state; DriverError if it is missing, stale or unhealthy."""

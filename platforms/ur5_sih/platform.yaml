@@ -61,7 +61,7 @@ driver:
       channel: 239.74.163.2
       bitrate: 1000000
       node_ids: {command: 0x101, status: 0x181, heartbeat: 0x701}
-      status_timeout: 0.25   # hand status at 100 Hz; the arm keeps the 100 ms watchdog
+      status_timeout: 0.25   # hand status at 100 Hz; the arm keeps its 150 ms status timeout
 
 cameras:   # Intel RealSense D455 at 640x480
   side:
