@@ -27,10 +27,8 @@ def per_core_rates(platform: str, obj: str, n: int = 200) -> dict:
     rng = np.random.default_rng(0)
     genomes = ev.space.random(rng, n)
     t0 = time.perf_counter()
-    steps_before = 0
     results = [ev.evaluate(g) for g in genomes]
     dt = time.perf_counter() - t0
-    del steps_before
     state = ev.world.save()
     t0 = time.perf_counter()
     for _ in range(5000):

@@ -101,14 +101,11 @@ def train(cfg: TrainConfig, resume: bool = False, progress: Callable[[str], None
                 parents = archive.select(n, rng, success_greedy=cfg.algorithm == "me-scs")
                 genomes = mutate(np.array([p.genome for p in parents]), rng, cfg.mutation_sigma, cfg.mutation_rate)
             results = pool.map(genomes)
-            any_success = False
             for g, r in zip(genomes, results, strict=True):
                 if r.descriptor is None:
                     continue
-                any_success |= r.success
                 archive.insert(Elite(g, r.success, r.quality, r.descriptor, r if r.success else None), rng)
             dry = 0 if archive.n_success else dry + 1
-            del any_success
             evals += n
             history.append((evals, archive.n_success, archive.coverage, time.monotonic() - t0))
             if progress:
