@@ -84,8 +84,10 @@ class TransportDriver(Driver):
                     state.healthy, state.message = False, h.message
         return state
 
-    def _fresh(self, now: float) -> tuple[bool, str]:
+    def _fresh(self, now: float, starved: bool) -> tuple[bool, str]:
         a = self.arm.latest
+        if starved and a is not None:
+            return a.healthy, a.message
         if a is None or now - a.stamp > self.status_timeout:
             age = "none" if a is None else f"{(now - a.stamp) * 1e3:.0f} ms old"
             return False, f"arm status lost ({age}, limit {self.status_timeout * 1e3:.0f} ms)"
@@ -95,7 +97,7 @@ class TransportDriver(Driver):
 
     def _stream(self) -> None:
         period = 1.0 / self.platform.config.driver.command_rate
-        next_tick = time.monotonic()
+        next_tick = self._last_check = time.monotonic()
         self._last_hand = 0.0
         while not self._stop_stream.is_set():
             try:
@@ -113,13 +115,16 @@ class TransportDriver(Driver):
                 next_tick = time.monotonic()  # fell behind (suspended process): do not burst
 
     def _tick(self, now: float) -> None:
+        # After a gap in this process's own scheduling (loaded machine, swap), status that arrived meanwhile is
+        # still queued for the receive threads: ages say nothing about the robot yet, so judge them next tick.
+        starved, self._last_check = now - self._last_check > self.status_timeout / 2, now
         with self._stream_lock:
-            self._tick_arm(now)
+            self._tick_arm(now, starved)
             if self.hand is not None:
-                self._tick_hand(now)
+                self._tick_hand(now, starved)
 
-    def _tick_arm(self, now: float) -> None:
-        fresh, why = self._fresh(now)
+    def _tick_arm(self, now: float, starved: bool) -> None:
+        fresh, why = self._fresh(now, starved)
         if self._traj is not None:
             traj, t0, motion = self._traj
             if not fresh:
@@ -140,7 +145,7 @@ class TransportDriver(Driver):
         else:
             self._hold = None  # never replay an old target into a restarted robot
 
-    def _tick_hand(self, now: float) -> None:
+    def _tick_hand(self, now: float, starved: bool) -> None:
         if self._hand_target is not None and now - self._last_hand >= HAND_PERIOD_S:
             self.hand.send(self._hand_target, np.zeros_like(self._hand_target))
             self._last_hand = now
@@ -148,7 +153,7 @@ class TransportDriver(Driver):
             return
         motion, t_end = self._hand_motion
         h = self.hand.latest
-        if h is None or now - h.stamp > self.hand_timeout:
+        if h is None or (not starved and now - h.stamp > self.hand_timeout):
             self._hand_motion = None
             motion._finish(DriverError(f"{self.platform.name}: gripper motion aborted: hand status lost"))
         elif now >= t_end:

@@ -6,7 +6,9 @@ the archive is identical whichever backend (and however many workers) ran it.
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing as mp
+import os
 from collections.abc import Sequence
 
 import numpy as np
@@ -15,10 +17,17 @@ from qdgrasp.errors import QDGraspError
 from qdgrasp.skills.grasp.train.evaluate import Evaluation, Evaluator
 
 _worker: Evaluator | None = None
+WORKER_NICENESS = 10  # evaluation is batch compute: it must never starve a robot driver's loop on the same machine
+
+
+def _yield_cpu() -> None:
+    with contextlib.suppress(OSError):  # not permitted on some systems: priority is a courtesy, not a requirement
+        os.nice(WORKER_NICENESS)
 
 
 def _init(platform: str, obj: str, stance: str = "mesh") -> None:
     global _worker
+    _yield_cpu()
     _worker = Evaluator(platform, obj, stance=stance)
 
 
@@ -80,6 +89,7 @@ class RayPool:
 
 class _RayWorker:
     def __init__(self, platform: str, obj: str, stance: str = "mesh"):
+        _yield_cpu()
         self.evaluator = Evaluator(platform, obj, stance=stance)
 
     def evaluate(self, genomes: Sequence[np.ndarray]) -> list[Evaluation]:
