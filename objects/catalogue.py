@@ -57,7 +57,7 @@ def catalogue() -> list[str]:
     return sorted(discover())
 
 
-def _key(text: str) -> str:
+def lookup_key(text: str) -> str:
     """Lookup key: case, spaces and hyphens do not matter ('Tomato soup-can' finds tomato_soup_can)."""
     return re.sub(r"[\s\-]+", "_", text.strip().lower())
 
@@ -88,15 +88,16 @@ def _config_cached(path: Path, _digest: str) -> tuple[ObjectConfig, LineMap]:
     return cfg, lines
 
 
-def _alias_index(found: dict[str, Path]) -> dict[str, str]:
+def name_index(found: dict[str, Path] | None = None) -> dict[str, str]:
     """Lookup key of every name, alias and YCB id -> object name; a key claimed twice is an error."""
-    index = {_key(name): name for name in found}
+    found = discover() if found is None else found
+    index = {lookup_key(name): name for name in found}
     for name, folder in found.items():
         cfg, lines = load_config(folder)
         keys = [(("aliases", i), alias) for i, alias in enumerate(cfg.aliases)]
         keys += [(("ycb_id",), cfg.ycb_id)] if cfg.ycb_id else []
         for loc, alias in keys:
-            owner = index.setdefault(_key(alias), name)
+            owner = index.setdefault(lookup_key(alias), name)
             if owner != name:
                 raise lines.error(loc, f"expected a name no other object uses; found '{alias}', taken by '{owner}'")
     return index
@@ -105,10 +106,10 @@ def _alias_index(found: dict[str, Path]) -> dict[str, str]:
 def resolve(name: str) -> Path:
     """The folder of the object called ``name`` (a name, an alias or a YCB id)."""
     found = discover()
-    key = _key(name)
+    key = lookup_key(name)
     if key in found:
         return found[key]
-    index = _alias_index(found)
+    index = name_index(found)
     if key in index:
         return found[index[key]]
     close = list(dict.fromkeys(index[k] for k in difflib.get_close_matches(key, list(index), n=5, cutoff=0.6)))

@@ -1,31 +1,18 @@
-"""Simulated RGB-D cameras: pinhole intrinsics + extrinsic ``T_W_C``, pybullet's CPU renderer, and a RealSense-like
-depth noise model, so that perception is tested on frames that look like a D435's.
+"""Simulated RGB-D cameras: pybullet's CPU renderer behind the platform's pinhole intrinsics and extrinsic ``T_W_C``,
+with perception's RealSense-like depth noise, so that perception is tested on frames that look like a D435's.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 import pybullet as pb
 
+from qdgrasp.perception.camera import Frame
+from qdgrasp.perception.noise import add_depth_noise
 from qdgrasp.platforms.config import Camera
 
 NEAR, FAR = 0.05, 4.0
-NOISE_K = {"none": 0.0, "d435": 3.6e-3, "d455": 1.9e-3}  # axial sigma = k z^2 (facts §6)
 OPTICAL_TO_GL = np.diag([1.0, -1.0, -1.0, 1.0])  # optical (z fwd, y down) -> OpenGL camera (z back, y up)
-
-
-@dataclass
-class Frame:
-    """One RGB-D frame: colour (H,W,3 uint8), depth in metres (H,W float32, NaN where invalid), per-pixel body ids."""
-
-    rgb: np.ndarray
-    depth: np.ndarray
-    segmentation: np.ndarray
-    K: np.ndarray
-    T_W_C: np.ndarray
-    stamp: float = 0.0
 
 
 def intrinsic_matrix(cam: Camera) -> np.ndarray:
@@ -77,38 +64,24 @@ def render(
     depth[zbuf >= 1.0 - 1e-7] = np.nan
     kind = cam.depth_noise if noise is None else noise
     if kind != "none":
-        depth = add_depth_noise(depth, cam, kind, rng or np.random.default_rng(0))
+        depth = add_depth_noise(depth, cam.fx, cam.fy, kind, rng or np.random.default_rng(0))
     K = intrinsic_matrix(cam)
     # pybullet's rasteriser samples at pixel corners, not centres (measured against known surfaces): report the
     # principal point the rendered image really has, in the usual pixel-centre convention
     K[0, 2] += 0.5
     K[1, 2] -= 0.5
-    return Frame(rgb, depth.astype(np.float32), body, K, T, stamp)
+    return Frame(rgb, depth.astype(np.float32), K, T, stamp, segmentation=body)
 
 
-def add_depth_noise(depth: np.ndarray, cam: Camera, kind: str, rng: np.random.Generator) -> np.ndarray:
-    """D4xx-like depth: axial noise k z^2, a small scale bias, 1 mm quantisation, dropouts at grazing incidence.
+class SimCamera:
+    """One of the platform's cameras in a ``World``, as a frame source (the same interface as a RealSense)."""
 
-    Returns a new array; NaN marks pixels without a depth reading, as the RealSense SDK's zero does.
-    """
-    z = depth.copy()
-    valid = np.isfinite(z)
-    sigma = NOISE_K[kind] * z**2
-    z[valid] = z[valid] * (1.0 - 0.0019) + rng.normal(0.0, 1.0, valid.sum()) * sigma[valid]  # ~981 mm at 1 m
-    z = np.round(z * 1000.0) / 1000.0
-    # incidence from the depth gradient: steep surfaces return no depth (and so do a few random pixels)
-    gy, gx = np.gradient(np.where(valid, depth, np.nanmax(depth) if valid.any() else FAR))
-    zx, zy = gx * cam.fx / np.maximum(depth, 1e-6), gy * cam.fy / np.maximum(depth, 1e-6)
-    cos_incidence = 1.0 / np.sqrt(1.0 + zx**2 + zy**2)
-    drop = (cos_incidence < 0.15) | (rng.random(z.shape) < 0.002)
-    z[drop | ~valid] = np.nan
-    return z
+    def __init__(self, world, name: str, noise: str | None = None):
+        self.world, self.name, self.noise = world, name, noise
+        world.render(name, noise="none")  # fail now, naming the cameras, if there is no such camera
 
+    def read(self) -> Frame:
+        return self.world.render(self.name, noise=self.noise)
 
-def backproject(frame: Frame, mask: np.ndarray | None = None) -> np.ndarray:
-    """World points (N,3) of the valid depth pixels (optionally inside ``mask``)."""
-    v, u = np.nonzero(np.isfinite(frame.depth) & (True if mask is None else mask))
-    z = frame.depth[v, u].astype(float)
-    K = frame.K
-    pts_c = np.stack([(u + 0.5 - K[0, 2]) * z / K[0, 0], (v + 0.5 - K[1, 2]) * z / K[1, 1], z], axis=1)
-    return pts_c @ frame.T_W_C[:3, :3].T + frame.T_W_C[:3, 3]
+    def close(self) -> None:
+        pass

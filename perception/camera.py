@@ -1,0 +1,89 @@
+"""The pinhole camera model every perception step shares: an RGB-D ``Frame``, projection and back-projection.
+
+Pixel-centre convention: pixel (u, v) covers [u, u+1) x [v, v+1) and its centre is (u + 0.5, v + 0.5). Depth is metres
+along the optical axis (z forward, x right, y down), NaN where the sensor has no reading. ``T_W_C`` is the optical
+frame in the world (hand-eye calibration), so every output of perception is in the world frame.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from qdgrasp.errors import PerceptionError
+
+
+@dataclass
+class Frame:
+    """One RGB-D frame: colour (H,W,3 uint8), depth (H,W float32 metres, NaN invalid), intrinsics K, extrinsic T_W_C.
+
+    ``segmentation`` (per-pixel body ids) exists only for simulated frames; perception never reads it, tests and
+    benchmarks use it as ground truth.
+    """
+
+    rgb: np.ndarray
+    depth: np.ndarray
+    K: np.ndarray
+    T_W_C: np.ndarray
+    stamp: float = 0.0
+    segmentation: np.ndarray | None = None
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.depth.shape  # type: ignore[return-value]
+
+    def check(self) -> Frame:
+        """Raise a PerceptionError naming what is wrong with the frame; return it unchanged when it is usable."""
+        d = np.asarray(self.depth)
+        if d.ndim != 2 or d.size == 0:
+            raise PerceptionError(f"depth must be a non-empty (H, W) image; found shape {d.shape}")
+        if not np.issubdtype(d.dtype, np.floating):
+            raise PerceptionError(f"depth must be float metres (NaN for no reading); found dtype {d.dtype}")
+        if self.rgb is not None and np.asarray(self.rgb).shape[:2] != d.shape:
+            raise PerceptionError(f"rgb {np.asarray(self.rgb).shape} and depth {d.shape} differ in size")
+        K = np.asarray(self.K, float)
+        if K.shape != (3, 3) or not np.all(np.isfinite(K)) or K[0, 0] <= 0 or K[1, 1] <= 0:
+            raise PerceptionError(f"intrinsics K must be a 3x3 matrix with positive focal lengths; found {K.tolist()}")
+        T = np.asarray(self.T_W_C, float)
+        rigid = (
+            T.shape == (4, 4) and np.all(np.isfinite(T)) and np.allclose(T[:3, :3] @ T[:3, :3].T, np.eye(3), atol=1e-4)
+        )
+        if not rigid:
+            raise PerceptionError("T_W_C must be a finite 4x4 rigid transform (camera optical frame in the world)")
+        valid = np.isfinite(d) & (d > 0)
+        if not valid.any():
+            raise PerceptionError("the depth image has no valid pixel (all NaN or zero): is the camera streaming?")
+        return self
+
+
+class FrameSource(Protocol):
+    """Anything that yields frames: a simulated camera (``qdgrasp.sim.camera.SimCamera``), a RealSense
+    (``qdgrasp.perception.realsense.RealSenseCamera``), or your own driver."""
+
+    def read(self) -> Frame: ...
+
+    def close(self) -> None: ...
+
+
+def backproject(frame: Frame, mask: np.ndarray | None = None) -> np.ndarray:
+    """World points (N,3) of the valid depth pixels (optionally inside ``mask``), in row-major pixel order."""
+    valid = np.isfinite(frame.depth) & (frame.depth > 0)
+    v, u = np.nonzero(valid if mask is None else valid & mask)
+    return pixels_to_world(u, v, frame.depth[v, u].astype(float), frame.K, frame.T_W_C)
+
+
+def pixels_to_world(u: np.ndarray, v: np.ndarray, z: np.ndarray, K: np.ndarray, T_W_C: np.ndarray) -> np.ndarray:
+    pts = np.stack([(u + 0.5 - K[0, 2]) * z / K[0, 0], (v + 0.5 - K[1, 2]) * z / K[1, 1], z], axis=-1)
+    return pts @ T_W_C[:3, :3].T + T_W_C[:3, 3]
+
+
+def project(points_W: np.ndarray, K: np.ndarray, T_W_C: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Continuous pixel coordinates (N,2) and depths (N,) of world points (depth <= 0: behind the camera)."""
+    T_C_W = np.linalg.inv(T_W_C)
+    pc = points_W @ T_C_W[:3, :3].T + T_C_W[:3, 3]
+    z = pc[:, 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        uv = np.stack([K[0, 0] * pc[:, 0] / z + K[0, 2], K[1, 1] * pc[:, 1] / z + K[1, 2]], axis=1)
+    return uv, z

@@ -1,0 +1,204 @@
+"""Model-based 6-DoF pose estimation from one RGB-D frame and a segmented object region.
+
+Hypotheses cover the rotations densely (a near-uniform SO(3) grid plus every box face resting on the table at fine
+yaw steps); each is placed on the observed points, refined in bulk by point-to-plane ICP, and scored by rendered
+depth/mask agreement. The best few are refined exactly and rescored; distinct poses (modulo the object's symmetry)
+come back ranked, so the grasp skill can pick grasps valid under every plausible one (the failures facts §6 names:
+a hidden mug handle, box faces, explain the visible depth equally well).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from qdgrasp.errors import PerceptionError
+from qdgrasp.perception.camera import Frame
+from qdgrasp.perception.geometry import ModelGeometry, model_geometry
+from qdgrasp.perception.icp import COARSE_GATES, FINE_GATES, icp
+from qdgrasp.perception.metrics import pose_distance
+from qdgrasp.perception.score import DepthAgreement
+from qdgrasp.perception.segment import Segment, TablePlane
+
+SINK_TOLERANCE = 0.006  # m below the table plane before a hypothesis counts as sinking into it
+
+
+@dataclass
+class PoseHypothesis:
+    T_W_O: np.ndarray
+    score: float  # rendered-depth/mask agreement, [0, 1]
+    fitness: float  # share of observed points on the model surface
+    rmse: float  # of those points, m
+
+
+@dataclass
+class PoseEstimate:
+    """Ranked, pairwise distinct pose hypotheses of one object (best first)."""
+
+    object: str
+    hypotheses: list[PoseHypothesis]
+    segment: Segment
+    runtime: float
+    stats: dict = field(default_factory=dict)
+
+    @property
+    def best(self) -> PoseHypothesis:
+        return self.hypotheses[0]
+
+    @property
+    def poses(self) -> np.ndarray:
+        return np.stack([h.T_W_O for h in self.hypotheses])
+
+    @property
+    def scores(self) -> np.ndarray:
+        return np.array([h.score for h in self.hypotheses])
+
+
+def fibonacci_sphere(n: int) -> np.ndarray:
+    i = np.arange(n) + 0.5
+    phi = np.arccos(1 - 2 * i / n)
+    theta = np.pi * (1 + 5**0.5) * i
+    return np.stack([np.cos(theta) * np.sin(phi), np.sin(theta) * np.sin(phi), np.cos(phi)], axis=1)
+
+
+def _rz(yaw: np.ndarray) -> np.ndarray:
+    c, s = np.cos(yaw), np.sin(yaw)
+    R = np.zeros((len(yaw), 3, 3))
+    R[:, 0, 0], R[:, 0, 1], R[:, 1, 0], R[:, 1, 1], R[:, 2, 2] = c, -s, s, c, 1.0
+    return R
+
+
+def _align_z(d: np.ndarray) -> np.ndarray:
+    """Rotations taking +z to each unit vector d (N,3)."""
+    out = np.tile(np.eye(3), (len(d), 1, 1))
+    for k, v in enumerate(d):
+        axis = np.cross([0.0, 0.0, 1.0], v)
+        s, c = np.linalg.norm(axis), v[2]
+        if s < 1e-9:
+            out[k] = np.eye(3) if c > 0 else np.diag([1.0, -1.0, -1.0])
+            continue
+        K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]]) / s
+        out[k] = np.eye(3) + s * K + (1 - c) * K @ K
+    return out
+
+
+def rotation_hypotheses(up: np.ndarray, n_directions: int = 48, n_spin: int = 12, n_yaw: int = 24) -> np.ndarray:
+    """R_W_O candidates (H,3,3): a near-uniform grid of SO(3), plus each object axis (±x, ±y, ±z) pointing along the
+    table normal ``up`` at ``n_yaw`` headings (objects resting on a face are the common case)."""
+    spin = _rz(np.arange(n_spin) * 2 * np.pi / n_spin)
+    grid = np.einsum("aij,bjk->abik", _align_z(fibonacci_sphere(n_directions)), spin).reshape(-1, 3, 3)
+    faces = [np.eye(3)[:, i] * s for i in range(3) for s in (1.0, -1.0)]
+    to_up = np.stack([_rotation_between(f, np.array([0.0, 0.0, 1.0])) for f in faces])
+    yaw = _rz(np.arange(n_yaw) * 2 * np.pi / n_yaw)
+    table = np.einsum("aij,bjk->abik", yaw, to_up).reshape(-1, 3, 3)
+    tilt = _rotation_between(np.array([0.0, 0.0, 1.0]), up)
+    return np.concatenate([grid, tilt @ table])
+
+
+def _rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The rotation taking unit vector a to unit vector b."""
+    return _align_z(b[None])[0] @ _align_z(a[None])[0].T
+
+
+class _Clock:
+    """Lap times of the stages, for the benchmark's per-stage breakdown."""
+
+    def __init__(self):
+        self.laps: dict[str, float] = {}
+        self._last = time.perf_counter()
+
+    def __call__(self, stage: str) -> None:
+        now = time.perf_counter()
+        self.laps[stage] = now - self._last
+        self._last = now
+
+
+class PoseEstimator:
+    """Estimates the pose of one catalogue object; build once per object and reuse across frames."""
+
+    def __init__(self, name: str, keep: int = 8, refine: int = 12, seed: int = 0):
+        self.geom: ModelGeometry = model_geometry(name)
+        self.keep, self.refine, self.seed = keep, refine, seed
+
+    @property
+    def name(self) -> str:
+        return self.geom.model.name
+
+    def estimate(self, frame: Frame, segment: Segment, table: TablePlane | None = None) -> PoseEstimate:
+        start = time.perf_counter()
+        g = self.geom
+        pts = segment.points
+        if len(pts) < 30:
+            raise PerceptionError(f"{self.name}: only {len(pts)} depth points on the object: too few for a pose")
+        rng = np.random.default_rng(self.seed)
+        coarse = pts[rng.choice(len(pts), min(120, len(pts)), replace=False)]
+        fine = pts[rng.choice(len(pts), min(500, len(pts)), replace=False)]
+        camera = frame.T_W_C[:3, 3]
+        up = table.normal if table is not None else np.array([0.0, 0.0, 1.0])
+        clock = _Clock()
+        R = rotation_hypotheses(up)
+        T = self._place(R, pts, camera)
+        T, _, _ = icp(g, coarse, T, camera, COARSE_GATES, dtype=torch.float32, candidates=4)
+        clock("coarse_icp")
+        sparse = g.sparse[:1500]
+        s, _ = self._scorer(frame, segment, coarse_points=True)(T, g.points[sparse], g.normals[sparse])
+        s *= self._support(T, table)
+        order = self._distinct(T, s, self.refine)
+        clock("coarse_score")
+        T2, fit, rmse = icp(g, fine, T[order], camera, FINE_GATES, exact=True)
+        clock("fine_icp")
+        s2, _ = self._scorer(frame, segment, coarse_points=False)(T2, g.points, g.normals)
+        s2 *= self._support(T2, table)
+        keep = self._distinct(T2, s2, self.keep)
+        clock("fine_score")
+        hyps = [PoseHypothesis(T2[i], float(s2[i]), float(fit[i]), float(rmse[i])) for i in keep]
+        stats = {"hypotheses": len(T), "refined": len(order), "coarse_best": float(s.max()), "seconds": clock.laps}
+        return PoseEstimate(self.name, hyps, segment, time.perf_counter() - start, stats)
+
+    # -- steps ---------------------------------------------------------------------------------------------------
+    def _place(self, R: np.ndarray, pts: np.ndarray, camera: np.ndarray) -> np.ndarray:
+        """Translate each rotation so the model's camera-facing points centre on the observed points."""
+        g = self.geom
+        centre = pts.mean(axis=0)
+        view = (camera - centre) / np.linalg.norm(camera - centre)
+        sp, sn = g.points[g.sparse], g.normals[g.sparse]
+        facing = (sn @ np.einsum("hji,j->hi", R, view).T) > 0.2  # (N,H): normal towards the camera
+        count = np.maximum(facing.sum(axis=0), 1)
+        c_vis = (facing.T.astype(float) @ sp) / count[:, None]  # (H,3) object frame
+        T = np.tile(np.eye(4), (len(R), 1, 1))
+        T[:, :3, :3] = R
+        T[:, :3, 3] = centre - np.einsum("hij,hj->hi", R, c_vis)
+        return T
+
+    def _scorer(self, frame: Frame, segment: Segment, coarse_points: bool) -> DepthAgreement:
+        g = self.geom
+        ys, xs = np.nonzero(segment.mask)
+        z = float(np.median(segment.points @ np.linalg.inv(frame.T_W_C)[2, :3] + np.linalg.inv(frame.T_W_C)[2, 3]))
+        f = float(frame.K[0, 0])
+        margin = int(0.6 * g.diameter * f / z)
+        roi = (xs.min() - margin, ys.min() - margin, xs.max() + 1 + margin, ys.max() + 1 + margin)
+        spacing = g.spacing * (np.sqrt(len(g.points) / 1500) if coarse_points else 1.0)
+        return DepthAgreement(frame, roi, int(np.ceil(1.6 * spacing * f / z)), mask=segment.mask)
+
+    def _support(self, T: np.ndarray, table: TablePlane | None) -> np.ndarray:
+        """1 for poses resting on or above the table, falling to 0 as they sink 2 cm into it."""
+        if table is None:
+            return np.ones(len(T))
+        g = self.geom
+        p = np.matmul(g.points[g.sparse[:400]], T[:, :3, :3].transpose(0, 2, 1)) + T[:, None, :3, 3]
+        lowest = table.height(p.reshape(-1, 3)).reshape(len(T), -1).min(axis=1)
+        return np.clip(1.0 + (lowest + SINK_TOLERANCE) / 0.02, 0.0, 1.0)
+
+    def _distinct(self, T: np.ndarray, score: np.ndarray, n: int) -> list[int]:
+        """Indices of up to ``n`` best-scoring poses, each at least 0.08 diameters from those kept before it."""
+        kept: list[int] = []
+        limit = 0.08 * self.geom.diameter
+        for i in np.argsort(-score):
+            if len(kept) == n:
+                break
+            if all(pose_distance(self.geom, T[i], T[j], points=64) > limit for j in kept):
+                kept.append(int(i))
+        return kept

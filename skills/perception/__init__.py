@@ -1,0 +1,1 @@
+"""Perception evaluation on simulated scenes: the harness behind ``qdgrasp bench perception``."""

@@ -1,0 +1,94 @@
+"""Synthetic RGB-D scenes for perception: catalogue objects resting on the table at random poses, distractors,
+cameras at the paper's mounts (top, 45 degrees, side) 0.4-1.2 m from the target, D435-like depth noise.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from qdgrasp.objects import catalogue, load_object
+from qdgrasp.perception.camera import Frame
+from qdgrasp.platforms import Platform
+from qdgrasp.sim.camera import render
+from qdgrasp.sim.grasp_episode import rest_pose
+from qdgrasp.sim.world import World
+
+MOUNTS = {"top": (75.0, 88.0), "45deg": (35.0, 55.0), "side": (12.0, 22.0)}  # camera elevation ranges, degrees
+DISTANCE = (0.4, 1.2)
+AREA_X, AREA_Y = (0.35, 0.75), (-0.3, 0.3)
+GAP = 0.03  # m between objects' footprints
+
+
+@dataclass
+class Scene:
+    target: str
+    T_W_O: np.ndarray  # ground truth after settling
+    distractors: list[str]
+    mount: str
+    distance: float
+    frame: Frame
+    target_body: int
+
+
+def look_at(eye: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """Optical frame (z forward, x right, y down) at ``eye`` looking at ``target`` with the world z up."""
+    z = (target - eye) / np.linalg.norm(target - eye)
+    x = np.cross(z, [0.0, 0.0, 1.0])
+    x = x / np.linalg.norm(x) if np.linalg.norm(x) > 1e-6 else np.array([1.0, 0.0, 0.0])
+    T = np.eye(4)
+    T[:3, :3] = np.stack([x, np.cross(z, x), z], axis=1)
+    T[:3, 3] = eye
+    return T
+
+
+class SceneMaker:
+    """Builds scenes one after another in one world (objects are added and removed, the world is reused)."""
+
+    def __init__(self, platform: Platform, camera: str, seed: int = 0, objects: list[str] | None = None):
+        self.world = World(platform, seed=seed)
+        self.world.reset_robot(platform.configuration("home"))
+        self.camera = platform.config.cameras[camera]
+        self.rng = np.random.default_rng(seed)
+        self.objects = objects or catalogue()
+        self._keys: list[str] = []
+
+    def close(self) -> None:
+        self.world.close()
+
+    def make(self, index: int, distractors: int | None = None, mount: str | None = None) -> Scene:
+        w, rng = self.world, self.rng
+        for key in self._keys:
+            w.remove_object(key)
+        self._keys = []
+        target = self.objects[index % len(self.objects)]
+        n = int(rng.integers(0, 5)) if distractors is None else distractors
+        others = list(rng.choice([o for o in catalogue() if o != target], n, replace=False)) if n else []
+        placed: list[tuple[np.ndarray, float]] = []
+        bodies = {}
+        for k, name in enumerate([target, *others]):
+            obj = load_object(name)
+            radius = 0.5 * float(np.hypot(*np.sort(obj.extents)[1:]))
+            for _ in range(50):
+                xy = np.array([rng.uniform(*AREA_X), rng.uniform(*AREA_Y)])
+                if all(np.linalg.norm(xy - p) > radius + r + GAP for p, r in placed):
+                    break
+            else:
+                continue  # no room: fewer distractors
+            placed.append((xy, radius))
+            key = f"o{k}"
+            bodies[key] = w.add_object(name, rest_pose(obj, xy=tuple(xy), yaw=rng.uniform(-np.pi, np.pi)), key=key)
+            self._keys.append(key)
+        w.step(120)  # settle
+        T = w.object_pose("o0")
+        mount = mount or list(MOUNTS)[index % len(MOUNTS)]
+        elevation = np.radians(rng.uniform(*MOUNTS[mount]))
+        azimuth = rng.uniform(-np.pi, np.pi)
+        distance = rng.uniform(*DISTANCE)
+        centre = T[:3, :3] @ load_object(target).mesh.bounding_box.centroid + T[:3, 3]
+        eye = centre + distance * np.array(
+            [np.cos(elevation) * np.cos(azimuth), np.cos(elevation) * np.sin(azimuth), np.sin(elevation)]
+        )
+        frame = render(w.client, self.camera, T_W_C=look_at(eye, centre), noise="d435", rng=rng)
+        return Scene(target, T, [str(o) for o in others[: len(placed) - 1]], mount, distance, frame, bodies["o0"])
