@@ -60,16 +60,19 @@ class Tracker:
         frame.check()
         g = self.geom
         predicted = self.velocity @ self.T if not self.lost else self.T
-        roi, pts = self._points_near(frame, predicted)
+        roi, (u, v, pts) = self._pixels_near(frame, predicted)
         score, visible = 0.0, 0.0
         T = predicted
         if len(pts) >= 30:
-            T = icp(g, pts, predicted[None], frame.T_W_C[:3, 3], TRACK_GATES, exact=True)[0][0]
-            cell = max(1, int(np.ceil(1.6 * g.spacing * np.sqrt(len(g.points) / 1500) * frame.K[0, 0] / roi[4])))
-            mask = self._mask(frame, roi, T)
-            scorer = DepthAgreement(frame, roi[:4], cell, mask=mask)
-            s, v = scorer(T[None], g.points[g.sparse[:1500]], g.normals[g.sparse[:1500]])
-            score, visible = float(s[0]), float(v[0])
+            sub = self.rng.choice(len(pts), min(len(pts), self.max_points), replace=False)
+            T = icp(g, pts[sub], predicted[None], frame.T_W_C[:3, 3], TRACK_GATES, exact=True)[0][0]
+            on_model = np.isfinite(g.tree.query((pts - T[:3, 3]) @ T[:3, :3], distance_upper_bound=0.01)[0])
+            mask = np.zeros(frame.shape, bool)
+            mask[v[on_model], u[on_model]] = True
+            mask = _fill(mask, roi[5])
+            sparse = g.sparse[:1500]
+            s, vis = DepthAgreement(frame, roi[:4], roi[4], mask=mask)(T[None], g.points[sparse], g.normals[sparse])
+            score, visible = float(s[0]), float(vis[0])
         good = score >= (self.high if self.lost else self.low) and visible >= 0.3
         if good:
             self.velocity = T @ np.linalg.inv(self.T) if not self.lost else np.eye(4)
@@ -85,41 +88,45 @@ class Tracker:
         self.T, self.velocity, self.frames_low, self.lost = np.array(T_W_O, float), np.eye(4), 0, False
 
     # -- helpers -------------------------------------------------------------------------------------------------
-    def _points_near(self, frame: Frame, T: np.ndarray) -> tuple[tuple, np.ndarray]:
-        """The image region around the model at T and the valid depth points within reach of its surface."""
+    def _pixels_near(self, frame: Frame, T: np.ndarray) -> tuple[tuple, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        """The image region around the model at T (x0, y0, x1, y1, cell, stride) and, on a pixel grid of that
+        stride, the valid depth points within reach of the model (above the table)."""
         g = self.geom
         model = g.points[g.sparse[:400]] @ T[:3, :3].T + T[:3, 3]
         uv, z = project(model, frame.K, frame.T_W_C)
-        H, W = frame.shape
         if np.all(z <= 0):
             raise PerceptionError(f"{g.model.name}: the tracked pose is behind the camera")
+        H, W = frame.shape
         zc = float(np.median(z[z > 0]))
-        margin = 0.25 * g.diameter * frame.K[0, 0] / zc
+        f = float(frame.K[0, 0])
+        cell = max(1, int(np.ceil(1.6 * g.spacing * np.sqrt(len(g.points) / 1500) * f / zc)))
+        stride = max(1, cell // 2)
+        margin = 0.25 * g.diameter * f / zc
         x0, y0 = np.floor(uv.min(axis=0) - margin).astype(int)
         x1, y1 = np.ceil(uv.max(axis=0) + margin).astype(int)
         x0, y0, x1, y1 = max(0, x0), max(0, y0), min(W, x1), min(H, y1)
+        empty = (np.empty(0, int), np.empty(0, int), np.empty((0, 3)))
         if x1 - x0 < 2 or y1 - y0 < 2:
-            return (0, 0, 1, 1, zc), np.empty((0, 3))
-        depth = frame.depth[y0:y1, x0:x1].astype(float)
-        v, u = np.nonzero(np.isfinite(depth) & (depth > 0))
-        pts = pixels_to_world(u + x0, v + y0, depth[v, u], frame.K, frame.T_W_C)
+            return (0, 0, 1, 1, 1, 1), empty
+        vv, uu = np.mgrid[y0:y1:stride, x0:x1:stride]
+        depth = frame.depth[vv, uu].astype(float)
+        ok = np.isfinite(depth) & (depth > 0)
+        u, v = uu[ok], vv[ok]
+        pts = pixels_to_world(u, v, depth[ok], frame.K, frame.T_W_C)
         centre = T[:3, :3] @ g.model.mesh.bounding_sphere.primitive.center + T[:3, 3]
         near = np.linalg.norm(pts - centre, axis=1) < 0.5 * g.diameter + 0.03
         if self.table is not None:
             near &= self.table.height(pts) > 0.006
-        pts = pts[near]
-        if len(pts) > self.max_points:
-            pts = pts[self.rng.choice(len(pts), self.max_points, replace=False)]
-        return (x0, y0, x1, y1, zc), pts
+        return (x0, y0, x1, y1, cell, stride), (u[near], v[near], pts[near])
 
-    def _mask(self, frame: Frame, roi: tuple, T: np.ndarray) -> np.ndarray:
-        """Pixels of the region whose depth point lies within 1 cm of the model surface at T."""
-        x0, y0, x1, y1, _ = roi
-        mask = np.zeros(frame.shape, bool)
-        depth = frame.depth[y0:y1, x0:x1].astype(float)
-        v, u = np.nonzero(np.isfinite(depth) & (depth > 0))
-        pts = pixels_to_world(u + x0, v + y0, depth[v, u], frame.K, frame.T_W_C)
-        p_O = (pts - T[:3, 3]) @ T[:3, :3]
-        d, _ = self.geom.tree.query(p_O, distance_upper_bound=0.01)
-        mask[v[np.isfinite(d)] + y0, u[np.isfinite(d)] + x0] = True
+
+def _fill(mask: np.ndarray, stride: int) -> np.ndarray:
+    """Spread the marks of a strided pixel grid over the stride x stride blocks they stand for."""
+    if stride == 1:
         return mask
+    out = mask.copy()
+    ys, xs = np.nonzero(mask)
+    for dy in range(stride):
+        for dx in range(stride):
+            out[np.minimum(ys + dy, mask.shape[0] - 1), np.minimum(xs + dx, mask.shape[1] - 1)] = True
+    return out

@@ -12,6 +12,7 @@ import sys
 import time
 
 from qdgrasp.platforms.platform import Platform
+from qdgrasp.sim.world import pose_to_pb
 
 
 def private_endpoints(platform: Platform) -> Platform:
@@ -25,8 +26,9 @@ def private_endpoints(platform: Platform) -> Platform:
 class SimServerProcess:
     """The robot side in another process; ``kill()`` is the 'server killed' fault, ``start()`` a restart."""
 
-    def __init__(self, platform: Platform):
+    def __init__(self, platform: Platform, objects: dict | None = None):
         self.platform = platform
+        self.objects = objects or {}  # catalogue name -> T_W_O in the server's world
         self.proc: subprocess.Popen | None = None
 
     def start(self, timeout: float = 60.0) -> SimServerProcess:
@@ -36,6 +38,9 @@ class SimServerProcess:
                 args += ["--lcm-url", t.url]
             else:
                 args += ["--can-channel", t.channel, "--can-interface", t.interface]
+        for name, T in self.objects.items():
+            pos, quat = pose_to_pb(T)
+            args += ["--object", f"{name}@" + ",".join(f"{v:.9g}" for v in [*pos, *quat])]
         self.proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         deadline = time.monotonic() + timeout
         lines = []

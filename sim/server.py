@@ -107,9 +107,14 @@ class SimServer:
                 tick = int((time.monotonic() - start) / period)
 
 
-def serve(platform: Platform, gui: bool = False, seed: int = 0, duration: float | None = None) -> None:
-    """Entry point of ``qdgrasp sim-server``: prints one 'ready' line, serves until a signal."""
+def serve(
+    platform: Platform, gui: bool = False, seed: int = 0, duration: float | None = None, objects: dict | None = None
+) -> None:
+    """Entry point of ``qdgrasp sim-server``: prints one 'ready' line, serves until a signal. ``objects``: catalogue
+    name -> T_W_O placed on the table before serving."""
     server = SimServer(platform, gui=gui, seed=seed)
+    for name, T in (objects or {}).items():
+        server.world.add_object(name, T, key=name)
 
     def stop(*_):
         server.stop_event.set()

@@ -112,9 +112,20 @@ def _platform_schema(args) -> int:
 def _sim_server(args) -> int:
     from qdgrasp.platforms import load_platform
     from qdgrasp.sim.server import serve
+    from qdgrasp.sim.world import pb_to_pose
 
     platform = load_platform(args.platform).with_endpoints(args.lcm_url, args.can_channel, args.can_interface)
-    serve(platform, gui=args.gui, seed=args.seed, duration=args.duration)
+    objects = {}
+    for spec in args.object or []:
+        name, _, values = spec.partition("@")
+        try:
+            v = [float(x) for x in values.split(",")]
+            if len(v) != 7:
+                raise ValueError
+        except ValueError:
+            raise QDGraspError(f"--object {spec!r}: expected NAME@x,y,z,qx,qy,qz,qw") from None
+        objects[name] = pb_to_pose(v[:3], v[3:])
+    serve(platform, gui=args.gui, seed=args.seed, duration=args.duration, objects=objects)
     return 0
 
 
@@ -203,6 +214,40 @@ def _bench_adapt(args) -> int:
     return 0
 
 
+def _bench_perception(args) -> int:
+    from qdgrasp.platforms import load_platform
+    from qdgrasp.skills.perception.benchmark import run_benchmark
+
+    camera = args.camera or next(iter(load_platform(args.platform).config.cameras), None)
+    if camera is None:
+        raise QDGraspError(f"platform '{args.platform}' has no camera; pick one with --platform")
+    s = run_benchmark(args.scenes, Path(args.out), args.platform, camera, args.seed, args.track_frames)
+    print(
+        f"top-1 {s['top1']:.1%}, top-K {s['topk']:.1%}, median {s['runtime_median_s']:.2f} s per estimate "
+        f"(PCA+ICP baseline top-1 {s['pca_icp_top1']:.1%}; Open3D: "
+        f"{'not installed' if s['open3d_top1'] is None else format(s['open3d_top1'], '.1%')})"
+    )
+    if s["tracking"]:
+        t = s["tracking"]
+        print(f"tracking: {t['rate_hz']:.0f} Hz, mean drift {t['mean_drift_mm']:.1f} mm over {t['frames']} frames")
+    print(f"wrote {args.out}/summary.json, scenes.jsonl and perception.png")
+    return 0
+
+
+def _run(args) -> int:
+    from qdgrasp.skills.mission import Executive, load_mission
+
+    mission, path = load_mission(args.mission)
+    report = Executive(mission, path.stem, folder=path.parent, gui=args.gui, seed=args.seed, runs=args.runs).run()
+    print()
+    print(report.table())
+    print(
+        f"\n{'mission succeeded' if report.ok else 'mission FAILED'} in {report.seconds:.1f} s; "
+        f"logs, frames and plots in {report.run_dir} (qdgrasp replay {report.run_dir}/task1_ticks.jsonl)"
+    )
+    return 0 if report.ok else 1
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="qdgrasp", description="Plug-and-play vision-based grasping.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -233,6 +278,7 @@ def build_parser() -> argparse.ArgumentParser:
     srv.add_argument("--lcm-url", help="override the platform's LCM URL (e.g. another udpm port)")
     srv.add_argument("--can-channel", help="override the platform's CAN channel")
     srv.add_argument("--can-interface", help="override the platform's python-can interface")
+    srv.add_argument("--object", action="append", help="NAME@x,y,z,qx,qy,qz,qw: a catalogue object on the table")
     srv.set_defaults(func=_sim_server)
 
     tr = sub.add_parser("train", help="generate a grasp repertoire by Quality-Diversity search in simulation")
@@ -285,6 +331,25 @@ def build_parser() -> argparse.ArgumentParser:
     ad.add_argument("--execute", type=int, default=20, help="feasible adapted grasps executed in simulation")
     ad.add_argument("--seed", type=int, default=0)
     ad.set_defaults(func=_bench_adapt)
+    pe = bsub.add_parser("perception", help="pose estimation and tracking on synthetic RGB-D scenes (facts §6)")
+    pe.add_argument("--scenes", type=int, default=200)
+    pe.add_argument("--out", default="runs/bench_perception")
+    pe.add_argument("--platform", default="fr3", help="whose camera model (intrinsics) the scenes use")
+    pe.add_argument("--camera", default=None, help="camera of that platform (default: its first)")
+    pe.add_argument("--track-frames", type=int, default=300, help="frames of the tracking run (0: none)")
+    pe.add_argument("--seed", type=int, default=0)
+    pe.set_defaults(func=_bench_perception)
+
+    run = sub.add_parser("run", help="run a mission: skill trees on a simulated or real robot")
+    run.add_argument("mission", help="mission file, or the name of one in missions/ (demo)")
+    run.add_argument("--gui", action="store_true", help="show the simulation (real time)")
+    run.add_argument("--seed", type=int, default=0, help="random object poses, sensor noise")
+    run.add_argument("--runs", default="runs", help="folder for the run's logs and artefacts")
+    run.set_defaults(func=_run)
+
+    from qdgrasp.skills.tree.cli import add_commands
+
+    add_commands(sub)
     return parser
 
 

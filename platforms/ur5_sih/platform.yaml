@@ -64,6 +64,6 @@ driver:
       status_timeout: 0.25   # hand status at 100 Hz; the arm keeps its 150 ms status timeout
 
 cameras:   # Intel RealSense D455 at 640x480
-  side:
+  side:   # beside the table, 0.55 m up, looking 45 degrees down at the work area (about 0.7 m away)
     {width: 640, height: 480, fx: 390.0, fy: 390.0, cx: 320.0, cy: 240.0, depth_noise: d455,
-     T_W_C: {xyz: [0.5, -0.8, 0.25], quat: [0.788205, 0.0, 0.0, -0.615412]}}
+     T_W_C: {xyz: [0.55, -0.55, 0.5], quat: [0.906841, 0.041135, -0.019008, -0.419029]}}

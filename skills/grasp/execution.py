@@ -49,6 +49,18 @@ def make_plan(
     return GraspPlan(approach, reach, lift, synergy, [("reach", f"close {synergy}")])
 
 
+def start_from(traj: JointTrajectory, q_now: np.ndarray) -> JointTrajectory:
+    """``traj`` bent to start at ``q_now``: the offset fades out linearly over the motion, so the end is unchanged.
+
+    For the small deviations contact leaves (the fingers closing push the wrist a few hundredths of a radian).
+    """
+    offset = np.asarray(q_now, float) - traj.q[0]
+    fade = 1.0 - traj.t / traj.duration
+    q = traj.q + fade[:, None] * offset
+    dq = None if traj.dq is None else traj.dq - offset / traj.duration
+    return JointTrajectory(traj.t, q, dq)
+
+
 def execute_plan(driver: Driver, plan: GraspPlan, close_duration: float = 0.8) -> None:
     """Approach, reach, close the synergy, lift: each motion blocking, each raising the driver's error on failure."""
     driver.command_gripper(plan.synergy, 0.0, duration=0.3)

@@ -1,4 +1,5 @@
-"""Pictures of a repertoire: archive heatmaps (descriptor projections) and a 3-D view of its grasps."""
+"""Pictures: a repertoire (archive heatmaps, a 3-D view of its grasps), a camera frame with the perceived object,
+and a planned grasp's joint trajectory."""
 
 from __future__ import annotations
 
@@ -75,5 +76,50 @@ def plot_history(runs: dict[str, list], out: str | Path, title: str) -> Path:
     ax.legend()
     fig.tight_layout()
     fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return Path(out)
+
+
+def draw_estimate(frame, est, out: str | Path) -> Path:
+    """The camera frame with the object's region tinted and the best pose's model points and axes drawn."""
+    import cv2
+
+    from qdgrasp.perception.camera import project
+    from qdgrasp.perception.geometry import model_geometry
+
+    img = frame.rgb.copy()
+    mask = est.segment.mask
+    img[mask] = (0.5 * img[mask] + [0, 90, 0]).astype(np.uint8)
+    g = model_geometry(est.object)
+    T = est.best.T_W_O
+    uv, z = project(g.points[g.sparse] @ T[:3, :3].T + T[:3, 3], frame.K, frame.T_W_C)
+    for u, v in uv[z > 0].astype(int):
+        cv2.circle(img, (int(u), int(v)), 1, (255, 220, 0), -1)
+    origin = T[:3, 3]
+    axes = origin + 0.05 * T[:3, :3].T
+    (o,), _ = project(origin[None], frame.K, frame.T_W_C)
+    ends, _ = project(axes, frame.K, frame.T_W_C)
+    for e, colour in zip(ends, [(255, 0, 0), (0, 255, 0), (0, 0, 255)], strict=True):
+        cv2.line(img, tuple(int(c) for c in o), tuple(int(c) for c in e), colour, 2)
+    text = f"{est.object}: agreement {est.best.score:.2f}, {len(est.hypotheses)} hypotheses"
+    cv2.putText(img, text, (8, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (255, 255, 255), 1)
+    cv2.imwrite(str(out), img[..., ::-1])
+    return Path(out)
+
+
+def plot_plan(plan, platform, out: str | Path) -> Path:
+    """Joint positions of a grasp plan over time (approach, reach, lift), with the limits."""
+    fig, ax = plt.subplots(figsize=(9, 4))
+    t0 = 0.0
+    for seg, name in ((plan.approach, "approach"), (plan.reach, "reach"), (plan.lift, "lift")):
+        ax.plot(t0 + seg.t, seg.q, lw=1.2)
+        ax.axvline(t0, color="0.7", lw=0.8)
+        ax.text(t0 + 0.02, 0.98, name, transform=ax.get_xaxis_transform(), va="top", fontsize=8)
+        t0 += seg.duration
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("joint position (rad)")
+    ax.set_title(f"{platform.name}: grasp with synergy '{plan.synergy}' ({plan.duration:.1f} s)")
+    fig.tight_layout()
+    fig.savefig(out, dpi=100)
     plt.close(fig)
     return Path(out)

@@ -150,3 +150,16 @@ class Repertoire:
             if k not in ("format", "version", "platform", "object", "T_W_Osim", "synergies", "count")
         }
         return cls(header["platform"], header["object"], np.array(header["T_W_Osim"]), trajectories, meta)
+
+
+def find_repertoire(platform, obj: str) -> Repertoire:
+    """The repertoire shipped in ``platform``'s folder for object ``obj`` (``repertoires/<obj>.npz``)."""
+    folder = platform.folder / "repertoires"
+    path = folder / f"{obj}.npz"
+    if not path.exists():
+        have = sorted(p.stem for p in folder.glob("*.npz")) if folder.is_dir() else []
+        raise RepertoireError(
+            f"platform '{platform.name}' has no repertoire for '{obj}' (it has: {', '.join(have) or 'none'}); "
+            f"train one with: qdgrasp train --platform {platform.name} --object {obj}"
+        )
+    return Repertoire.load(path, platform=platform.name, obj=obj)

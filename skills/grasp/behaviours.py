@@ -1,0 +1,475 @@
+"""The grasp skill's behaviours: thin tree leaves over perception/, skills/grasp/ and the platform driver.
+
+Every leaf does its work in a worker thread (``update`` never blocks), reports progress as its feedback, fails with
+a reason code the trees' retries act on, and stops the robot when halted. Codes:
+
+``not_found`` · ``ambiguous_name`` · ``no_pose`` · ``track_lost`` · ``no_repertoire`` · ``bad_pose`` ·
+``no_feasible_trajectory`` · ``no_plan`` · ``no_more_candidates`` · ``driver_fault`` · ``grasp_failed`` · ``no_ik``
+"""
+
+from __future__ import annotations
+
+import threading
+from typing import Any, ClassVar
+
+import numpy as np
+from py_trees.common import Status
+
+from qdgrasp.errors import DriverError, NotFoundError, PerceptionError
+from qdgrasp.objects import load_object
+from qdgrasp.perception.detect import Detection
+from qdgrasp.perception.locate import estimate
+from qdgrasp.perception.names import AmbiguousNameError
+from qdgrasp.perception.pose import PoseEstimate
+from qdgrasp.perception.track import Tracker
+from qdgrasp.platforms.trajectory import JointTrajectory
+from qdgrasp.skills.grasp.adapt import AdaptError, adapt, check_object_pose, nearest_symmetric
+from qdgrasp.skills.grasp.context import SkillContext
+from qdgrasp.skills.grasp.execution import GraspPlan, make_plan, start_from
+from qdgrasp.skills.grasp.feasibility import FeasibilityFilter, Verdict
+from qdgrasp.skills.grasp.plan import PlanningError, plan_approach
+from qdgrasp.skills.grasp.repertoire import Repertoire, RepertoireError
+from qdgrasp.skills.grasp.select import SelectionError, rank
+from qdgrasp.skills.tree import Failure, Leaf, Port, register
+
+HOME_TOLERANCE = 0.02  # rad: already home
+MAX_BEND = 0.1  # rad: a motion may be bent this far to start where the arm is (start_from); beyond, it is refused
+
+
+class SkillLeaf(Leaf):
+    """A leaf whose ``work(progress, cancelled)`` runs in a worker and returns its outputs as a dict."""
+
+    def initialise(self) -> None:
+        if not isinstance(self.context, SkillContext):
+            raise Failure("no_context", f"{self.kind()} needs a SkillContext (run it from the mission executive)")
+        self.start_work(self._run)
+
+    def _run(self, progress, cancelled: threading.Event) -> dict[str, Any]:
+        return self.work(progress, cancelled) or {}
+
+    def work(self, progress, cancelled: threading.Event) -> dict[str, Any] | None:
+        raise NotImplementedError
+
+    def update(self) -> Status:
+        status = self.work_status()
+        if status == Status.SUCCESS:
+            for port, value in self.work_result().items():
+                self.write(port, value)
+            self.feedback_message = self.feedback_message or "done"
+        return status
+
+    @property
+    def ctx(self) -> SkillContext:
+        return self.context
+
+
+class MotionLeaf(SkillLeaf):
+    """A leaf that moves the robot: a halt stops the motion; a driver error fails it with ``driver_fault``."""
+
+    def cancel(self) -> None:
+        if isinstance(self.context, SkillContext):
+            self.ctx.driver.stop()
+
+    def run_motion(self, traj: JointTrajectory, what: str, progress, cancelled: threading.Event) -> None:
+        """Execute ``traj`` (bent to start where the arm is, when contact moved it a little), polling for a halt."""
+        progress(f"{what}: {traj.duration:.1f} s")
+        q = self.ctx.driver.read_state().q
+        deviation = float(np.abs(q - traj.q[0]).max())
+        if deviation > MAX_BEND:
+            raise Failure("bad_trajectory", f"{what}: the arm is {deviation:.3f} rad from the start of the motion")
+        if deviation > 1e-4:
+            traj = start_from(traj, q)
+        try:
+            motion = self.ctx.driver.execute(traj, blocking=False)
+            while not motion.done:
+                if cancelled.is_set():
+                    motion.cancel()
+                    raise Failure("halted", f"{what} cancelled")
+                progress(f"{what}: {motion.progress:.0%}")
+                cancelled.wait(0.05)
+            motion.wait(1.0)
+        except DriverError as exc:
+            raise Failure("driver_fault", f"{what}: {exc}") from None
+
+    def gripper(self, synergy: str, closing: float, duration: float) -> None:
+        try:
+            self.ctx.driver.command_gripper(synergy, closing, duration=duration)
+        except DriverError as exc:
+            raise Failure("driver_fault", f"gripper: {exc}") from None
+
+
+# -- perception -------------------------------------------------------------------------------------------------
+@register("Detect")
+class Detect(SkillLeaf):
+    """Find the named object in a fresh camera frame (name resolution, segmentation, ranking of the regions)."""
+
+    inputs: ClassVar = {"object": Port(str, required=True, doc="object name, alias or phrase ('the red mug')")}
+    outputs: ClassVar = {"detection": Port(Detection, required=True), "frame": Port()}
+
+    def work(self, progress, cancelled):
+        with self.ctx.lock:
+            frame = self.ctx.camera.read()
+        try:
+            det = self.ctx.detector.detect(frame, self.read("object"))
+        except AmbiguousNameError as exc:
+            raise Failure("ambiguous_name", str(exc)) from None
+        except NotFoundError as exc:
+            raise Failure("unknown_object", str(exc)) from None
+        except PerceptionError as exc:
+            raise Failure("not_found", str(exc)) from None
+        progress(f"{det.object}: {len(det.candidates)} candidate region(s)")
+        return {"detection": det, "frame": frame}
+
+
+@register("EstimatePose")
+class EstimatePose(SkillLeaf):
+    """Ranked 6-DoF pose hypotheses of the detected object (depth agreement against its mesh)."""
+
+    inputs: ClassVar = {"detection": Port(Detection, required=True), "frame": Port(required=True)}
+    outputs: ClassVar = {"estimate": Port(PoseEstimate, required=True)}
+
+    def work(self, progress, cancelled):
+        try:
+            est = estimate(self.read("frame"), self.read("detection"))
+        except PerceptionError as exc:
+            raise Failure("no_pose", str(exc)) from None
+        progress(f"{len(est.hypotheses)} hypotheses, best agreement {est.best.score:.2f}")
+        _save_frame(self.ctx, self.read("frame"), est)
+        return {"estimate": est}
+
+
+@register("Track")
+class Track(SkillLeaf):
+    """Confirm the estimate on new frames: track it, fail ``track_lost`` when the depth stops agreeing (a wrong
+    estimate, a moved or removed object) so the tree re-detects. Outputs the tracked pose and the plausible
+    alternatives carried along with it."""
+
+    inputs: ClassVar = {
+        "estimate": Port(PoseEstimate, required=True),
+        "frames": Port(int, default=5, doc="frames the track must hold"),
+        "ambiguity": Port(float, default=0.06, doc="alternatives within this agreement of the best are kept"),
+    }
+    outputs: ClassVar = {"pose": Port(np.ndarray, required=True), "hypotheses": Port(np.ndarray)}
+
+    def work(self, progress, cancelled):
+        est: PoseEstimate = self.read("estimate")
+        tracker = Tracker(est.object, est.best.T_W_O, est.stats.get("table"))
+        state = None
+        for k in range(self.read("frames")):
+            if cancelled.is_set():
+                raise Failure("halted", "tracking cancelled")
+            with self.ctx.lock:
+                frame = self.ctx.camera.read()
+            state = tracker.update(frame)
+            progress(f"frame {k + 1}: agreement {state.score:.2f}")
+            if state.lost or state.frames_low:
+                raise Failure("track_lost", f"{est.object}: the pose does not hold (agreement {state.score:.2f})")
+        T = state.T_W_O
+        moved = T @ np.linalg.inv(est.best.T_W_O)
+        close = [h.T_W_O for h in est.hypotheses if h.score >= est.best.score - self.read("ambiguity")]
+        return {"pose": T, "hypotheses": np.stack([moved @ h for h in close])}
+
+
+# -- grasp planning ----------------------------------------------------------------------------------------------
+@register("SelectRepertoire")
+class SelectRepertoire(SkillLeaf):
+    """The platform's repertoire for the object."""
+
+    inputs: ClassVar = {"object": Port(str, required=True)}
+    outputs: ClassVar = {"repertoire": Port(Repertoire, required=True)}
+
+    def work(self, progress, cancelled):
+        from qdgrasp.perception.names import resolve_name
+
+        try:
+            rep = self.ctx.repertoire(resolve_name(self.read("object")))
+        except (RepertoireError, NotFoundError, PerceptionError) as exc:
+            raise Failure("no_repertoire", str(exc)) from None
+        progress(f"{rep.object}: {len(rep)} trajectories")
+        return {"repertoire": rep}
+
+
+@register("Adapt")
+class Adapt(SkillLeaf):
+    """Rigidly move every repertoire trajectory to each pose hypothesis (eq. 3), after choosing the symmetric
+    equivalent nearest the training pose."""
+
+    inputs: ClassVar = {
+        "repertoire": Port(Repertoire, required=True),
+        "pose": Port(np.ndarray, required=True),
+        "hypotheses": Port(np.ndarray),
+    }
+    outputs: ClassVar = {"adapted": Port(dict, required=True)}
+
+    def work(self, progress, cancelled):
+        rep: Repertoire = self.read("repertoire")
+        poses = self.read("hypotheses")
+        poses = np.asarray(self.read("pose"))[None] if poses is None else np.asarray(poses)
+        obj = load_object(rep.object)
+        try:
+            poses = check_object_pose(poses, self.ctx.table_height)
+            poses = nearest_symmetric(poses, obj.symmetry.transforms(), rep.T_W_Osim)
+            tcp = [[adapt(t.tcp_poses, rep.T_W_Osim, T) for t in rep.trajectories] for T in poses]
+        except AdaptError as exc:
+            raise Failure("bad_pose", str(exc)) from None
+        progress(f"{len(rep)} trajectories x {len(poses)} pose hypotheses")
+        return {"adapted": {"poses": poses, "tcp": tcp}}
+
+
+@register("Filter")
+class Filter(SkillLeaf):
+    """Keep the adapted trajectories that are IK-feasible, without joint jumps and collision-free (eq. 4), ranked:
+    feasible under more pose hypotheses first, then by the strategy."""
+
+    inputs: ClassVar = {
+        "repertoire": Port(Repertoire, required=True),
+        "adapted": Port(dict, required=True),
+        "strategy": Port(str, default="quality"),
+        "keep": Port(int, default=10, doc="candidates handed to planning"),
+        "previous": Port(list, doc="the last candidate list: trajectories tried already go last (a regrasp)"),
+    }
+    outputs: ClassVar = {"candidates": Port(list, required=True)}
+
+    def work(self, progress, cancelled):
+        rep: Repertoire = self.read("repertoire")
+        adapted = self.read("adapted")
+        obj = load_object(rep.object)
+        checker = self.ctx.collision_scene()
+        checker.add_mesh("object", obj.mesh.vertices, obj.mesh.faces, adapted["poses"][0])
+        filt = FeasibilityFilter(self.ctx.platform, checker, object_body="object")
+        q_now = self.ctx.driver.read_state().q
+        closing = [t.closing_index for t in rep.trajectories]
+        synergies = [t.synergy for t in rep.trajectories]
+        # every trajectory under the best hypothesis; the alternatives only re-check those feasible under it
+        verdicts = filt.filter_batch(adapted["tcp"][0], closing, synergies, q_seed=q_now)
+        feasible = np.zeros((len(adapted["tcp"]), len(rep)), bool)
+        feasible[0] = [v.feasible for v in verdicts]
+        alive = np.flatnonzero(feasible[0])
+        progress(f"{alive.size} of {len(rep)} trajectories feasible")
+        for h in range(1, len(adapted["tcp"])):
+            checker.move("object", adapted["poses"][h])
+            vs = filt.filter_batch(
+                [adapted["tcp"][h][i] for i in alive],
+                [closing[i] for i in alive],
+                [synergies[i] for i in alive],
+                q_seed=q_now,
+            )
+            feasible[h, alive] = [v.feasible for v in vs]
+        try:
+            order = rank(rep, feasible, self.read("strategy"), k=self.read("keep"))
+        except SelectionError:
+            reasons = _count_reasons(verdicts)
+            raise Failure("no_feasible_trajectory", f"no feasible trajectory for {rep.object} ({reasons})") from None
+        tried = {c["index"] for c in (self.read("previous") or []) if c.get("tried")}
+        order = [i for i in order if i not in tried] + [i for i in order if i in tried]
+        cands = [{"index": i, "verdict": verdicts[i]} for i in order]  # planned for the best hypothesis
+        return {"candidates": cands}
+
+
+@register("Plan")
+class Plan(SkillLeaf):
+    """Plan the next untried candidate: a collision-free approach (OMPL) to its first waypoint, then the reach and
+    the lift through its waypoints, all within the joint limits. Each activation moves on to the next candidate."""
+
+    inputs: ClassVar = {"repertoire": Port(Repertoire, required=True), "candidates": Port(list, required=True)}
+    outputs: ClassVar = {"plan": Port(GraspPlan, required=True), "choice": Port(int)}
+
+    def work(self, progress, cancelled):
+        rep: Repertoire = self.read("repertoire")
+        cands = self.read("candidates")
+        while cands and cands[0].get("tried"):
+            cands = cands[1:]
+        if not cands:
+            raise Failure("no_more_candidates", "every feasible trajectory was tried")
+        cand = cands[0]
+        cand["tried"] = True
+        t = rep.trajectories[cand["index"]]
+        verdict: Verdict = cand["verdict"]
+        checker = self.ctx.collision_scene()
+        try:
+            q_now = self.ctx.driver.read_state().q
+            plan = make_plan(checker, verdict, t.closing_index, t.synergy, q_now, self.ctx.scale)
+        except PlanningError as exc:
+            raise Failure("no_plan", f"trajectory {cand['index']}: {exc}") from None
+        progress(f"trajectory {cand['index']} ({t.synergy}): {plan.duration:.1f} s")
+        _save_plan(self.ctx, plan, cand["index"])
+        return {"plan": plan, "choice": cand["index"]}
+
+
+# -- motion ------------------------------------------------------------------------------------------------------
+@register("Execute")
+class Execute(MotionLeaf):
+    """Open the gripper to the synergy's pre-shape, approach, and reach through the waypoints to the closing one."""
+
+    inputs: ClassVar = {"plan": Port(GraspPlan, required=True)}
+
+    def work(self, progress, cancelled):
+        plan: GraspPlan = self.read("plan")
+        with self.ctx.lock:
+            self.gripper(plan.synergy, 0.0, 0.3)
+            approach = plan.approach
+            q = self.ctx.driver.read_state().q
+            if np.abs(q - approach.q[0]).max() > MAX_BEND:  # the arm is elsewhere: plan the approach from here
+                try:
+                    approach = plan_approach(self.ctx.collision_scene(), q, approach.q[-1], scale=self.ctx.scale)
+                except PlanningError as exc:
+                    raise Failure("no_plan", f"approach from the current configuration: {exc}") from None
+            self.run_motion(approach, "approach", progress, cancelled)
+            self.run_motion(plan.reach, "reach", progress, cancelled)
+
+
+@register("CloseGripper")
+class CloseGripper(MotionLeaf):
+    """Close the plan's synergy (or the one named)."""
+
+    inputs: ClassVar = {
+        "plan": Port(GraspPlan),
+        "synergy": Port(str),
+        "duration": Port(float, default=0.8),
+    }
+
+    def work(self, progress, cancelled):
+        synergy = self.read("synergy") or (self.read("plan").synergy if self.has("plan") else None)
+        if synergy is None:
+            raise Failure("bad_input", "CloseGripper needs a plan or a synergy")
+        with self.ctx.lock:
+            self.gripper(synergy, 1.0, self.read("duration"))
+
+
+@register("Lift")
+class Lift(MotionLeaf):
+    """The repertoire trajectory's last segment: lift the object off the table."""
+
+    inputs: ClassVar = {"plan": Port(GraspPlan, required=True)}
+
+    def work(self, progress, cancelled):
+        with self.ctx.lock:
+            self.run_motion(self.read("plan").lift, "lift", progress, cancelled)
+
+
+@register("VerifyGrasp")
+class VerifyGrasp(SkillLeaf):
+    """SUCCESS when the fingers are held open by something: they stopped short of the synergy's closing target."""
+
+    inputs: ClassVar = {"plan": Port(GraspPlan, required=True), "margin": Port(float, default=0.05)}
+
+    def work(self, progress, cancelled):
+        plan: GraspPlan = self.read("plan")
+        g = self.ctx.platform.gripper
+        state = self.ctx.driver.read_state()
+        target = g.actuated_targets(plan.synergy, "close")
+        limits = self.ctx.platform.description.joint_limits
+        lower, upper = (np.array([limits[j][i] for j in g.actuated]) for i in (0, 1))
+        measured = np.array([state.gripper[j] for j in g.actuated])
+        shortfall = np.abs(np.array([target[j] for j in g.actuated]) - measured) / np.maximum(upper - lower, 1e-6)
+        if shortfall.max() < self.read("margin"):
+            raise Failure("grasp_failed", "the fingers closed on nothing: the object slipped or was missed")
+        progress(f"holding (fingers stopped {shortfall.max():.0%} of their range short)")
+
+
+@register("ReturnHome")
+class ReturnHome(MotionLeaf):
+    """Open the gripper and move to the home configuration (a no-op motion when already there)."""
+
+    inputs: ClassVar = {"configuration": Port(str, default="home"), "open": Port(bool, default=True)}
+
+    def work(self, progress, cancelled):
+        p = self.ctx.platform
+        goal = p.configuration(self.read("configuration"))
+        with self.ctx.lock:
+            if self.read("open"):
+                self.gripper(p.gripper.synergy_names[0], 0.0, 0.4)
+            q = self.ctx.driver.read_state().q
+            if np.abs(q - goal).max() < HOME_TOLERANCE:
+                progress("already there")
+                return
+            try:
+                traj = plan_approach(self.ctx.collision_scene(), q, goal, scale=self.ctx.scale)
+            except PlanningError as exc:
+                raise Failure("no_plan", f"return {self.read('configuration')}: {exc}") from None
+            self.run_motion(traj, f"return {self.read('configuration')}", progress, cancelled)
+
+
+@register("MoveObject")
+class MoveObject(MotionLeaf):
+    """Carry the held object to ``place`` (x, y of the object origin on the table, yaw about z, rad), lower it
+    onto the table and release it: the TCP keeps the grasp's offset to the object."""
+
+    inputs: ClassVar = {
+        "plan": Port(GraspPlan, required=True),
+        "pose": Port(np.ndarray, required=True, doc="object pose when it was grasped"),
+        "place": Port(list, required=True, doc="[x, y] or [x, y, yaw]"),
+        "clearance": Port(float, default=0.1, doc="height of the carry above the placed pose, m"),
+    }
+
+    def work(self, progress, cancelled):
+        p, plan = self.ctx.platform, self.read("plan")
+        kin = p.kinematics()
+        T_grasp_tcp = kin.fk(plan.reach.q[-1])  # the TCP when the fingers closed
+        T_W_O = np.asarray(self.read("pose"))
+        T_O_tcp = np.linalg.inv(T_W_O) @ T_grasp_tcp
+        place = [float(v) for v in self.read("place")]
+        yaw = place[2] if len(place) > 2 else 0.0
+        c, s = np.cos(yaw), np.sin(yaw)
+        T_place = T_W_O.copy()
+        T_place[:3, :3] = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]]) @ T_W_O[:3, :3]
+        T_place[:2, 3] = place[:2]
+        T_place[2, 3] += 0.005  # set it down, do not press it in
+        above = T_place.copy()
+        above[2, 3] += self.read("clearance")
+        with self.ctx.lock:
+            q = self.ctx.driver.read_state().q
+            q_above = _ik(kin, above @ T_O_tcp, q, "above the place pose")
+            q_place = _ik(kin, T_place @ T_O_tcp, q_above, "the place pose")
+            checker = self.ctx.collision_scene()
+            try:
+                carry = plan_approach(checker, q, q_above, scale=self.ctx.scale)
+            except PlanningError as exc:
+                raise Failure("no_plan", f"carry: {exc}") from None
+            self.run_motion(carry, "carry", progress, cancelled)
+            lim = p.limits
+            self.run_motion(
+                JointTrajectory.linear(q_above, q_place, lim.velocity, lim.acceleration, 0.15),
+                "lower",
+                progress,
+                cancelled,
+            )
+            self.gripper(plan.synergy, 0.0, 0.6)
+            self.run_motion(
+                JointTrajectory.linear(q_place, q_above, lim.velocity, lim.acceleration, 0.15),
+                "retreat",
+                progress,
+                cancelled,
+            )
+
+
+def _ik(kin, T: np.ndarray, seed: np.ndarray, what: str) -> np.ndarray:
+    res = kin.ik(T, seed)
+    if not res.success:
+        raise Failure("no_ik", f"no IK solution for {what}")
+    return res.q
+
+
+def _count_reasons(verdicts: list[Verdict]) -> str:
+    counts: dict[str, int] = {}
+    for v in verdicts:
+        counts[v.check or "feasible"] = counts.get(v.check or "feasible", 0) + 1
+    return ", ".join(f"{n} {k}" for k, n in sorted(counts.items(), key=lambda kv: -kv[1]))
+
+
+def _save_frame(ctx: SkillContext, frame, est: PoseEstimate) -> None:
+    path = ctx.save(f"frame_{est.object}.png")
+    if path is None:
+        return
+    from qdgrasp.skills.grasp.plot import draw_estimate
+
+    draw_estimate(frame, est, path)
+
+
+def _save_plan(ctx: SkillContext, plan: GraspPlan, index: int) -> None:
+    path = ctx.save(f"plan_trajectory_{index}.png")
+    if path is None:
+        return
+    from qdgrasp.skills.grasp.plot import plot_plan
+
+    plot_plan(plan, ctx.platform, path)

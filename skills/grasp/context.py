@@ -1,0 +1,50 @@
+"""What the grasp skill's behaviours act on: the platform, its driver, a camera, the collision scene, the detector.
+
+The mission executive builds one ``SkillContext`` per mission (simulated or real robot) and hands it to every leaf.
+Behaviours never read simulation ground truth: ``world`` is there for the executive's reports and artefacts.
+"""
+
+from __future__ import annotations
+
+import threading
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from qdgrasp.perception.camera import FrameSource
+from qdgrasp.perception.detect import Detector, GeometricDetector
+from qdgrasp.platforms import Platform
+from qdgrasp.platforms.driver import Driver
+from qdgrasp.skills.grasp.repertoire import Repertoire, find_repertoire
+
+
+@dataclass
+class SkillContext:
+    platform: Platform
+    driver: Driver
+    camera: FrameSource
+    table_height: float = 0.0
+    detector: Detector = field(default_factory=GeometricDetector)
+    world: Any = None  # the simulated World, when there is one (reports only)
+    artefacts: Path | None = None  # where behaviours save frames and plots
+    scale: float = 0.3  # fraction of the joint velocity/acceleration limits used by planned motions
+    lock: threading.Lock = field(default_factory=threading.Lock)  # one robot motion or camera read at a time
+    _repertoires: dict[str, Repertoire] = field(default_factory=dict)
+
+    def repertoire(self, obj: str) -> Repertoire:
+        if obj not in self._repertoires:
+            self._repertoires[obj] = find_repertoire(self.platform, obj)
+        return self._repertoires[obj]
+
+    def collision_scene(self):
+        """A fresh collision checker with the table (objects are added by the behaviour that knows their pose)."""
+        checker = self.platform.collision()
+        checker.add_table(self.table_height)
+        return checker
+
+    def save(self, name: str) -> Path | None:
+        """A path for an artefact, or None when the mission keeps none."""
+        if self.artefacts is None:
+            return None
+        self.artefacts.mkdir(parents=True, exist_ok=True)
+        return self.artefacts / name

@@ -1,0 +1,199 @@
+"""The mission executive: open the mission's world, run each task's tree to its end (or its timeout), log every
+tick, stop the robot safely on a halt, and report per task and in a summary table.
+
+    report = Executive(load_mission("missions/demo.yaml")[0]).run()
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import threading
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import py_trees
+from py_trees.common import Status
+
+from qdgrasp.skills.mission.schema import Mission, _resolve_tree
+from qdgrasp.skills.mission.session import Session, open_session
+from qdgrasp.skills.tree import TickLogger, build, load_tree
+
+TICK_PERIOD = 0.02  # s between ticks: behaviours work in threads, the tree only polls them
+LIFT_TRUTH = 0.03  # m the object must rise for the simulation to count a task as a real grasp
+
+
+@dataclass
+class TaskResult:
+    task: str
+    tree: str
+    status: str  # SUCCESS, FAILURE, TIMEOUT, HALTED
+    reason: str  # the failure code, or ""
+    message: str
+    seconds: float
+    ticks: int
+    stages: dict[str, float] = field(default_factory=dict)  # behaviour kind -> seconds RUNNING
+    lifted: bool | None = None  # simulation ground truth: did the object leave the table?
+    log: str = ""
+
+    @property
+    def ok(self) -> bool:
+        return self.status == "SUCCESS"
+
+
+@dataclass
+class MissionReport:
+    mission: str
+    platform: str
+    results: list[TaskResult]
+    run_dir: str
+    seconds: float
+    setup_seconds: float = 0.0
+
+    @property
+    def ok(self) -> bool:
+        return all(r.ok for r in self.results)
+
+    def table(self) -> str:
+        rows = [("task", "tree", "status", "reason", "time", "lifted")]
+        for r in self.results:
+            lifted = "-" if r.lifted is None else ("yes" if r.lifted else "no")
+            rows.append((r.task, r.tree, r.status, r.reason or "-", f"{r.seconds:.1f} s", lifted))
+        widths = [max(len(str(row[i])) for row in rows) for i in range(len(rows[0]))]
+        lines = ["  ".join(str(c).ljust(w) for c, w in zip(row, widths, strict=True)) for row in rows]
+        lines.insert(1, "  ".join("-" * w for w in widths))
+        return "\n".join(lines)
+
+
+class Executive:
+    """Runs a mission: ``run()`` returns a MissionReport (and writes runs/<mission>-<time>/)."""
+
+    def __init__(
+        self,
+        mission: Mission,
+        name: str = "mission",
+        *,
+        folder: Path | None = None,
+        gui: bool = False,
+        seed: int = 0,
+        runs: Path | str = "runs",
+        progress=print,
+    ):
+        self.mission, self.name, self.folder = mission, name, folder or Path.cwd()
+        self.gui, self.seed, self.progress = gui, seed, progress
+        self.run_dir = Path(runs) / f"{name}-{time.strftime('%Y%m%d-%H%M%S')}-s{seed}"
+        self._halt = threading.Event()
+        self.session: Session | None = None
+
+    def halt(self) -> None:
+        """Stop the running task (its motion is cancelled) and the mission; safe from any thread."""
+        self._halt.set()
+
+    def run(self) -> MissionReport:
+        start = time.perf_counter()
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        previous = _install_sigint(self.halt)
+        results: list[TaskResult] = []
+        try:
+            self.progress(f"{self.name}: opening the {self.mission.world.kind} world for {self.mission.platform}")
+            self.session = open_session(self.mission, gui=self.gui, seed=self.seed, artefacts=self.run_dir)
+            setup = time.perf_counter() - start
+            for o, T in self.session.objects.items():
+                self.progress(f"  {o} at x {T[0, 3]:.3f}, y {T[1, 3]:.3f} m")
+            for i, task in enumerate(self.mission.tasks):
+                label = task.name or f"{i + 1}:{task.tree}"
+                result = self._run_task(label, task, i)
+                results.append(result)
+                why = f" ({result.reason}: {result.message})" if not result.ok else ""
+                self.progress(f"  task {label}: {result.status}{why} in {result.seconds:.1f} s")
+                if result.status == "HALTED" or (not result.ok and task.on_failure == "abort"):
+                    break
+        finally:
+            if self.session is not None:
+                self.session.close()
+            signal.signal(signal.SIGINT, previous) if previous is not None else None
+        report = MissionReport(
+            self.name,
+            self.mission.platform,
+            results,
+            str(self.run_dir),
+            time.perf_counter() - start,
+            setup if self.session is not None else 0.0,
+        )
+        (self.run_dir / "report.json").write_text(
+            json.dumps({**asdict(report), "ok": report.ok}, indent=2, default=str)
+        )
+        return report
+
+    def _run_task(self, label: str, task, index: int) -> TaskResult:
+        spec = load_tree(_resolve_tree(task.tree, self.folder), task.params)
+        root = build(spec, self.session.context)
+        tree = py_trees.trees.BehaviourTree(root)
+        py_trees.blackboard.Blackboard.clear()
+        tree.setup(context=self.session.context)
+        log_path = self.run_dir / f"task{index + 1}_ticks.jsonl"
+        start = time.perf_counter()
+        heights = {o: self.session.object_height(o) for o in self.session.objects}
+        stages: dict[str, float] = {}
+        running: dict[str, float] = {}
+        status, ticks = "FAILURE", 0
+        with TickLogger(log_path).attach(tree):
+            while True:
+                tree.tick()
+                ticks += 1
+                _stage_times(root, running, stages)
+                if root.status in (Status.SUCCESS, Status.FAILURE):
+                    status = root.status.name
+                    break
+                if self._halt.is_set() or time.perf_counter() - start > task.timeout:
+                    status = "HALTED" if self._halt.is_set() else "TIMEOUT"
+                    root.stop(Status.INVALID)  # halts the running leaves: their cancel() stops the robot
+                    self.session.context.driver.stop()
+                    break
+                time.sleep(TICK_PERIOD)
+        failure = _blackboard("/failure") if status != "SUCCESS" else None
+        reason = {"TIMEOUT": "timeout", "HALTED": "halted"}.get(status, failure["code"] if failure else "")
+        message = (failure or {}).get("message", "") if status == "FAILURE" else status.lower()
+        lifted = None
+        after = {o: self.session.object_height(o) for o in self.session.objects}
+        if all(h is not None for h in heights.values()) and heights:
+            lifted = any(after[o] - heights[o] > LIFT_TRUTH for o in heights)
+        return TaskResult(
+            label,
+            task.tree,
+            status,
+            reason if status != "SUCCESS" else "",
+            message if status != "SUCCESS" else "",
+            time.perf_counter() - start,
+            ticks,
+            {k: round(v, 3) for k, v in stages.items()},
+            lifted,
+            str(log_path),
+        )
+
+
+def _stage_times(root, running: dict[str, float], stages: dict[str, float]) -> None:
+    """Accumulate, per behaviour kind, the time its leaves spent RUNNING (the per-stage breakdown)."""
+    now = time.perf_counter()
+    for node in root.iterate():
+        if node.children:
+            continue
+        kind = node.kind() if hasattr(node, "kind") else type(node).__name__
+        key = node.name
+        if node.status == Status.RUNNING and key not in running:
+            running[key] = now
+        elif node.status != Status.RUNNING and key in running:
+            stages[kind] = stages.get(kind, 0.0) + now - running.pop(key)
+
+
+def _blackboard(key: str):
+    storage = py_trees.blackboard.Blackboard.storage
+    return storage.get(key)
+
+
+def _install_sigint(handler):
+    """Ctrl-C halts the mission (the robot stops) instead of killing it mid-motion; main thread only."""
+    if threading.current_thread() is not threading.main_thread():
+        return None
+    return signal.signal(signal.SIGINT, lambda *_: handler())

@@ -1,0 +1,100 @@
+"""The mission file: which platform, which world (simulation, a simulated robot behind the real drivers, or the real
+robot's endpoints), and the tasks, each a tree with parameters, a timeout and what to do when it fails."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Annotated, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+from qdgrasp.errors import ConfigError, NotFoundError
+from qdgrasp.yamlio import load_yaml, validate
+
+
+class Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class PlacedObject(Strict):
+    name: str = Field(description="catalogue object")
+    pose: Literal["random"] | list[float] = Field(
+        "random", description="'random' (a random pose the platform's repertoire can reach) or [x, y, yaw]"
+    )
+
+    @field_validator("pose")
+    @classmethod
+    def _xy_yaw(cls, v):
+        if isinstance(v, list) and (len(v) != 3 or not all(math.isfinite(x) for x in v)):
+            raise ValueError("expected [x, y, yaw] (m, m, rad)")
+        return v
+
+
+class World(Strict):
+    kind: Literal["sim", "sim-server", "robot"] = Field(
+        "sim",
+        description="sim: pybullet in this process; sim-server: a simulated robot in another process behind the "
+        "platform's real drivers; robot: the real drivers at the platform's endpoints",
+    )
+    camera: str | None = Field(None, description="the platform camera perception uses (default: its first)")
+    objects: list[PlacedObject] = []
+    lcm_url: str | None = None
+    can_channel: str | None = None
+    can_interface: str | None = None
+    realtime: bool = Field(False, description="sim: step the physics in real time (as with --gui)")
+
+
+class Task(Strict):
+    tree: str = Field(description="tree name (trees/) or path")
+    name: str | None = None
+    params: dict = {}
+    timeout: Annotated[float, Field(gt=0)] = 120.0
+    on_failure: Literal["continue", "abort"] = "continue"
+
+
+class Mission(Strict):
+    description: str = ""
+    platform: str
+    world: World = World()
+    tasks: Annotated[list[Task], Field(min_length=1)]
+
+
+def builtin_mission_dir() -> Path:
+    return Path(__file__).resolve().parents[2] / "missions"
+
+
+def load_mission(path_or_name: str | Path) -> tuple[Mission, Path]:
+    """A validated mission (errors name the file and line) and its path; a bare name looks in missions/."""
+    path = Path(path_or_name)
+    if not path.exists() and not path.suffix:
+        path = builtin_mission_dir() / f"{path_or_name}.yaml"
+    if not path.exists():
+        found = sorted(p.stem for p in builtin_mission_dir().glob("*.yaml"))
+        raise NotFoundError(f"no mission file {path_or_name}; built-in missions: {', '.join(found) or 'none'}")
+    data, lines = load_yaml(path)
+    if not isinstance(data, dict):
+        raise ConfigError("a mission file is a mapping (platform, world, tasks)", file=str(path), line=1)
+    mission = validate(Mission, data, lines)
+    from qdgrasp.platforms import discover
+    from qdgrasp.skills.tree import load_tree
+
+    platforms = discover()
+    if mission.platform not in platforms and not Path(mission.platform).exists():
+        raise lines.error(
+            ("platform",), f"unknown platform '{mission.platform}'; available: {', '.join(sorted(platforms))}"
+        )
+    for i, task in enumerate(mission.tasks):
+        try:  # every tree validated before the robot moves
+            load_tree(_resolve_tree(task.tree, path.parent), task.params)
+        except ConfigError as exc:
+            raise lines.error(("tasks", i, "tree"), f"tree '{task.tree}' is invalid: {exc}") from None
+        except NotFoundError as exc:
+            raise lines.error(("tasks", i, "tree"), str(exc)) from None
+    return mission, path
+
+
+def _resolve_tree(ref: str, folder: Path) -> str:
+    """A tree path relative to the mission's folder if it exists there, else the name for the tree search path."""
+    local = folder / ref
+    return str(local) if local.exists() else ref

@@ -1,0 +1,124 @@
+"""Everything a mission opens, and closes again: the world (in this process or a sim-server child), the driver, the
+camera, and the objects at their poses. Random object poses are ones the platform's repertoire can reach."""
+
+from __future__ import annotations
+
+import contextlib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from qdgrasp.errors import QDGraspError
+from qdgrasp.objects import load_object
+from qdgrasp.platforms import Platform, load_platform
+from qdgrasp.skills.grasp.adapt import adapt
+from qdgrasp.skills.grasp.context import SkillContext
+from qdgrasp.skills.grasp.feasibility import FeasibilityFilter
+from qdgrasp.skills.grasp.repertoire import find_repertoire
+from qdgrasp.skills.mission.schema import Mission
+
+REACH_X, REACH_Y = 0.12, 0.15  # m around the repertoire's training pose where random poses are drawn
+MIN_FEASIBLE = 5  # repertoire trajectories that must be feasible at a random pose for it to count as reachable
+
+
+@dataclass
+class Session:
+    platform: Platform
+    context: SkillContext
+    objects: dict[str, np.ndarray]  # name -> T_W_O placed (ground truth at start)
+    world: object | None = None  # the simulated world perception sees (and, for kind sim, the robot's)
+    server: object | None = None
+    _closers: list = field(default_factory=list)
+
+    def close(self) -> None:
+        for close in reversed(self._closers):
+            with contextlib.suppress(Exception):  # best effort: one failure must not keep the others open
+                close()
+        self._closers.clear()
+
+    def object_height(self, name: str) -> float | None:
+        """Simulation ground truth: the object's height now (None without a world of this process's robot)."""
+        if self.world is None or self.server is not None:
+            return None
+        return float(self.world.object_pose(name)[2, 3])
+
+
+def reachable_pose(platform: Platform, obj_name: str, rng: np.random.Generator, tries: int = 60) -> np.ndarray:
+    """A random resting pose near the repertoire's training pose at which some of its trajectories are feasible."""
+    from qdgrasp.sim.grasp_episode import rest_pose
+
+    rep = find_repertoire(platform, obj_name)
+    obj = load_object(obj_name)
+    stance = rep.meta.get("stance", "mesh")
+    checker = platform.collision()
+    checker.add_table(0.0)
+    checker.add_mesh("object", obj.mesh.vertices, obj.mesh.faces, rep.T_W_Osim)
+    filt = FeasibilityFilter(platform, checker, object_body="object")
+    picks = range(len(rep))
+    for _ in range(tries):
+        xy = rep.T_W_Osim[:2, 3] + rng.uniform([-REACH_X, -REACH_Y], [REACH_X, REACH_Y])
+        base_yaw = np.arctan2(rep.T_W_Osim[1, 0], rep.T_W_Osim[0, 0])
+        T = rest_pose(obj, xy=tuple(xy), yaw=float(base_yaw + rng.uniform(-np.pi, np.pi)), stance=stance)
+        checker.move("object", T)
+        tcp = [adapt(rep.trajectories[k].tcp_poses, rep.T_W_Osim, T) for k in picks]
+        verdicts = filt.filter_batch(
+            tcp, [rep.trajectories[k].closing_index for k in picks], [rep.trajectories[k].synergy for k in picks]
+        )
+        if sum(v.feasible for v in verdicts) >= MIN_FEASIBLE:
+            return T
+    raise QDGraspError(f"no reachable pose for {obj_name} found in {tries} tries around the training pose")
+
+
+def open_session(mission: Mission, gui: bool = False, seed: int = 0, artefacts: Path | None = None) -> Session:
+    from qdgrasp.sim.camera import SimCamera
+    from qdgrasp.sim.world import World
+
+    platform = load_platform(mission.platform)
+    w = mission.world
+    rng = np.random.default_rng(seed)
+    poses = {}
+    for o in w.objects:
+        if o.pose == "random":
+            poses[o.name] = reachable_pose(platform, o.name, rng)
+        else:
+            x, y, yaw = o.pose
+            from qdgrasp.sim.grasp_episode import rest_pose
+
+            poses[o.name] = rest_pose(load_object(o.name), xy=(x, y), yaw=yaw)
+    camera = w.camera or next(iter(platform.config.cameras), None)
+    if camera is None:
+        raise QDGraspError(f"platform '{platform.name}' has no camera: perception needs one (platform.yaml cameras)")
+    closers = []
+    server = None
+    if w.kind == "sim":
+        from qdgrasp.sim.sim_driver import SimDriver
+
+        world = World(platform, gui=gui, seed=seed)
+        closers.append(world.close)
+        for name, T in poses.items():
+            world.add_object(name, T, key=name)
+        world.step(120)
+        poses = {name: world.object_pose(name) for name in poses}
+        driver = SimDriver(platform, world=world, realtime=gui or w.realtime)
+    else:
+        from qdgrasp.sim.process import SimServerProcess, private_endpoints
+
+        if w.kind == "sim-server":
+            platform = private_endpoints(platform) if w.lcm_url is None else platform
+            server = SimServerProcess(platform, objects=poses).start()
+            closers.append(server.stop)
+        platform = platform.with_endpoints(lcm_url=w.lcm_url, can_channel=w.can_channel, can_interface=w.can_interface)
+        world = None
+        if w.kind == "sim-server":  # a camera on a copy of the server's scene (the robot side has no camera)
+            world = World(platform, seed=seed)
+            closers.append(world.close)
+            for name, T in poses.items():
+                world.add_object(name, T, key=name)
+        driver = platform.driver_class()(platform)
+    driver.connect()
+    closers.append(driver.close)
+    if world is None:
+        raise QDGraspError("world kind 'robot' needs a camera driver: add a RealSense source (not configured here)")
+    context = SkillContext(platform, driver, SimCamera(world, camera), world=world, artefacts=artefacts)
+    return Session(platform, context, poses, world, server, closers)

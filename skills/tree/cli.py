@@ -1,0 +1,86 @@
+"""``qdgrasp tree validate|render|export-xml`` and ``qdgrasp replay``: trees checked and drawn without a robot."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from qdgrasp.errors import ConfigError
+
+
+def _params(items: list[str]) -> dict[str, str]:
+    """``["object=mug", "attempts=3"]`` -> dict; the tree's declared types convert the strings."""
+    params = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise ConfigError(f"--param expects KEY=VALUE; found {item!r}")
+        params[key.strip()] = value
+    return params
+
+
+def _load(args: argparse.Namespace):
+    from qdgrasp.skills.tree.parse import load_tree
+
+    return load_tree(args.file, _params(args.param))
+
+
+def _validate(args: argparse.Namespace) -> int:
+    tree = _load(args)
+    nodes = sum(1 for _ in tree.walk())
+    print(f"{tree.file}: valid ({nodes} nodes, {len(tree.templates) - 1} subtree definition(s))")
+    for warning in tree.warnings:
+        print(f"  warning: {warning}")
+    return 0
+
+
+def _render(args: argparse.Namespace) -> int:
+    from qdgrasp.skills.tree import render
+
+    tree = _load(args)
+    print(render.dot(tree) if args.format == "dot" else render.ascii(tree), end="\n" if args.format == "ascii" else "")
+    return 0
+
+
+def _export_xml(args: argparse.Namespace) -> int:
+    from qdgrasp.skills.tree.render import export_xml
+
+    xml = export_xml(_load(args))
+    if args.out:
+        Path(args.out).write_text(xml)
+        print(f"wrote {args.out}")
+    else:
+        print(xml, end="")
+    return 0
+
+
+def _replay(args: argparse.Namespace) -> int:
+    from qdgrasp.skills.tree.log import replay
+
+    print(replay(args.log))
+    return 0
+
+
+def add_commands(sub: argparse._SubParsersAction) -> None:
+    """Add ``tree`` (validate, render, export-xml) and ``replay`` to the ``qdgrasp`` subcommands."""
+    tree = sub.add_parser("tree", help="validate, draw and export declarative behaviour trees (YAML)")
+    tsub = tree.add_subparsers(dest="action", required=True)
+
+    def command(name: str, text: str, func) -> argparse.ArgumentParser:
+        p = tsub.add_parser(name, help=text)
+        p.add_argument("file", help="a tree file, or the name of a tree on the search path")
+        p.add_argument(
+            "--param", action="append", default=[], metavar="KEY=VALUE", help="a tree parameter (repeatable)"
+        )
+        p.set_defaults(func=func)
+        return p
+
+    command("validate", "check a tree file and the subtrees it uses; print warnings", _validate)
+    render = command("render", "draw the tree as indented text or Graphviz dot", _render)
+    render.add_argument("--format", choices=("ascii", "dot"), default="ascii")
+    export = command("export-xml", "BehaviorTree.CPP v4 XML (for Groot2)", _export_xml)
+    export.add_argument("--out", help="write to this file instead of standard output")
+
+    rep = sub.add_parser("replay", help="the timeline of a tick log written by TickLogger")
+    rep.add_argument("log", help="a tick log (.jsonl)")
+    rep.set_defaults(func=_replay)
