@@ -39,8 +39,9 @@ class DepthAgreement:
         z = frame.depth[y0 : y0 + ny * c, x0 : x0 + nx * c].astype(float).reshape(ny, c, nx, c).transpose(0, 2, 1, 3)
         z = z.reshape(ny, nx, c * c)
         valid = np.isfinite(z).mean(axis=-1) >= 0.3
-        with np.errstate(all="ignore"):
-            zo = np.where(valid, np.nanmedian(np.where(np.isfinite(z), z, np.nan), axis=-1), np.nan)
+        z = np.where(np.isfinite(z), z, np.nan)
+        z[~valid] = 0.0  # cells without enough readings: no median (and no all-NaN warning)
+        zo = np.where(valid, np.nanmedian(z, axis=-1), np.nan)
         if mask is None:
             m = valid
         else:

@@ -170,6 +170,28 @@ def _merge_close(labels: np.ndarray, pts: np.ndarray, distance: float, min_pixel
     return out
 
 
+def join(a: Segment, b: Segment, table: TablePlane) -> Segment:
+    """One segment of two (an object that depth discontinuities cut in parts)."""
+    pts = np.concatenate([a.points, b.points])
+    n_a, n_b = len(a.points), len(b.points)
+    return Segment(
+        mask=a.mask | b.mask,
+        points=pts,
+        height=max(a.height, b.height),
+        footprint=_footprint(pts, table.normal),
+        colour=(a.colour * n_a + b.colour * n_b) / (n_a + n_b),
+        touches_border=a.touches_border or b.touches_border,
+    )
+
+
+def gap(a: Segment, b: Segment, sample: int = 800) -> float:
+    """Smallest 3-D distance between two segments' points (on a subsample), m."""
+    rng = np.random.default_rng(0)
+    pa = a.points[rng.choice(len(a.points), min(sample, len(a.points)), replace=False)]
+    pb = b.points[rng.choice(len(b.points), min(sample, len(b.points)), replace=False)]
+    return float(cKDTree(pa).query(pb)[0].min())
+
+
 def _footprint(points: np.ndarray, up: np.ndarray) -> np.ndarray:
     """Extents (2-98 percentile) along the principal axes of the points projected on the table plane."""
     e1 = np.cross(up, [1.0, 0.0, 0.0] if abs(up[0]) < 0.9 else [0.0, 1.0, 0.0])
