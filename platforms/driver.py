@@ -188,6 +188,11 @@ class Driver(abc.ABC):
             motion.wait(duration + 5.0)
         return motion
 
+    @property
+    def moving(self) -> bool:
+        """Whether an arm trajectory is being executed."""
+        return self._motion is not None and not self._motion.done
+
     def stop(self) -> None:
         """Cancel the running motion; the robot holds where it is."""
         if self._motion is not None:

@@ -35,6 +35,9 @@ class TaskResult:
     ticks: int
     stages: dict[str, float] = field(default_factory=dict)  # behaviour kind -> seconds RUNNING
     lifted: bool | None = None  # simulation ground truth: did the object leave the table?
+    failures: list[dict] = field(default_factory=list)  # every reason recorded on the way (retried ones too)
+    moved: float = 0.0  # rad: largest joint displacement between the task's start and end
+    moving_after_stop: bool | None = None  # after a halt or timeout: was a motion still running? (must be False)
     log: str = ""
 
     @property
@@ -79,8 +82,10 @@ class Executive:
         seed: int = 0,
         runs: Path | str = "runs",
         progress=print,
+        detector=None,
     ):
         self.mission, self.name, self.folder = mission, name, folder or Path.cwd()
+        self.detector = detector  # another detection backend (qdgrasp.perception.detect.Detector)
         self.gui, self.seed, self.progress = gui, seed, progress
         self.run_dir = Path(runs) / f"{name}-{time.strftime('%Y%m%d-%H%M%S')}-s{seed}"
         self._halt = threading.Event()
@@ -97,7 +102,9 @@ class Executive:
         results: list[TaskResult] = []
         try:
             self.progress(f"{self.name}: opening the {self.mission.world.kind} world for {self.mission.platform}")
-            self.session = open_session(self.mission, gui=self.gui, seed=self.seed, artefacts=self.run_dir)
+            self.session = open_session(
+                self.mission, gui=self.gui, seed=self.seed, artefacts=self.run_dir, detector=self.detector
+            )
             setup = time.perf_counter() - start
             for o, T in self.session.objects.items():
                 self.progress(f"  {o} at x {T[0, 3]:.3f}, y {T[1, 3]:.3f} m")
@@ -135,10 +142,13 @@ class Executive:
         log_path = self.run_dir / f"task{index + 1}_ticks.jsonl"
         start = time.perf_counter()
         heights = {o: self.session.object_height(o) for o in self.session.objects}
+        driver = self.session.context.driver
+        q_start = driver.read_state().q
+        moving_after_stop = None
         stages: dict[str, float] = {}
         running: dict[str, float] = {}
         status, ticks = "FAILURE", 0
-        with TickLogger(log_path).attach(tree):
+        with TickLogger(log_path).attach(tree) as logger:
             while True:
                 tree.tick()
                 ticks += 1
@@ -149,10 +159,17 @@ class Executive:
                 if self._halt.is_set() or time.perf_counter() - start > task.timeout:
                     status = "HALTED" if self._halt.is_set() else "TIMEOUT"
                     root.stop(Status.INVALID)  # halts the running leaves: their cancel() stops the robot
-                    self.session.context.driver.stop()
+                    driver.stop()
+                    moving_after_stop = _still_moving(driver)
+                    logger.record(tree)  # the halted states, outside any tick
                     break
                 time.sleep(TICK_PERIOD)
         failure = _blackboard("/failure") if status != "SUCCESS" else None
+        failures = list(_blackboard("/failures") or [])
+        try:
+            moved = float(abs(driver.read_state().q - q_start).max())
+        except Exception:  # a dead driver: the reason is already in the failure
+            moved = float("nan")
         reason = {"TIMEOUT": "timeout", "HALTED": "halted"}.get(status, failure["code"] if failure else "")
         message = (failure or {}).get("message", "") if status == "FAILURE" else status.lower()
         lifted = None
@@ -169,6 +186,9 @@ class Executive:
             ticks,
             {k: round(v, 3) for k, v in stages.items()},
             lifted,
+            failures,
+            moved,
+            moving_after_stop,
             str(log_path),
         )
 
@@ -185,6 +205,14 @@ def _stage_times(root, running: dict[str, float], stages: dict[str, float]) -> N
             running[key] = now
         elif node.status != Status.RUNNING and key in running:
             stages[kind] = stages.get(kind, 0.0) + now - running.pop(key)
+
+
+def _still_moving(driver, wait: float = 1.0) -> bool:
+    """After a stop: whether the driver still executes a motion ``wait`` seconds later."""
+    deadline = time.perf_counter() + wait
+    while driver.moving and time.perf_counter() < deadline:
+        time.sleep(0.01)
+    return driver.moving
 
 
 def _blackboard(key: str):

@@ -70,7 +70,9 @@ def reachable_pose(platform: Platform, obj_name: str, rng: np.random.Generator, 
     raise QDGraspError(f"no reachable pose for {obj_name} found in {tries} tries around the training pose")
 
 
-def open_session(mission: Mission, gui: bool = False, seed: int = 0, artefacts: Path | None = None) -> Session:
+def open_session(
+    mission: Mission, gui: bool = False, seed: int = 0, artefacts: Path | None = None, detector=None
+) -> Session:
     from qdgrasp.sim.camera import SimCamera
     from qdgrasp.sim.world import World
 
@@ -121,4 +123,6 @@ def open_session(mission: Mission, gui: bool = False, seed: int = 0, artefacts: 
     if world is None:
         raise QDGraspError("world kind 'robot' needs a camera driver: add a RealSense source (not configured here)")
     context = SkillContext(platform, driver, SimCamera(world, camera), world=world, artefacts=artefacts)
+    if detector is not None:
+        context.detector = detector
     return Session(platform, context, poses, world, server, closers)
