@@ -65,7 +65,7 @@ class Tracker:
         T = predicted
         if len(pts) >= 30:
             sub = self.rng.choice(len(pts), min(len(pts), self.max_points), replace=False)
-            T = icp(g, pts[sub], predicted[None], frame.T_W_C[:3, 3], TRACK_GATES, exact=True)[0][0]
+            T = icp(g, pts[sub], predicted[None], frame.T_W_C[:3, 3], TRACK_GATES)[0][0]
             on_model = np.isfinite(g.tree.query((pts - T[:3, 3]) @ T[:3, :3], distance_upper_bound=0.01)[0])
             mask = np.zeros(frame.shape, bool)
             mask[v[on_model], u[on_model]] = True

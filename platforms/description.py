@@ -114,8 +114,10 @@ def _root_link(robot: ET.Element) -> str:
     return roots[0]
 
 
-def build_description(name: str, folder: Path, robot_cfg, lines) -> Description:
-    """Merge the platform's URDF and attachments; validate references; write the result to the cache."""
+def build_description(name: str, folder: Path, robot_cfg, lines, limits: dict | None = None) -> Description:
+    """Merge the platform's URDF and attachments, apply the platform's joint limit overrides (``limits``: joint ->
+    JointLimit) so that every consumer of the file (pybullet, pinocchio, placo) sees the same robot; validate
+    references; write the result to the cache."""
     main_where = (lines.file, lines.line(("robot", "urdf")), "robot.urdf")
     main_path = resolve(robot_cfg.urdf, folder)
     robot = _read_urdf(main_path, main_where)
@@ -148,6 +150,17 @@ def build_description(name: str, folder: Path, robot_cfg, lines) -> Description:
         srdf_att = resolve(att.srdf, folder) if att.srdf else None
         disabled |= _disabled_pairs(srdf_att, (lines.file, lines.line((*loc, "srdf")), f"robot.attach[{i}].srdf"))
         disabled.add(frozenset((att.parent_link, root)))
+
+    for j in robot.findall("joint"):
+        override = (limits or {}).get(j.get("name"))
+        lim = j.find("limit")
+        if override is not None and lim is not None:
+            for key in ("lower", "upper", "velocity"):
+                if getattr(override, key, None) is not None:
+                    lim.set(key, repr(float(getattr(override, key))))
+            safety = j.find("safety_controller")
+            if safety is not None:  # soft limits of the robot this file no longer describes
+                j.remove(safety)
 
     mimics, limits = {}, {}
     for j in robot.findall("joint"):

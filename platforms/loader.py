@@ -100,7 +100,7 @@ def _load_cached(config_file: Path, _mtime: int) -> Platform:
     if cfg.name != folder.name and folder != TEMPLATE_DIR:
         raise lines.error(("name",), f"expected the folder name '{folder.name}'; found '{cfg.name}'")
     _check_consistency(cfg, lines)
-    description = build_description(cfg.name, folder, cfg.robot, lines)
+    description = build_description(cfg.name, folder, cfg.robot, lines, cfg.arm.limits)
     platform = Platform(cfg, folder, lines, description)
     _check_against_description(platform, lines)
     return platform

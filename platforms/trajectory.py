@@ -78,9 +78,11 @@ class JointTrajectory:
 
     @staticmethod
     def through(path, limits, scale: float = 0.5, min_segment: float = 0.02) -> JointTrajectory:
-        """A smooth trajectory through every row of ``path`` (no stop at the via-points: Catmull-Rom velocities,
-        zero at both ends), timed by the slowest joint of each segment at ``scale`` of the velocity limits, then
-        stretched until the acceleration limits hold too. For dense waypoint paths (recorded grasps)."""
+        """A smooth trajectory through every row of ``path`` (no stop at the via-points: Catmull-Rom velocities made
+        monotone as Fritsch-Carlson do, zero at both ends and where a joint turns, so no joint overshoots its
+        waypoints: waypoints within the limits give a trajectory within them), timed by the slowest joint of each
+        segment at ``scale`` of the velocity limits, then stretched until the acceleration limits hold too. For dense
+        waypoint paths (recorded grasps)."""
         q = np.atleast_2d(np.asarray(path, float))
         if len(q) == 1:
             q = np.vstack([q, q])
@@ -89,7 +91,12 @@ class JointTrajectory:
         for _ in range(8):
             t = np.concatenate([[0.0], np.cumsum(seg)])
             dq = np.zeros_like(q)
-            dq[1:-1] = (q[2:] - q[:-2]) / (t[2:] - t[:-2])[:, None]
+            secant = np.diff(q, axis=0) / np.diff(t)[:, None]
+            left, right = secant[:-1], secant[1:]
+            central = (q[2:] - q[:-2]) / (t[2:] - t[:-2])[:, None]
+            monotone = (left * right) > 0
+            bound = 3.0 * np.minimum(np.abs(left), np.abs(right))
+            dq[1:-1] = np.where(monotone, np.sign(central) * np.minimum(np.abs(central), bound), 0.0)
             traj = JointTrajectory(t, q, dq)
             _, _, v = traj.dense(0.004)
             a = np.abs(np.gradient(v, axis=0)) / 0.004

@@ -69,13 +69,13 @@ tree:
                 - retry:
                     name: next_trajectory
                     attempts: "${attempts}"
-                    codes: [no_plan, no_ik]
+                    codes: [no_plan, no_ik, bad_trajectory]
                     child:
                       sequence:
                         memory: true
                         children:
                           - behaviour: Plan
-                            inputs: {repertoire: "{repertoire}", candidates: "{candidates}"}
+                            inputs: {repertoire: "{repertoire}", candidates: "{candidates}", pose: "{pose}"}
                             outputs: {plan: "{plan}", choice: "{choice}"}
                           - behaviour: Execute
                             inputs: {plan: "{plan}"}

@@ -22,7 +22,7 @@ from qdgrasp.perception.locate import estimate
 from qdgrasp.perception.names import AmbiguousNameError
 from qdgrasp.perception.pose import PoseEstimate
 from qdgrasp.perception.track import Tracker
-from qdgrasp.platforms.trajectory import JointTrajectory
+from qdgrasp.platforms.trajectory import JointTrajectory, TrajectoryError
 from qdgrasp.skills.grasp.adapt import AdaptError, adapt, check_object_pose, nearest_symmetric
 from qdgrasp.skills.grasp.context import SkillContext
 from qdgrasp.skills.grasp.execution import GraspPlan, make_plan, start_from
@@ -90,6 +90,8 @@ class MotionLeaf(SkillLeaf):
             motion.wait(1.0)
         except DriverError as exc:
             raise Failure("driver_fault", f"{what}: {exc}") from None
+        except TrajectoryError as exc:  # the driver's safety checks refused it: the arm did not move
+            raise Failure("bad_trajectory", f"{what}: {exc}") from None
 
     def gripper(self, synergy: str, closing: float, duration: float) -> None:
         try:
@@ -271,7 +273,11 @@ class Plan(SkillLeaf):
     """Plan the next untried candidate: a collision-free approach (OMPL) to its first waypoint, then the reach and
     the lift through its waypoints, all within the joint limits. Each activation moves on to the next candidate."""
 
-    inputs: ClassVar = {"repertoire": Port(Repertoire, required=True), "candidates": Port(list, required=True)}
+    inputs: ClassVar = {
+        "repertoire": Port(Repertoire, required=True),
+        "candidates": Port(list, required=True),
+        "pose": Port(np.ndarray, doc="the object's pose: the approach keeps clear of it"),
+    }
     outputs: ClassVar = {"plan": Port(GraspPlan, required=True), "choice": Port(int)}
 
     def work(self, progress, cancelled):
@@ -286,6 +292,10 @@ class Plan(SkillLeaf):
         t = rep.trajectories[cand["index"]]
         verdict: Verdict = cand["verdict"]
         checker = self.ctx.collision_scene()
+        checker.set_gripper(self.ctx.platform.gripper.posture(t.synergy, 0.0))  # the hand approaches pre-shaped
+        if self.has("pose"):
+            obj = load_object(rep.object)
+            checker.add_mesh("object", obj.mesh.vertices, obj.mesh.faces, np.asarray(self.read("pose")))
         try:
             q_now = self.ctx.driver.read_state().q
             plan = make_plan(checker, verdict, t.closing_index, t.synergy, q_now, self.ctx.scale)

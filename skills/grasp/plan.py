@@ -216,7 +216,13 @@ def time_parameterize(
     if len(path) == 1:
         return JointTrajectory([0.0, dt or 0.01], np.stack([path[0]] * 2), np.zeros((2, n)))
     for step in (GRID_STEP, GRID_STEP / 4):  # a finer grid if the samples between gridpoints leave the limits
-        traj = _toppra(path, scaled, step, dt)
+        try:
+            traj = _toppra(path, scaled, step, dt)
+        except PlanningError:
+            if len(path) != 2:
+                raise
+            # a straight rest-to-rest move: the synchronised trapezoid is exact (toppra's solver, rarely, is not)
+            return JointTrajectory.linear(path[0], path[1], scaled.velocity, scaled.acceleration, scale=1.0)
         try:
             check_trajectory(traj, [f"joint {j}" for j in range(n)], scaled)
             return traj

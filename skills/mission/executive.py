@@ -38,6 +38,7 @@ class TaskResult:
     failures: list[dict] = field(default_factory=list)  # every reason recorded on the way (retried ones too)
     moved: float = 0.0  # rad: largest joint displacement between the task's start and end
     moving_after_stop: bool | None = None  # after a halt or timeout: was a motion still running? (must be False)
+    tick_ms: float = 0.0  # mean time of one tree tick (the tree's own overhead: the work runs in threads)
     log: str = ""
 
     @property
@@ -147,10 +148,12 @@ class Executive:
         moving_after_stop = None
         stages: dict[str, float] = {}
         running: dict[str, float] = {}
-        status, ticks = "FAILURE", 0
+        status, ticks, tick_time = "FAILURE", 0, 0.0
         with TickLogger(log_path).attach(tree) as logger:
             while True:
+                t_tick = time.perf_counter()
                 tree.tick()
+                tick_time += time.perf_counter() - t_tick
                 ticks += 1
                 _stage_times(root, running, stages)
                 if root.status in (Status.SUCCESS, Status.FAILURE):
@@ -189,6 +192,7 @@ class Executive:
             failures,
             moved,
             moving_after_stop,
+            1e3 * tick_time / max(ticks, 1),
             str(log_path),
         )
 

@@ -1,0 +1,99 @@
+"""End-to-end grasp missions in simulation: success rate (confirmed by the simulation), time per grasp, time per
+stage and the tree's tick overhead, per platform, over random reachable poses; beside the paper's ~0.61 success on
+real robots (facts §2), which is the reference: no simulated run of the paper's system exists to run here.
+
+    python bench/grasp.py --runs 50 --out docs/bench/grasp.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform as host
+import time
+from pathlib import Path
+
+import numpy as np
+
+from qdgrasp.skills.mission import Executive, Mission
+
+PAPER_SUCCESS = 0.61
+
+
+def mission(platform: str, obj: str) -> Mission:
+    return Mission.model_validate(
+        {
+            "platform": platform,
+            "world": {"kind": "sim", "objects": [{"name": obj, "pose": "random"}]},
+            "tasks": [{"tree": "grasp", "params": {"object": obj}, "timeout": 120}],
+        }
+    )
+
+
+def run(platform: str, obj: str, runs: int, runs_dir: Path) -> dict:
+    results = []
+    for seed in range(runs):
+        t0 = time.perf_counter()
+        report = Executive(
+            mission(platform, obj), f"bench-{platform}", seed=seed, runs=runs_dir, progress=lambda *_: None
+        ).run()
+        r = report.results[0]
+        results.append(
+            {
+                "seed": seed,
+                "ok": r.ok,
+                "lifted": r.lifted,
+                "reason": r.reason,
+                "task_s": r.seconds,
+                "mission_s": time.perf_counter() - t0,
+                "stages": r.stages,
+                "tick_ms": r.tick_ms,
+                "attempts": sum(f["code"] == "grasp_failed" for f in r.failures) + 1,
+            }
+        )
+        done = np.mean([x["ok"] and bool(x["lifted"]) for x in results])
+        print(f"  {platform} {seed + 1}/{runs}: {'ok' if r.ok else r.reason:<24} success so far {done:.0%}", flush=True)
+    stages = sorted({k for x in results for k in x["stages"]})
+    ok = [x for x in results if x["ok"]]
+    return {
+        "platform": platform,
+        "object": obj,
+        "runs": runs,
+        "success": float(np.mean([x["ok"] and bool(x["lifted"]) for x in results])),
+        "reported_equals_truth": all(x["ok"] == bool(x["lifted"]) for x in results),
+        "first_attempt_success": float(np.mean([x["ok"] and x["attempts"] == 1 for x in results])),
+        "task_s_median": float(np.median([x["task_s"] for x in ok])) if ok else None,
+        "mission_s_median": float(np.median([x["mission_s"] for x in results])),
+        "stage_s_median": {k: float(np.median([x["stages"].get(k, 0.0) for x in ok])) for k in stages} if ok else {},
+        "tick_ms_mean": float(np.mean([x["tick_ms"] for x in results])),
+        "failures": [x["reason"] for x in results if not x["ok"]],
+        "paper_success_real": PAPER_SUCCESS,
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--platforms", default="fr3,ur5_sih")
+    ap.add_argument("--object", default="mug")
+    ap.add_argument("--runs", type=int, default=50)
+    ap.add_argument("--out", default="docs/bench/grasp.json")
+    args = ap.parse_args()
+    out = {
+        "machine": f"{host.node()} ({host.processor() or host.machine()}), {host.python_version()}",
+        "date": time.strftime("%Y-%m-%d"),
+        "command": f"python bench/grasp.py --runs {args.runs}",
+        "results": [],
+    }
+    for p in args.platforms.split(","):
+        res = run(p, args.object, args.runs, Path("/tmp/qdgrasp-bench-grasp"))
+        out["results"].append(res)
+        print(
+            f"{p}: success {res['success']:.0%} over {args.runs} poses (paper, real robots: {PAPER_SUCCESS:.0%}); "
+            f"median {res['task_s_median']} s per grasp task; tick {res['tick_ms_mean']:.2f} ms"
+        )
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.out).write_text(json.dumps(out, indent=2))
+
+
+if __name__ == "__main__":
+    main()
