@@ -42,7 +42,7 @@ def run(platform: str, obj: str, runs: int, runs_dir: Path) -> dict:
             {
                 "seed": seed,
                 "ok": r.ok,
-                "lifted": r.lifted,
+                "held": r.held,
                 "reason": r.reason,
                 "task_s": r.seconds,
                 "mission_s": time.perf_counter() - t0,
@@ -51,7 +51,7 @@ def run(platform: str, obj: str, runs: int, runs_dir: Path) -> dict:
                 "attempts": sum(f["code"] == "grasp_failed" for f in r.failures) + 1,
             }
         )
-        done = np.mean([x["ok"] and bool(x["lifted"]) for x in results])
+        done = np.mean([x["ok"] and bool(x["held"]) for x in results])
         print(f"  {platform} {seed + 1}/{runs}: {'ok' if r.ok else r.reason:<24} success so far {done:.0%}", flush=True)
     stages = sorted({k for x in results for k in x["stages"]})
     ok = [x for x in results if x["ok"]]
@@ -59,8 +59,9 @@ def run(platform: str, obj: str, runs: int, runs_dir: Path) -> dict:
         "platform": platform,
         "object": obj,
         "runs": runs,
-        "success": float(np.mean([x["ok"] and bool(x["lifted"]) for x in results])),
-        "reported_equals_truth": all(x["ok"] == bool(x["lifted"]) for x in results),
+        "success": float(np.mean([x["ok"] and bool(x["held"]) for x in results])),
+        "false_successes": sum(x["ok"] and not x["held"] for x in results),  # reported SUCCESS, nothing in the hand
+        "missed_successes": sum(not x["ok"] and bool(x["held"]) for x in results),  # held, but reported a failure
         "first_attempt_success": float(np.mean([x["ok"] and x["attempts"] == 1 for x in results])),
         "task_s_median": float(np.median([x["task_s"] for x in ok])) if ok else None,
         "mission_s_median": float(np.median([x["mission_s"] for x in results])),

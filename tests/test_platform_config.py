@@ -43,9 +43,14 @@ def test_fr3_limits_reach_the_kinematic_model():
     np.testing.assert_allclose(kin.model.upperPositionLimit, FR3_LIMITS["upper"])
     np.testing.assert_allclose(kin.model.velocityLimit, FR3_LIMITS["velocity"])
     np.testing.assert_allclose(p.limits.acceleration, 10.0)
-    # the Panda URDF underneath has different limits: the override must have changed them
-    urdf_model = pin.buildModelFromUrdf(str(p.description.urdf_path))
-    assert not np.allclose(urdf_model.upperPositionLimit[:7], FR3_LIMITS["upper"])
+    # the Panda URDF underneath has different limits; the merged URDF every consumer reads (pybullet too) has FR3's
+    from qdgrasp.platforms.description import resolve
+
+    panda = pin.buildModelFromUrdf(str(resolve(p.config.robot.urdf, p.folder)))
+    assert not np.allclose(panda.upperPositionLimit[:7], FR3_LIMITS["upper"])
+    merged = pin.buildModelFromUrdf(str(p.description.urdf_path))
+    np.testing.assert_allclose(merged.upperPositionLimit[:7], FR3_LIMITS["upper"])
+    np.testing.assert_allclose(merged.lowerPositionLimit[:7], FR3_LIMITS["lower"])
 
 
 def test_ur5_sih_mounts_the_hand_with_synergy_joints():

@@ -452,10 +452,10 @@ ERROR_CASES = {
     "unknown behaviour": (
         """
         tree:
-          behaviour: Detect  # <-
+          behaviour: Frobnicate  # <-
         """,
         "tree.behaviour",
-        "unknown behaviour 'Detect'; available: CheckBlackboard",
+        "unknown behaviour 'Frobnicate'; available: ",
     ),
     "missing required input": (
         """

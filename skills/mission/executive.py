@@ -21,7 +21,6 @@ from qdgrasp.skills.mission.session import Session, open_session
 from qdgrasp.skills.tree import TickLogger, build, load_tree
 
 TICK_PERIOD = 0.02  # s between ticks: behaviours work in threads, the tree only polls them
-LIFT_TRUTH = 0.03  # m the object must rise for the simulation to count a task as a real grasp
 
 
 @dataclass
@@ -34,7 +33,7 @@ class TaskResult:
     seconds: float
     ticks: int
     stages: dict[str, float] = field(default_factory=dict)  # behaviour kind -> seconds RUNNING
-    lifted: bool | None = None  # simulation ground truth: did the object leave the table?
+    held: bool | None = None  # simulation ground truth at the end: an object in the hand, off the table
     failures: list[dict] = field(default_factory=list)  # every reason recorded on the way (retried ones too)
     moved: float = 0.0  # rad: largest joint displacement between the task's start and end
     moving_after_stop: bool | None = None  # after a halt or timeout: was a motion still running? (must be False)
@@ -60,10 +59,10 @@ class MissionReport:
         return all(r.ok for r in self.results)
 
     def table(self) -> str:
-        rows = [("task", "tree", "status", "reason", "time", "lifted")]
+        rows = [("task", "tree", "status", "reason", "time", "held (sim truth)")]
         for r in self.results:
-            lifted = "-" if r.lifted is None else ("yes" if r.lifted else "no")
-            rows.append((r.task, r.tree, r.status, r.reason or "-", f"{r.seconds:.1f} s", lifted))
+            held = "-" if r.held is None else ("yes" if r.held else "no")
+            rows.append((r.task, r.tree, r.status, r.reason or "-", f"{r.seconds:.1f} s", held))
         widths = [max(len(str(row[i])) for row in rows) for i in range(len(rows[0]))]
         lines = ["  ".join(str(c).ljust(w) for c, w in zip(row, widths, strict=True)) for row in rows]
         lines.insert(1, "  ".join("-" * w for w in widths))
@@ -142,7 +141,6 @@ class Executive:
         tree.setup(context=self.session.context)
         log_path = self.run_dir / f"task{index + 1}_ticks.jsonl"
         start = time.perf_counter()
-        heights = {o: self.session.object_height(o) for o in self.session.objects}
         driver = self.session.context.driver
         q_start = driver.read_state().q
         moving_after_stop = None
@@ -175,10 +173,8 @@ class Executive:
             moved = float("nan")
         reason = {"TIMEOUT": "timeout", "HALTED": "halted"}.get(status, failure["code"] if failure else "")
         message = (failure or {}).get("message", "") if status == "FAILURE" else status.lower()
-        lifted = None
-        after = {o: self.session.object_height(o) for o in self.session.objects}
-        if all(h is not None for h in heights.values()) and heights:
-            lifted = any(after[o] - heights[o] > LIFT_TRUTH for o in heights)
+        truth = [self.session.object_held(o) for o in self.session.objects]
+        held = None if not truth or None in truth else any(truth)
         return TaskResult(
             label,
             task.tree,
@@ -188,7 +184,7 @@ class Executive:
             time.perf_counter() - start,
             ticks,
             {k: round(v, 3) for k, v in stages.items()},
-            lifted,
+            held,
             failures,
             moved,
             moving_after_stop,

@@ -37,11 +37,14 @@ class Session:
                 close()
         self._closers.clear()
 
-    def object_height(self, name: str) -> float | None:
-        """Simulation ground truth: the object's height now (None without a world of this process's robot)."""
-        if self.world is None or self.server is not None:
+    def object_held(self, name: str) -> bool | None:
+        """Simulation ground truth: the object touches the robot and not the table (None without this process's
+        simulated robot, e.g. behind a sim-server)."""
+        w = self.world
+        if w is None or self.server is not None:
             return None
-        return float(self.world.object_pose(name)[2, 3])
+        body = w.object_body(name)
+        return bool(w.contacts(w.robot, body)) and not w.contacts(body, w.table)
 
 
 def reachable_pose(platform: Platform, obj_name: str, rng: np.random.Generator, tries: int = 60) -> np.ndarray:
