@@ -84,4 +84,4 @@ tree:
                           - behaviour: Lift
                             inputs: {plan: "{plan}"}
                           - behaviour: VerifyGrasp
-                            inputs: {plan: "{plan}"}
+                            inputs: {plan: "{plan}", pose: "{pose}", object: "${object}"}

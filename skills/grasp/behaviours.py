@@ -33,6 +33,7 @@ from qdgrasp.skills.grasp.select import SelectionError, rank
 from qdgrasp.skills.tree import Failure, Leaf, Port, register
 
 HOME_TOLERANCE = 0.02  # rad: already home
+SEEN = 0.35  # depth agreement from which the camera's verdict on a grasp counts
 MAX_BEND = 0.1  # rad: a motion may be bent this far to start where the arm is (start_from); beyond, it is refused
 
 
@@ -359,22 +360,52 @@ class Lift(MotionLeaf):
 
 @register("VerifyGrasp")
 class VerifyGrasp(SkillLeaf):
-    """SUCCESS when the fingers are held open by something: they stopped short of the synergy's closing target."""
+    """Is the object in the hand? Two witnesses: the fingers stopped short of the synergy's closing target (something
+    is between them), and the camera: the object seen where it would be had it moved with the hand since the fingers
+    closed, and no longer seen where it rested. Vision decides when it is conclusive (a handle hooked by closed
+    fingers, a slip with the fingers still blocked); the fingers decide otherwise (the hand hides the object)."""
 
-    inputs: ClassVar = {"plan": Port(GraspPlan, required=True), "margin": Port(float, default=0.05)}
+    inputs: ClassVar = {
+        "plan": Port(GraspPlan, required=True),
+        "pose": Port(np.ndarray, doc="the object's pose when it was grasped (enables the camera's check)"),
+        "object": Port(str),
+        "margin": Port(float, default=0.02, doc="share of the finger range"),
+    }
 
     def work(self, progress, cancelled):
         plan: GraspPlan = self.read("plan")
-        g = self.ctx.platform.gripper
+        p = self.ctx.platform
+        g = p.gripper
         state = self.ctx.driver.read_state()
         target = g.actuated_targets(plan.synergy, "close")
-        limits = self.ctx.platform.description.joint_limits
+        limits = p.description.joint_limits
         lower, upper = (np.array([limits[j][i] for j in g.actuated]) for i in (0, 1))
         measured = np.array([state.gripper[j] for j in g.actuated])
         shortfall = np.abs(np.array([target[j] for j in g.actuated]) - measured) / np.maximum(upper - lower, 1e-6)
-        if shortfall.max() < self.read("margin"):
+        blocked = shortfall.max() >= self.read("margin")
+        seen = self._seen(plan, state.q) if self.has("pose") and self.has("object") else None
+        if seen is not None:
+            in_hand, on_table = seen
+            if in_hand >= SEEN or on_table >= SEEN:
+                if in_hand > on_table:
+                    progress(f"holding: seen moving with the hand (agreement {in_hand:.2f})")
+                    return
+                raise Failure("grasp_failed", f"the object is still where it was (agreement {on_table:.2f})")
+        if not blocked:
             raise Failure("grasp_failed", "the fingers closed on nothing: the object slipped or was missed")
         progress(f"holding (fingers stopped {shortfall.max():.0%} of their range short)")
+
+    def _seen(self, plan: GraspPlan, q_now: np.ndarray) -> tuple[float, float]:
+        """Depth agreement of the object moved with the hand, and left where it was."""
+        from qdgrasp.perception.names import resolve_name
+
+        kin = self.ctx.platform.kinematics()
+        T_was = np.asarray(self.read("pose"))
+        T_moved = kin.fk(q_now) @ np.linalg.inv(kin.fk(plan.reach.q[-1])) @ T_was
+        with self.ctx.lock:
+            frame = self.ctx.camera.read()
+        name = resolve_name(self.read("object"))
+        return tuple(Tracker(name, T, None).update(frame).score for T in (T_moved, T_was))
 
 
 @register("ReturnHome")
