@@ -79,6 +79,28 @@ def test_the_mission_runs_through_the_real_drivers_against_sim_server(platform, 
     assert report.results[0].held is None  # no ground truth across the wire: the tree's verification decided
 
 
+@pytest.mark.slow
+def test_pick_and_place_sets_the_mug_down_upright_at_the_place(tmp_path):
+    place = [0.45, -0.2, 0.0]
+    mission = Mission.model_validate(
+        {
+            "platform": "fr3",
+            "world": {"kind": "sim", "objects": [{"name": "mug", "pose": "random"}]},
+            "tasks": [{"tree": "pick_and_place", "params": {"object": "mug", "place": place}, "timeout": 150}],
+        }
+    )
+    for seed in range(3):  # a grasp can fail for its own reasons (the grasp missions measure that)
+        (result,) = _run(mission, tmp_path, seed=seed).results
+        if result.ok:
+            break
+    assert result.ok, (result.reason, result.message)
+    T = np.array(result.final_poses["mug"])
+    # the grasp-time offset is assumed to hold while carrying: a mug held by its handle swings a few cm
+    assert np.linalg.norm(T[:2, 3] - place[:2]) < 0.08, f"set down at {T[:2, 3]}, asked {place[:2]}"
+    assert T[2, 2] > 0.95, "upright"
+    assert result.held is False, "released"
+
+
 class MiscalibratedOnce(GeometricDetector):
     """Fault injection: the first detection sees the camera 6 cm off its calibration (a wrong pose estimate)."""
 

@@ -13,6 +13,7 @@ import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
+import numpy as np
 import py_trees
 from py_trees.common import Status
 
@@ -38,6 +39,7 @@ class TaskResult:
     moved: float = 0.0  # rad: largest joint displacement between the task's start and end
     moving_after_stop: bool | None = None  # after a halt or timeout: was a motion still running? (must be False)
     tick_ms: float = 0.0  # mean time of one tree tick (the tree's own overhead: the work runs in threads)
+    final_poses: dict[str, list] = field(default_factory=dict)  # simulation ground truth: objects' T_W_O at the end
     log: str = ""
 
     @property
@@ -175,6 +177,8 @@ class Executive:
         message = (failure or {}).get("message", "") if status == "FAILURE" else status.lower()
         truth = [self.session.object_held(o) for o in self.session.objects]
         held = None if not truth or None in truth else any(truth)
+        poses = {o: self.session.object_pose(o) for o in self.session.objects}
+        final = {o: np.round(T, 4).tolist() for o, T in poses.items() if T is not None}
         return TaskResult(
             label,
             task.tree,
@@ -189,6 +193,7 @@ class Executive:
             moved,
             moving_after_stop,
             1e3 * tick_time / max(ticks, 1),
+            final,
             str(log_path),
         )
 

@@ -37,6 +37,12 @@ class Session:
                 close()
         self._closers.clear()
 
+    def object_pose(self, name: str) -> np.ndarray | None:
+        """Simulation ground truth: the object's pose now (None without this process's simulated robot)."""
+        if self.world is None or self.server is not None:
+            return None
+        return self.world.object_pose(name)
+
     def object_held(self, name: str) -> bool | None:
         """Simulation ground truth: the object touches the robot and not the table (None without this process's
         simulated robot, e.g. behind a sim-server)."""

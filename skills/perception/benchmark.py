@@ -17,13 +17,15 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from qdgrasp.errors import PerceptionError
+from qdgrasp.perception.camera import backproject
 from qdgrasp.perception.geometry import model_geometry
 from qdgrasp.perception.icp import FINE_GATES, icp
 from qdgrasp.perception.locate import locate
 from qdgrasp.perception.metrics import pose_errors
 from qdgrasp.perception.track import Tracker
 from qdgrasp.platforms import load_platform
-from qdgrasp.skills.perception.scenes import SceneMaker
+from qdgrasp.sim.camera import render
+from qdgrasp.skills.perception.scenes import SceneMaker, look_at
 
 
 def pca_icp(points: np.ndarray, name: str, camera: np.ndarray) -> np.ndarray:
@@ -125,7 +127,7 @@ def run_benchmark(
             except PerceptionError as exc:
                 row.update(top1=False, topk=False, k=0, runtime_s=None, failure=str(exc))
             truth = scene.frame.segmentation == scene.target_body
-            pts = _points(scene.frame, truth)
+            pts = backproject(scene.frame, truth)
             row["visible_px"] = int(truth.sum())
             if len(pts) >= 30:
                 t0 = time.perf_counter()
@@ -139,10 +141,9 @@ def run_benchmark(
                     row["open3d_s"] = time.perf_counter() - t0
             rows.append(row)
             if (i + 1) % 10 == 0 or i + 1 == n_scenes:
-                done = [r for r in rows]
                 progress(
-                    f"  {i + 1}/{n_scenes} scenes: top-1 {np.mean([r['top1'] for r in done]):.0%}, "
-                    f"top-K {np.mean([r['topk'] for r in done]):.0%} ({time.perf_counter() - t_start:.0f} s)"
+                    f"  {i + 1}/{n_scenes} scenes: top-1 {np.mean([r['top1'] for r in rows]):.0%}, "
+                    f"top-K {np.mean([r['topk'] for r in rows]):.0%} ({time.perf_counter() - t_start:.0f} s)"
                 )
         tracking = run_tracking(maker, track_frames, progress) if track_frames else None
     finally:
@@ -157,17 +158,9 @@ def run_benchmark(
     return summary
 
 
-def _points(frame, mask):
-    from qdgrasp.perception.camera import backproject
-
-    return backproject(frame, mask)
-
-
 def run_tracking(maker: SceneMaker, frames: int, progress=print, name: str = "cracker_box") -> dict:
     """Track ``name`` moved smoothly (translation up to 5 mm/frame, yaw) over ``frames`` frames; compare with
     re-running ``locate`` every frame (the baseline a tracker must beat on rate)."""
-    from qdgrasp.sim.camera import render
-    from qdgrasp.skills.perception.scenes import look_at
 
     scene = maker.make(maker.objects.index(name) if name in maker.objects else 0, distractors=0, mount="45deg")
     w = maker.world
