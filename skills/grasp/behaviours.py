@@ -383,7 +383,8 @@ class VerifyGrasp(SkillLeaf):
         measured = np.array([state.gripper[j] for j in g.actuated])
         shortfall = np.abs(np.array([target[j] for j in g.actuated]) - measured) / np.maximum(upper - lower, 1e-6)
         blocked = shortfall.max() >= self.read("margin")
-        seen = self._seen(plan, state.q) if self.has("pose") and self.has("object") else None
+        looks = self.ctx.live_camera and self.has("pose") and self.has("object")
+        seen = self._seen(plan, state.q) if looks else None
         if seen is not None:
             in_hand, on_table = seen
             if in_hand >= SEEN or on_table >= SEEN:

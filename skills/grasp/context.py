@@ -28,6 +28,7 @@ class SkillContext:
     world: Any = None  # the simulated World, when there is one (reports only)
     artefacts: Path | None = None  # where behaviours save frames and plots
     scale: float = 0.3  # fraction of the joint velocity/acceleration limits used by planned motions
+    live_camera: bool = True  # False when the camera shows a copy of the scene that the robot's motion does not change
     lock: threading.Lock = field(default_factory=threading.Lock)  # one robot motion or camera read at a time
     _repertoires: dict[str, Repertoire] = field(default_factory=dict)
 

@@ -132,6 +132,7 @@ def open_session(
     if world is None:
         raise QDGraspError("world kind 'robot' needs a camera driver: add a RealSense source (not configured here)")
     context = SkillContext(platform, driver, SimCamera(world, camera), world=world, artefacts=artefacts)
+    context.live_camera = server is None  # behind a sim-server the camera renders a copy of the initial scene
     if detector is not None:
         context.detector = detector
     return Session(platform, context, poses, world, server, closers)
