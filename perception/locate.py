@@ -19,9 +19,7 @@ def estimator(name: str) -> PoseEstimator:
     return _estimators[name]
 
 
-def estimate(
-    frame: Frame, detection: Detection, min_score: float = 0.25, confident: float = 0.6
-) -> PoseEstimate:
+def estimate(frame: Frame, detection: Detection, min_score: float = 0.25, confident: float = 0.6) -> PoseEstimate:
     """Pose hypotheses of a detected object; among its candidate regions (best size fit first), the one whose best
     pose agrees most with the depth, weighted by its fit, wins. A convincing pose ends the search early."""
     est = estimator(detection.object)
