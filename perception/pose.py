@@ -176,7 +176,8 @@ class PoseEstimator:
     def _scorer(self, frame: Frame, segment: Segment, coarse_points: bool) -> DepthAgreement:
         g = self.geom
         ys, xs = np.nonzero(segment.mask)
-        z = float(np.median(segment.points @ np.linalg.inv(frame.T_W_C)[2, :3] + np.linalg.inv(frame.T_W_C)[2, 3]))
+        T_C_W = np.linalg.inv(frame.T_W_C)
+        z = float(np.median(segment.points @ T_C_W[2, :3] + T_C_W[2, 3]))
         f = float(frame.K[0, 0])
         margin = int(0.6 * g.diameter * f / z)
         roi = (xs.min() - margin, ys.min() - margin, xs.max() + 1 + margin, ys.max() + 1 + margin)

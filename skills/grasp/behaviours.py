@@ -19,7 +19,7 @@ from qdgrasp.errors import DriverError, NotFoundError, PerceptionError
 from qdgrasp.objects import load_object
 from qdgrasp.perception.detect import Detection
 from qdgrasp.perception.locate import estimate
-from qdgrasp.perception.names import AmbiguousNameError
+from qdgrasp.perception.names import AmbiguousNameError, resolve_name
 from qdgrasp.perception.pose import PoseEstimate
 from qdgrasp.perception.track import Tracker
 from qdgrasp.platforms.trajectory import JointTrajectory, TrajectoryError
@@ -182,8 +182,6 @@ class SelectRepertoire(SkillLeaf):
     outputs: ClassVar = {"repertoire": Port(Repertoire, required=True)}
 
     def work(self, progress, cancelled):
-        from qdgrasp.perception.names import resolve_name
-
         try:
             rep = self.ctx.repertoire(resolve_name(self.read("object")))
         except (RepertoireError, NotFoundError, PerceptionError) as exc:
@@ -236,9 +234,7 @@ class Filter(SkillLeaf):
     def work(self, progress, cancelled):
         rep: Repertoire = self.read("repertoire")
         adapted = self.read("adapted")
-        obj = load_object(rep.object)
-        checker = self.ctx.collision_scene()
-        checker.add_mesh("object", obj.mesh.vertices, obj.mesh.faces, adapted["poses"][0])
+        checker = self.ctx.collision_scene(rep.object, adapted["poses"][0])
         filt = FeasibilityFilter(self.ctx.platform, checker, object_body="object")
         q_now = self.ctx.driver.read_state().q
         closing = [t.closing_index for t in rep.trajectories]
@@ -292,11 +288,8 @@ class Plan(SkillLeaf):
         cand["tried"] = True
         t = rep.trajectories[cand["index"]]
         verdict: Verdict = cand["verdict"]
-        checker = self.ctx.collision_scene()
+        checker = self.ctx.collision_scene(rep.object, self.read("pose"))
         checker.set_gripper(self.ctx.platform.gripper.posture(t.synergy, 0.0))  # the hand approaches pre-shaped
-        if self.has("pose"):
-            obj = load_object(rep.object)
-            checker.add_mesh("object", obj.mesh.vertices, obj.mesh.faces, np.asarray(self.read("pose")))
         try:
             q_now = self.ctx.driver.read_state().q
             plan = make_plan(checker, verdict, t.closing_index, t.synergy, q_now, self.ctx.scale)
@@ -398,8 +391,6 @@ class VerifyGrasp(SkillLeaf):
 
     def _seen(self, plan: GraspPlan, q_now: np.ndarray) -> tuple[float, float]:
         """Depth agreement of the object moved with the hand, and left where it was."""
-        from qdgrasp.perception.names import resolve_name
-
         kin = self.ctx.platform.kinematics()
         T_was = np.asarray(self.read("pose"))
         T_moved = kin.fk(q_now) @ np.linalg.inv(kin.fk(plan.reach.q[-1])) @ T_was

@@ -11,6 +11,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
+from qdgrasp.objects import load_object
 from qdgrasp.perception.camera import FrameSource
 from qdgrasp.perception.detect import Detector, GeometricDetector
 from qdgrasp.platforms import Platform
@@ -37,10 +40,13 @@ class SkillContext:
             self._repertoires[obj] = find_repertoire(self.platform, obj)
         return self._repertoires[obj]
 
-    def collision_scene(self):
-        """A fresh collision checker with the table (objects are added by the behaviour that knows their pose)."""
+    def collision_scene(self, obj: str | None = None, T_W_O=None):
+        """A fresh collision checker with the table, and catalogue object ``obj`` (body "object") at ``T_W_O``."""
         checker = self.platform.collision()
         checker.add_table(self.table_height)
+        if obj is not None and T_W_O is not None:
+            model = load_object(obj)
+            checker.add_mesh("object", model.mesh.vertices, model.mesh.faces, np.asarray(T_W_O))
         return checker
 
     def save(self, name: str) -> Path | None:
