@@ -2,6 +2,10 @@
 
 ``CollisionModel`` is the immutable part (pinocchio model + geometry + pairs); ``CollisionChecker`` adds the
 per-process data and the environment (table, obstacles, object meshes), like pinocchio's Model/Data split.
+Boolean queries go through coal's naive broad-phase manager (bounding boxes first; the exact mesh test only for pairs
+whose boxes overlap: ~10x faster than the exact test of every pair, as fast as coal's trees at ~20 geometries); it
+honours the same pair list and the contacts switched off by ``allow_contact``. ``check`` tests every pair, to name
+them.
 """
 
 from __future__ import annotations
@@ -116,6 +120,7 @@ class CollisionChecker:
     def _rebuild_data(self) -> None:
         self.data = self.model.createData()
         self.gdata = pin.GeometryData(self.geom)
+        self._broad_phase = pin.BroadPhaseManager_NaiveCollisionManager(self.model, self.geom, self.gdata)
         self._allowed: set[tuple[str, frozenset[str]]] = getattr(self, "_allowed", set())
         for body, links in self._allowed:
             self._toggle(body, links, active=False)
@@ -169,12 +174,35 @@ class CollisionChecker:
         return full
 
     # -- queries ------------------------------------------------------------------------------------------------
-    def in_collision(self, q: np.ndarray) -> bool:
-        return bool(pin.computeCollisions(self.model, self.data, self.geom, self.gdata, self._full_q(q), True))
+    def in_collision(self, q: np.ndarray, exhaustive: bool = False) -> bool:
+        """Whether ``q`` collides; ``exhaustive`` tests every pair without the broad phase (the plain reference)."""
+        return self._hit(self._full_q(q), exhaustive)
 
     def in_collision_batch(self, Q: np.ndarray) -> np.ndarray:
+        return np.array([self._hit(q) for q in self._full_qs(Q)], dtype=bool)
+
+    def first_collision(self, Q: np.ndarray, exhaustive: bool = False) -> int:
+        """Index of the first configuration of ``Q`` (k, n) in collision, or -1: a motion checked in order."""
+        for k, q in enumerate(self._full_qs(Q)):
+            if self._hit(q, exhaustive):
+                return k
+        return -1
+
+    def _hit(self, full_q: np.ndarray, exhaustive: bool = False) -> bool:
+        if exhaustive:
+            return bool(pin.computeCollisions(self.model, self.data, self.geom, self.gdata, full_q, True))
+        return bool(pin.computeCollisions(self.model, self.data, self._broad_phase, full_q, True))
+
+    def _full_qs(self, Q: np.ndarray) -> np.ndarray:
         Q = np.atleast_2d(np.asarray(Q, dtype=float))
-        return np.array([self.in_collision(q) for q in Q], dtype=bool)
+        if Q.ndim != 2 or Q.shape[1] != len(self._arm_idx) or not np.all(np.isfinite(Q)):
+            raise KinematicsError(
+                f"{self.platform.name}: expected finite arm configurations of shape (k, {len(self._arm_idx)}); "
+                f"found {Q.shape}"
+            )
+        full = np.broadcast_to(self._q_ref, (len(Q), len(self._q_ref))).copy()
+        full[:, self._arm_idx] = Q
+        return full
 
     def check(self, q: np.ndarray) -> CollisionReport:
         """Every colliding pair, named by link (robot) or body name (environment)."""

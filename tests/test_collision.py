@@ -92,6 +92,26 @@ def test_batched_collision_matches_single(platform):
     batch = checker.in_collision_batch(Q)
     assert np.array_equal(batch, [checker.in_collision(q) for q in Q])
     assert batch.any() and not batch.all()
+    first = int(np.argmax(batch))
+    assert checker.first_collision(Q) == first and checker.first_collision(Q[~batch]) == -1
+
+
+def test_broad_phase_agrees_with_the_exhaustive_test(platform):
+    """The fast path (bounding boxes first) and every pair tested exactly give the same verdicts, also for
+    contacts switched off after the checker was built."""
+    checker = platform.collision()
+    checker.add_table(0.0)
+    box = np.eye(4)
+    box[:3, 3] = (platform.T_W_B @ [0.45, 0.0, 0.35, 1.0])[:3]
+    checker.add_box("crate", [0.2, 0.2, 0.2], box)
+    kin = platform.kinematics()
+    Q = np.random.default_rng(3).uniform(kin.lower, kin.upper, (400, kin.n)) * 0.5 + platform.home * 0.5
+    for allowed in (False, True):
+        checker.allow_contact("crate", checker.gripper_links(), allowed=allowed)
+        fast = checker.in_collision_batch(Q)
+        exact = [checker.in_collision(q, exhaustive=True) for q in Q]
+        assert np.array_equal(fast, exact)
+        assert fast.any() and not fast.all()
 
 
 def test_bad_configuration_is_rejected(platform):

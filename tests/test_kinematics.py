@@ -111,6 +111,23 @@ def test_ik_reports_unreachable_targets(platform):
     assert kin.within_limits(res.q)
 
 
+def test_restarts_cap_the_work_on_unreachable_targets(platform):
+    """An unreachable target costs one attempt per start; ``restarts`` caps the random ones (the filter's warm
+    starts along a trajectory need none)."""
+    kin = platform.kinematics()
+    T = np.eye(4)
+    T[:3, 3] = [3.0, 0.0, 0.5]
+    p = kin.params
+    none, all_ = kin.ik(T, restarts=0), kin.ik(T)
+    assert not none.success and not all_.success
+    assert none.iterations == (1 + p.local_restarts) * p.max_iterations
+    assert all_.iterations == (1 + p.local_restarts + p.restarts) * p.max_iterations
+    reachable = kin.fk(platform.home + 0.1)
+    assert kin.ik(reachable, platform.home, restarts=0).success
+    with pytest.raises(KinematicsError, match="restarts"):
+        kin.ik(T, restarts=-1)
+
+
 @pytest.mark.parametrize("backend", ["placo", "pybullet"])
 def test_other_backends_agree(platform, backend):
     ref = platform.kinematics()

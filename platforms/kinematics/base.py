@@ -37,14 +37,16 @@ class Kinematics(abc.ABC):
         """World-aligned TCP Jacobian, rows [v; omega]: (6,n) or (B,6,n)."""
 
     @abc.abstractmethod
-    def _ik(self, T_targets: np.ndarray, q0: np.ndarray) -> IKResult:
-        """Solve a batch (B,4,4) from seeds (B,n); must respect the joint limits."""
+    def _ik(self, T_targets: np.ndarray, q0: np.ndarray, seeds: np.ndarray) -> IKResult:
+        """Solve a batch (B,4,4) from seeds (B,n), then the local offsets, then ``seeds`` (restart configurations);
+        must respect the joint limits."""
 
     # -- public IK ----------------------------------------------------------------------------------------------
-    def ik(self, T_target: np.ndarray, q0: np.ndarray | None = None) -> IKResult:
-        """One target (4,4); ``q0`` warm-starts the solve (default: the home configuration)."""
+    def ik(self, T_target: np.ndarray, q0: np.ndarray | None = None, restarts: int | None = None) -> IKResult:
+        """One target (4,4); ``q0`` warm-starts the solve (default: the home configuration); ``restarts`` caps the
+        random restarts tried after it (default: all of ``ik.params.restarts``)."""
         T = self._check_targets(T_target, single=True)
-        res = self._ik(T[None], self._seed(q0, 1))
+        res = self._ik(T[None], self._seed(q0, 1), self._restarts(restarts))
         return IKResult(
             res.q[0],
             bool(res.success[0]),
@@ -53,10 +55,17 @@ class Kinematics(abc.ABC):
             int(res.iterations[0]),
         )
 
-    def ik_batch(self, T_targets: np.ndarray, q0: np.ndarray | None = None) -> IKResult:
-        """Many targets (B,4,4); ``q0`` is one seed (n,) for all or one per target (B,n)."""
+    def ik_batch(self, T_targets: np.ndarray, q0: np.ndarray | None = None, restarts: int | None = None) -> IKResult:
+        """Many targets (B,4,4); ``q0`` is one seed (n,) for all or one per target (B,n); ``restarts`` as in ``ik``."""
         T = self._check_targets(T_targets, single=False)
-        return self._ik(T, self._seed(q0, T.shape[0]))
+        return self._ik(T, self._seed(q0, T.shape[0]), self._restarts(restarts))
+
+    def _restarts(self, count: int | None) -> np.ndarray:
+        if count is None:
+            return self.seeds
+        if count < 0:
+            raise KinematicsError(f"{self.platform.name}: restarts must be >= 0; found {count}")
+        return self.seeds[:count]
 
     def within_limits(self, q: np.ndarray, tol: float = 1e-9) -> np.ndarray:
         return np.all((q >= self.lower - tol) & (q <= self.upper + tol), axis=-1)
@@ -111,7 +120,7 @@ class IterativeKinematics(Kinematics):
         q = self._check_q(q)
         return np.array([self._jac_one(x) for x in q]) if q.ndim == 2 else self._jac_one(q)
 
-    def _ik(self, T_targets, q0) -> IKResult:
+    def _ik(self, T_targets, q0, seeds) -> IKResult:
         B = T_targets.shape[0]
         q = np.empty((B, self.n))
         ok = np.zeros(B, bool)
@@ -119,7 +128,7 @@ class IterativeKinematics(Kinematics):
         p = self.params
         for b in range(B):
             self._aim(T_targets[b])
-            starts = [q0[b], *(q0[b] + d for d in self.local), *self.seeds]
+            starts = [q0[b], *(q0[b] + d for d in self.local), *seeds]
             for start in starts:
                 self._set(np.clip(start, self.lower, self.upper))
                 for _ in range(self.steps_per_attempt or p.max_iterations):

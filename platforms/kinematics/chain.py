@@ -48,14 +48,16 @@ class Chain:
 
 
 @nb.njit(cache=True, fastmath=False)
-def fk_jac(placements, axes, revolute, tcp, T_W_B, q, T, J):
-    """TCP pose T (4,4) and Jacobian J (6,n) of one configuration, written in place."""
+def fk_jac(placements, axes, revolute, tcp, T_W_B, q, T, J, scratch):
+    """TCP pose T (4,4) and Jacobian J (6,n) of one configuration, written in place; ``scratch`` (2n+3, 3)."""
     n = q.shape[0]
-    R = T_W_B[:3, :3].copy()
-    p = T_W_B[:3, 3].copy()
-    origins = np.empty((n, 3))
-    zs = np.empty((n, 3))
-    Rn = np.empty((3, 3))
+    origins, zs, Rn = scratch[:n], scratch[n : 2 * n], scratch[2 * n :]
+    R = np.empty((3, 3))
+    p = np.empty(3)
+    for r in range(3):
+        p[r] = T_W_B[r, 3]
+        for c in range(3):
+            R[r, c] = T_W_B[r, c]
     for i in range(n):
         P = placements[i]
         # (R, p) <- (R, p) * placement
@@ -120,4 +122,4 @@ def fk_jac(placements, axes, revolute, tcp, T_W_B, q, T, J):
 @nb.njit(cache=True, parallel=True)
 def _fk_jac_batch(placements, axes, revolute, tcp, T_W_B, q, T, J):
     for b in nb.prange(q.shape[0]):
-        fk_jac(placements, axes, revolute, tcp, T_W_B, q[b], T[b], J[b])
+        fk_jac(placements, axes, revolute, tcp, T_W_B, q[b], T[b], J[b], np.empty((2 * q.shape[1] + 3, 3)))

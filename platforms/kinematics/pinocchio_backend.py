@@ -65,5 +65,5 @@ class PinocchioKinematics(Kinematics):
         J = pin.computeFrameJacobian(self.model, self.data, q, self.tcp_id, pin.LOCAL_WORLD_ALIGNED)
         return self._R6 @ J
 
-    def _ik(self, T_targets, q0) -> IKResult:
-        return solve(self.chain, T_targets, q0, self.lower, self.upper, self.params, self.seeds, self.local)
+    def _ik(self, T_targets, q0, seeds) -> IKResult:
+        return solve(self.chain, T_targets, q0, self.lower, self.upper, self.params, seeds, self.local)

@@ -115,23 +115,22 @@ def rotation_log(R, out):
 
 
 @nb.njit(cache=True)
-def _pose_error(T, Tt, e):
+def _pose_error(T, Tt, e, Rd, w):
+    """e = [target - position; log(R_target R^T)]; Rd (3,3) and w (3,) are scratch."""
     for r in range(3):
         e[r] = Tt[r, 3] - T[r, 3]
-    Rd = np.empty((3, 3))  # R_target R^T
     for r in range(3):
         for c in range(3):
             Rd[r, c] = Tt[r, 0] * T[c, 0] + Tt[r, 1] * T[c, 1] + Tt[r, 2] * T[c, 2]
-    w = np.empty(3)
     rotation_log(Rd, w)
     e[3], e[4], e[5] = w[0], w[1], w[2]
 
 
 @nb.njit(cache=True)
-def _dls(J, e, lam, free, dq):
-    """dq = Jf^T (Jf Jf^T + lam I)^-1 e, with the columns of non-free joints zeroed (Cholesky of a 6x6)."""
+def _dls(J, e, lam, free, dq, A, L, y):
+    """dq = Jf^T (Jf Jf^T + lam I)^-1 e, with the columns of non-free joints zeroed (Cholesky of a 6x6); A, L (6,6)
+    and y (6,) are scratch, allocated once per solve."""
     n = J.shape[1]
-    A = np.zeros((6, 6))
     for r in range(6):
         for c in range(r + 1):
             s = 0.0
@@ -141,8 +140,13 @@ def _dls(J, e, lam, free, dq):
             A[r, c] = s
             A[c, r] = s
         A[r, r] += lam
-    L = np.linalg.cholesky(A)
-    y = np.empty(6)
+    # Cholesky A = L L^T inline (LAPACK's call overhead is larger than this 6x6); only L's lower half is used
+    for r in range(6):
+        for c in range(r + 1):
+            s = A[r, c]
+            for k in range(c):
+                s -= L[r, k] * L[c, k]
+            L[r, c] = np.sqrt(s) if r == c else s / L[c, c]
     for r in range(6):
         s = e[r]
         for k in range(r):
@@ -189,6 +193,8 @@ def _solve_one(
     dq = np.empty(n)
     q = np.empty(n)
     free = np.ones(n, np.bool_)
+    A, L, y, Rd, w = np.empty((6, 6)), np.empty((6, 6)), np.empty(6), np.empty((3, 3)), np.empty(3)
+    scratch = np.empty((2 * n + 3, 3))
     best = 1e300
     best_p, best_r = np.inf, np.inf
     total = 0
@@ -203,8 +209,8 @@ def _solve_one(
                 v = seeds[attempt - 1 - n_local, k]
             q[k] = min(upper[k], max(lower[k], v))
         for _ in range(max_iter):
-            fk_jac(placements, axes, revolute, tcp, T_W_B, q, T, J)
-            _pose_error(T, Tt, e)
+            fk_jac(placements, axes, revolute, tcp, T_W_B, q, T, J, scratch)
+            _pose_error(T, Tt, e, Rd, w)
             total += 1
             ep = np.sqrt(e[0] ** 2 + e[1] ** 2 + e[2] ** 2)
             er = np.sqrt(e[3] ** 2 + e[4] ** 2 + e[5] ** 2)
@@ -216,14 +222,14 @@ def _solve_one(
                 return True, ep, er, total
             lam = damping + err_damping * (ep * ep + er * er)
             free[:] = True
-            _dls(J, e, lam, free, dq)
+            _dls(J, e, lam, free, dq, A, L, y)
             blocked = False
             for k in range(n):
                 if q[k] + dq[k] < lower[k] or q[k] + dq[k] > upper[k]:
                     free[k] = False
                     blocked = True
             if blocked:
-                _dls(J, e, lam, free, dq)
+                _dls(J, e, lam, free, dq, A, L, y)
             m = 0.0
             for k in range(n):
                 m = max(m, abs(dq[k]))

@@ -56,10 +56,20 @@ def _poses(rep: Repertoire, xs, ys, height, rotations):
     return np.array(out)
 
 
-def run_grid(platform, rep: Repertoire, kind: str, grid: int, height: float, picks: np.ndarray) -> GridResult:
-    checker = platform.collision()
-    checker.add_table(0.0)
-    filt = FeasibilityFilter(platform, checker)
+@dataclass
+class GridPairs:
+    """The (trajectory, object pose) pairs of one grid: adapted trajectories, flattened pose-major per pick."""
+
+    poses: np.ndarray  # (P,4,4)
+    n: int  # positions per axis
+    rotations: int
+    trajectories: list  # adapted (M,4,4), len P * len(picks)
+    closing: list
+    synergies: list
+    keys: list  # (pose index, pick index)
+
+
+def grid_pairs(rep: Repertoire, kind: str, grid: int, height: float, picks: np.ndarray) -> GridPairs:
     if kind == "translation":
         n = grid
         rotations = [np.eye(3)]
@@ -72,26 +82,41 @@ def run_grid(platform, rep: Repertoire, kind: str, grid: int, height: float, pic
         ]
     xs, ys = np.linspace(*X_RANGE, n), np.linspace(*Y_RANGE, n)
     poses = _poses(rep, xs, ys, height, rotations)
-    trajs = [rep.trajectories[k] for k in picks]
-    t0 = time.perf_counter()
-    adapted = [adapt(t.tcp_poses, rep.T_W_Osim, poses) for t in trajs]  # each (P, M, 4, 4)
-    flat, closing, syn, keys = [], [], [], []
-    for j, t in enumerate(trajs):
+    out = GridPairs(poses, n, len(rotations), [], [], [], [])
+    for j, k in enumerate(picks):
+        t = rep.trajectories[k]
+        adapted = adapt(t.tcp_poses, rep.T_W_Osim, poses)  # (P, M, 4, 4)
         for p in range(len(poses)):
-            flat.append(adapted[j][p])
-            closing.append(t.closing_index)
-            syn.append(t.synergy)
-            keys.append((p, j))
-    verdicts = filt.filter_batch(flat, closing, syn)
+            out.trajectories.append(adapted[p])
+            out.closing.append(t.closing_index)
+            out.synergies.append(t.synergy)
+            out.keys.append((p, j))
+    return out
+
+
+def grid_filter(platform) -> FeasibilityFilter:
+    """The filter of the experiment: the robot and the table."""
+    checker = platform.collision()
+    checker.add_table(0.0)
+    return FeasibilityFilter(platform, checker)
+
+
+def run_grid(platform, rep: Repertoire, kind: str, grid: int, height: float, picks: np.ndarray) -> GridResult:
+    filt = grid_filter(platform)
+    t0 = time.perf_counter()
+    pairs = grid_pairs(rep, kind, grid, height, picks)
+    verdicts = filt.filter_batch(pairs.trajectories, pairs.closing, pairs.synergies)
     seconds = time.perf_counter() - t0
-    counts = np.zeros(len(poses), int)
+    counts = np.zeros(len(pairs.poses), int)
     examples = []
-    for (p, j), v in zip(keys, verdicts, strict=True):
+    for (p, j), v in zip(pairs.keys, verdicts, strict=True):
         if v.feasible:
             counts[p] += 1
-            examples.append((poses[p], int(picks[j]), v))
-    per_position = counts.reshape(n, n, len(rotations)).sum(axis=2)
-    return GridResult(rep.object, kind, height, xs, ys, per_position, len(trajs) * len(rotations), seconds, examples)
+            examples.append((pairs.poses[p], int(picks[j]), v))
+    n = pairs.n
+    per_position = counts.reshape(n, n, pairs.rotations).sum(axis=2)
+    xs, ys = np.linspace(*X_RANGE, n), np.linspace(*Y_RANGE, n)
+    return GridResult(rep.object, kind, height, xs, ys, per_position, len(picks) * pairs.rotations, seconds, examples)
 
 
 def plot_grid(res: GridResult, out: Path) -> Path:

@@ -2,9 +2,10 @@
 environment collision at the waypoints or along the motion between them (finger-object contact allowed from the
 closing index on). Every rejection says which waypoint and which check.
 
-``filter_batch`` solves many adapted trajectories at once (batched IK warm-started along each trajectory, early
-rejection, collision only for the survivors); ``filter_reference`` is the plain one-waypoint-at-a-time version
-(single IK solves + coal), kept for verification and as the benchmark's baseline.
+``filter_batch`` solves many adapted trajectories at once (batched IK warm-started along each trajectory, few
+random restarts, early rejection, then collision for the survivors along each motion in one broad-phase pass);
+``filter_reference`` is the plain one-waypoint-at-a-time version (single IK solves with every restart, then one
+coal query per configuration), kept for verification and as the benchmark's baseline.
 """
 
 from __future__ import annotations
@@ -22,6 +23,9 @@ class FilterConfig:
     motion_step: float = 0.05  # rad: collision checked at least this densely between waypoints
     dedup_position: float = 1e-3  # m: consecutive waypoints closer than this (and dedup_angle) are merged
     dedup_angle: float = 1e-2
+    # random IK restarts: at the first waypoint, and for a later waypoint only where the warm start from the
+    # previous solution (and its small perturbations) fails, to tell a joint jump from no solution at all
+    ik_restarts: int = 8
 
 
 @dataclass
@@ -37,13 +41,35 @@ class Verdict:
 def compress(T: np.ndarray, closing: int, cfg: FilterConfig) -> tuple[np.ndarray, int]:
     """Indices of the waypoints that move (repeats while closing and holding dropped; the first, the closing and
     the last waypoint always kept) and the closing index among them. Rigid adaptation leaves them unchanged."""
-    dp = np.linalg.norm(np.diff(T[:, :3, 3], axis=0), axis=1)
-    cos = (np.einsum("kij,kij->k", T[:-1, :3, :3], T[1:, :3, :3]) - 1) / 2
-    moving = (dp > cfg.dedup_position) | (np.arccos(np.clip(cos, -1, 1)) > cfg.dedup_angle)
-    keep = np.concatenate([[True], moving])
-    keep[[closing, len(T) - 1]] = True
-    idx = np.flatnonzero(keep)
-    return idx, int(np.searchsorted(idx, closing))
+    return compress_many(T[None], [closing], cfg)[0]
+
+
+def compress_many(T: np.ndarray, closing, cfg: FilterConfig) -> list[tuple[np.ndarray, int]]:
+    """``compress`` for a stack of trajectories of one length (G, M, 4, 4) at once."""
+    dp = np.linalg.norm(np.diff(T[..., :3, 3], axis=-2), axis=-1)
+    cos = (np.einsum("gkij,gkij->gk", T[:, :-1, :3, :3], T[:, 1:, :3, :3]) - 1) / 2
+    keep = np.ones((T.shape[0], T.shape[1]), bool)
+    keep[:, 1:] = (dp > cfg.dedup_position) | (np.arccos(np.clip(cos, -1, 1)) > cfg.dedup_angle)
+    keep[np.arange(len(keep)), closing] = True
+    keep[:, -1] = True
+    out = []
+    for row, c in zip(keep, closing, strict=True):
+        idx = np.flatnonzero(row)
+        out.append((idx, int(np.searchsorted(idx, c))))
+    return out
+
+
+def motion_configs(q: np.ndarray, step: float) -> tuple[np.ndarray, np.ndarray]:
+    """The configurations to check along waypoints ``q`` (M, n): the first waypoint, then for each next one the
+    straight joint-space motion to it sampled at most ``step`` apart (ending on the waypoint); and for each
+    configuration the index of the waypoint it leads to."""
+    n_seg = np.maximum(1, np.ceil(np.abs(np.diff(q, axis=0)).max(axis=1, initial=0) / step)).astype(int)
+    owner = np.concatenate([[0], np.repeat(np.arange(1, len(q)), n_seg)])
+    start = np.concatenate([[0], np.cumsum(n_seg)])[:-1]
+    frac = (np.arange(len(owner) - 1) - np.repeat(start, n_seg) + 1) / np.repeat(n_seg, n_seg)
+    prev = q[owner[1:] - 1]
+    configs = np.vstack([q[:1], prev + (q[owner[1:]] - prev) * frac[:, None]])
+    return configs, owner
 
 
 class FeasibilityFilter:
@@ -59,28 +85,49 @@ class FeasibilityFilter:
         self.preshape = {s: platform.gripper.posture(s, 0.0) for s in platform.gripper.synergy_names}
 
     # -- shared per-trajectory collision pass -------------------------------------------------------------------
-    def _collisions(self, q: np.ndarray, idx: np.ndarray, closing: int, synergy: str) -> Verdict | None:
-        """Check the waypoints ``q`` (trajectory indices ``idx``) and the motion between them."""
+    def _collisions(
+        self, q: np.ndarray, idx: np.ndarray, closing: int, synergy: str, exhaustive: bool = False
+    ) -> Verdict | None:
+        """Check the waypoints ``q`` (trajectory indices ``idx``) and the motion between them, in order: before the
+        closing waypoint with finger-object contact forbidden, from it on with contact allowed. ``exhaustive``:
+        every pair at every configuration, no broad phase (the reference)."""
         c = self.checker
         c.set_gripper(self.preshape[synergy])
-        for i in range(len(q)):
-            after_close = i >= closing
+        configs, owner = motion_configs(q, self.cfg.motion_step)
+        split = int(np.searchsorted(owner, closing))
+        for lo, hi, allowed in ((0, split, False), (split, len(configs), True)):
+            if lo == hi:
+                continue
             if self.object_body is not None:
-                c.allow_contact(self.object_body, self.gripper_links, allowed=after_close)
-            configs = [q[i]]
-            if i > 0:
-                n = int(np.ceil(np.abs(q[i] - q[i - 1]).max() / self.cfg.motion_step))
-                configs = [q[i - 1] + (q[i] - q[i - 1]) * s for s in np.linspace(0, 1, n + 1)[1:]] if n else configs
-            for qc in configs:
-                if c.in_collision(qc):
-                    rep = c.check(qc)
-                    kind = "self_collision" if rep.self_pairs else "environment_collision"
-                    where = "at" if qc is configs[-1] else "on the way to"
-                    w = int(idx[i])
-                    return Verdict(False, f"{kind.replace('_', ' ')} {where} waypoint {w}: {rep.reason}", kind, w)
+                c.allow_contact(self.object_body, self.gripper_links, allowed=allowed)
+            k = c.first_collision(configs[lo:hi], exhaustive)
+            if k >= 0:
+                if self.object_body is not None:
+                    c.allow_contact(self.object_body, self.gripper_links, allowed=False)
+                return self._collision_verdict(configs[lo + k], owner, lo + k, idx)
         if self.object_body is not None:
             c.allow_contact(self.object_body, self.gripper_links, allowed=False)
         return None
+
+    def _collision_verdict(self, qc: np.ndarray, owner: np.ndarray, k: int, idx: np.ndarray) -> Verdict:
+        rep = self.checker.check(qc)
+        kind = "self_collision" if rep.self_pairs else "environment_collision"
+        at_waypoint = k + 1 == len(owner) or owner[k + 1] != owner[k]
+        w = int(idx[owner[k]])
+        where = "at" if at_waypoint else "on the way to"
+        return Verdict(False, f"{kind.replace('_', ' ')} {where} waypoint {w}: {rep.reason}", kind, w)
+
+    def _ik_along(self, T: np.ndarray, q_prev: np.ndarray, first: bool):
+        """Batched IK of one waypoint per trajectory, warm-started at the previous waypoint's solution."""
+        if first:
+            return self.kin.ik_batch(T, q_prev, restarts=self.cfg.ik_restarts)
+        res = self.kin.ik_batch(T, q_prev, restarts=0)
+        failed = np.flatnonzero(~res.success)
+        if failed.size:
+            again = self.kin.ik_batch(T[failed], q_prev[failed], restarts=self.cfg.ik_restarts)
+            for name in ("q", "success", "position_error", "orientation_error", "iterations"):
+                getattr(res, name)[failed] = getattr(again, name)
+        return res
 
     def _jump(self, q_prev, q, i) -> Verdict | None:
         jump = np.abs(q - q_prev)
@@ -98,8 +145,18 @@ class FeasibilityFilter:
         B = len(trajectories)
         if B == 0:
             return []
-        kept = [compress(T, c, self.cfg) for T, c in zip(trajectories, closing, strict=True)]
+        kept: list = [None] * B
+        by_length: dict[int, list[int]] = {}
+        for b, T in enumerate(trajectories):
+            by_length.setdefault(len(T), []).append(b)
+        for group in by_length.values():
+            stack = np.stack([trajectories[b] for b in group])
+            for b, k in zip(group, compress_many(stack, [closing[b] for b in group], self.cfg), strict=True):
+                kept[b] = k
         lengths = np.array([len(k[0]) for k in kept])
+        waypoints = np.zeros((B, int(lengths.max()), 4, 4))  # the kept waypoints, padded
+        for b, (idx, _) in enumerate(kept):
+            waypoints[b, : len(idx)] = trajectories[b][idx]
         verdicts: list[Verdict | None] = [None] * B
         q_all = [np.empty((n, self.kin.n)) for n in lengths]
         alive = np.arange(B)
@@ -108,27 +165,21 @@ class FeasibilityFilter:
             alive = alive[lengths[alive] > i]
             if alive.size == 0:
                 break
-            T = np.array([trajectories[b][kept[b][0][i]] for b in alive])
-            res = self.kin.ik_batch(T, q_prev[alive])
-            still = []
-            for k, b in enumerate(alive):
+            T = waypoints[alive, i]
+            res = self._ik_along(T, q_prev[alive], first=i == 0)
+            jump = np.abs(res.q - q_prev[alive]) if i > 0 else np.zeros_like(res.q)
+            ok = res.success & (jump.max(axis=1) <= self.cfg.max_joint_jump)
+            for k in np.flatnonzero(~ok):
+                b, w = alive[k], int(kept[alive[k]][0][i])
                 if not res.success[k]:
-                    verdicts[b] = Verdict(
-                        False,
-                        f"no IK solution at waypoint {kept[b][0][i]} ({res.position_error[k] * 1e3:.1f} mm off)",
-                        "ik",
-                        int(kept[b][0][i]),
-                    )
-                    continue
-                if i > 0:
-                    v = self._jump(q_prev[b], res.q[k], int(kept[b][0][i]))
-                    if v is not None:
-                        verdicts[b] = v
-                        continue
-                q_all[b][i] = res.q[k]
-                q_prev[b] = res.q[k]
-                still.append(b)
-            alive = np.array(still, dtype=int)
+                    mm = res.position_error[k] * 1e3
+                    verdicts[b] = Verdict(False, f"no IK solution at waypoint {w} ({mm:.1f} mm off)", "ik", w)
+                else:
+                    verdicts[b] = self._jump(q_prev[b], res.q[k], w)
+            for k in np.flatnonzero(ok):
+                q_all[alive[k]][i] = res.q[k]
+            q_prev[alive[ok]] = res.q[ok]
+            alive = alive[ok]
         for b in range(B):
             if verdicts[b] is not None:
                 continue
@@ -139,8 +190,9 @@ class FeasibilityFilter:
 
     # -- reference ----------------------------------------------------------------------------------------------
     def filter_reference(self, T: np.ndarray, closing: int, synergy: str, q_seed=None) -> Verdict:
-        """One trajectory, one waypoint at a time (single IK solves on pinocchio's model, then coal per
-        configuration): the plain version the batched filter is checked against, and the benchmark's baseline."""
+        """One trajectory, one waypoint at a time (single IK solves with every restart, then every collision pair
+        tested at every configuration): the plain version the batched filter is checked against, and the
+        benchmark's baseline."""
         idx, close = compress(T, closing, self.cfg)
         q = self.platform.home if q_seed is None else q_seed
         qs = []
@@ -154,5 +206,5 @@ class FeasibilityFilter:
                     return v
             q = r.q
             qs.append(q)
-        v = self._collisions(np.array(qs), idx, close, synergy)
+        v = self._collisions(np.array(qs), idx, close, synergy, exhaustive=True)
         return v or Verdict(True, "feasible", "", -1, np.array(qs), idx)
