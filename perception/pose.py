@@ -24,6 +24,7 @@ from qdgrasp.perception.score import DepthAgreement
 from qdgrasp.perception.segment import Segment, TablePlane
 
 SINK_TOLERANCE = 0.006  # m below the table plane before a hypothesis counts as sinking into it
+PRUNE_AFTER = 4  # coarse ICP gates run on every hypothesis; then only the best-fitting share ``prune`` goes on
 
 
 @dataclass
@@ -119,9 +120,9 @@ class _Clock:
 class PoseEstimator:
     """Estimates the pose of one catalogue object; build once per object and reuse across frames."""
 
-    def __init__(self, name: str, keep: int = 8, refine: int = 12, seed: int = 0):
+    def __init__(self, name: str, keep: int = 8, refine: int = 12, seed: int = 0, prune: float = 0.5):
         self.geom: ModelGeometry = model_geometry(name)
-        self.keep, self.refine, self.seed = keep, refine, seed
+        self.keep, self.refine, self.seed, self.prune = keep, refine, seed, prune
 
     @property
     def name(self) -> str:
@@ -141,7 +142,11 @@ class PoseEstimator:
         clock = _Clock()
         R = rotation_hypotheses(up)
         T = self._place(R, pts, camera)
-        T, _, _ = icp(g, coarse, T, camera, COARSE_GATES, dtype=torch.float32, candidates=4)
+        rough, tight = COARSE_GATES[:PRUNE_AFTER], COARSE_GATES[PRUNE_AFTER:]
+        T, fit, _ = icp(g, coarse, T, camera, rough, dtype=torch.float32, candidates=4)
+        n_kept = max(4 * self.refine, int(np.ceil(self.prune * len(T))))
+        T = T[np.argsort(-fit, kind="stable")[:n_kept]]  # what fits worst after the rough gates never wins
+        T, _, _ = icp(g, coarse, T, camera, tight, dtype=torch.float32, candidates=4)
         clock("coarse_icp")
         sparse = g.sparse[:1500]
         s, _ = self._scorer(frame, segment, coarse_points=True)(T, g.points[sparse], g.normals[sparse])
@@ -155,7 +160,7 @@ class PoseEstimator:
         keep = self._distinct(T2, s2, self.keep)
         clock("fine_score")
         hyps = [PoseHypothesis(T2[i], float(s2[i]), float(fit[i]), float(rmse[i])) for i in keep]
-        stats = {"hypotheses": len(T), "refined": len(order), "coarse_best": float(s.max()), "seconds": clock.laps}
+        stats = {"hypotheses": len(R), "refined": len(order), "coarse_best": float(s.max()), "seconds": clock.laps}
         return PoseEstimate(self.name, hyps, segment, time.perf_counter() - start, stats)
 
     # -- steps ---------------------------------------------------------------------------------------------------

@@ -187,6 +187,21 @@ def _repertoire_show(args) -> int:
     return 0
 
 
+def _repertoire_verify(args) -> int:
+    from qdgrasp.skills.grasp.repertoire import Repertoire
+    from qdgrasp.skills.grasp.train.build import verify_repertoire
+    from qdgrasp.skills.grasp.train.search import print_progress
+
+    rep = Repertoire.load(args.file)
+    kept, failed = verify_repertoire(rep, progress=print_progress)
+    print(file=sys.stderr)
+    print(f"{args.file}: {len(kept)}/{len(rep)} trajectories replay successfully; failed: {failed or 'none'}")
+    if args.write and failed:
+        kept.save(args.file)
+        print(f"wrote {args.file} without the {len(failed)} that failed ({len(kept.cells())} cells left)")
+    return 0 if not failed or args.write else 1
+
+
 def _repertoire_plot(args) -> int:
     from qdgrasp.skills.grasp.plot import plot_repertoire
     from qdgrasp.skills.grasp.repertoire import Repertoire
@@ -314,6 +329,10 @@ def build_parser() -> argparse.ArgumentParser:
     show = rsub.add_parser("show", help="counts, quality spread, coverage")
     show.add_argument("file")
     show.set_defaults(func=_repertoire_show)
+    verify = rsub.add_parser("verify", help="replay every trajectory in a fresh simulation at O_sim")
+    verify.add_argument("file")
+    verify.add_argument("--write", action="store_true", help="drop the trajectories that fail, in place")
+    verify.set_defaults(func=_repertoire_verify)
     plot = rsub.add_parser("plot", help="archive heatmaps and a 3-D view of the grasps (PNG)")
     plot.add_argument("file")
     plot.add_argument("--out")

@@ -3,13 +3,18 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 
+from qdgrasp.skills.grasp.repertoire import Repertoire
+
 QDGRASP = [sys.executable, "-m", "qdgrasp.skills.cli"]
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_bench_adapt_writes_heatmaps_csv_and_the_execution_check(tmp_path):
@@ -87,3 +92,21 @@ def test_train_then_show_and_plot(tmp_path):
         [*QDGRASP, "repertoire", "show", str(tmp_path / "nope.npz")], capture_output=True, text=True, timeout=60
     )
     assert bad.returncode == 2 and "no such repertoire file" in bad.stderr
+
+
+def test_repertoire_verify_drops_what_no_longer_succeeds(tmp_path):
+    """Three shipped grasps and one moved 10 cm off the can: ``verify`` names the bad one, ``--write`` drops it."""
+    rep = Repertoire.load(ROOT / "platforms" / "fr3" / "repertoires" / "tomato_soup_can.npz")
+    good = rep.trajectories[:3]
+    off = np.eye(4)
+    off[1, 3] = 0.10
+    bad = dataclasses.replace(good[0], tcp_poses=off @ good[0].tcp_poses)
+    path = Repertoire(rep.platform, rep.object, rep.T_W_Osim, [*good, bad], rep.meta).save(tmp_path / "can.npz")
+    check = subprocess.run([*QDGRASP, "repertoire", "verify", str(path)], capture_output=True, text=True, timeout=300)
+    assert check.returncode == 1 and "3/4 trajectories replay successfully; failed: [3]" in check.stdout
+    fix = subprocess.run(
+        [*QDGRASP, "repertoire", "verify", str(path), "--write"], capture_output=True, text=True, timeout=300
+    )
+    assert fix.returncode == 0, fix.stderr
+    again = Repertoire.load(path)
+    assert len(again) == 3 and again.meta["dropped_on_reverify"] == 1

@@ -1,11 +1,13 @@
 """Catalogue objects in the physics world: they rest stably, and scripted FR3 grasps lift what the hand can hold.
 
-The grasp episodes here are the same rollout QD training evaluates; a miss and a table strike fail.
+The grasp episodes here are the same rollout QD training evaluates; a miss, a table strike and an object knocked
+into the air fail.
 """
 
 from __future__ import annotations
 
 import numpy as np
+import pybullet as pb
 import pytest
 from scipy.spatial.transform import Rotation
 
@@ -102,3 +104,32 @@ def test_episodes_are_deterministic(fr3):
     b = _grasp(fr3, "tomato_soup_can", rest_pose(obj), obj.bounds.mean(axis=0))
     np.testing.assert_array_equal(a.tcp_poses, b.tcp_poses)
     assert a.energy == b.energy and a.closing_index == b.closing_index
+
+
+def test_an_object_knocked_into_the_air_fails(fr3):
+    """Closing must begin with the object on the table: a can tossed up into the open hand is caught mid-air by
+    the closing fingers, and that is no grasp."""
+    name = "tomato_soup_can"
+    obj = load_object(name)
+    kin = fr3.kinematics()
+    with World(fr3) as world:
+        body = world.add_object(name, rest_pose(obj))
+        world.step(240)
+        T_W_O = world.object_pose(name)
+        top = (T_W_O @ np.append(obj.bounds.mean(axis=0), 1.0))[:3] + [0.0, 0.0, 0.02]
+        P = _top_down(top + [0.0, 0.0, 0.04])  # fingertips 4 cm above the can's centre, above its rim
+        A, L = P.copy(), P.copy()
+        A[2, 3] += 0.01
+        L[2, 3] += 0.15
+        qa = kin.ik(A)
+        qp = kin.ik(P, qa.q)
+        ql = kin.ik(L, qp.q)
+        episode = GraspEpisode(world, name)
+        world.restore(episode.start_state)
+        pb.resetBaseVelocity(body, [0.0, 0.0, 1.2], [0.0, 0.0, 0.0], physicsClientId=world.client)
+        tossed = world.save()
+        ep = episode.run(np.array([qa.q, qp.q, ql.q]), "close", start_state=tossed)
+        # caught and lifted: only the on-the-table-when-closing-began rule tells this from a grasp
+        assert ep.object_lift > 0.03 and not ep.success and ep.reason == "object knocked before closing"
+        calm = episode.run(np.array([qa.q, qp.q, ql.q]), "close")  # the same motion over the resting can misses it
+        assert not calm.success and calm.reason != "object knocked before closing"

@@ -70,7 +70,7 @@ def test_scripted_good_grasp_succeeds_and_is_deterministic(can_evaluator):
 
 
 def test_a_miss_fails(can_evaluator):
-    """The table strike and the knock-over cases run at the episode level (tests/test_sim_grasps.py)."""
+    """The table strike and the knocked-into-the-air cases run at the episode level (tests/test_sim_grasps.py)."""
     P = np.eye(4)
     P[:3, :3] = TOP_DOWN
     P[:3, 3] = can_evaluator.obj.bounds[1] + [0.015, 0.015, -0.05]  # beside the can

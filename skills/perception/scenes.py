@@ -1,5 +1,8 @@
 """Synthetic RGB-D scenes for perception: catalogue objects resting on the table at random poses, distractors,
 cameras at the paper's mounts (top, 45 degrees, side) 0.4-1.2 m from the target, D435-like depth noise.
+
+A camera pose from which the target cannot be seen at all (the robot or a distractor in the way) is drawn again:
+the scenes measure pose estimation, and "not in view" is the right answer there (tested separately).
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ MOUNTS = {"top": (75.0, 88.0), "45deg": (35.0, 55.0), "side": (12.0, 22.0)}  # c
 DISTANCE = (0.4, 1.2)
 AREA_X, AREA_Y = (0.35, 0.75), (-0.3, 0.3)
 GAP = 0.03  # m between objects' footprints
+MIN_VISIBLE_PX, VIEW_TRIES = 100, 20  # the target must show at least this many pixels; camera poses drawn at most
 
 
 @dataclass
@@ -83,12 +87,15 @@ class SceneMaker:
         w.step(120)  # settle
         T = w.object_pose("o0")
         mount = mount or list(MOUNTS)[index % len(MOUNTS)]
-        elevation = np.radians(rng.uniform(*MOUNTS[mount]))
-        azimuth = rng.uniform(-np.pi, np.pi)
-        distance = rng.uniform(*DISTANCE)
         centre = T[:3, :3] @ load_object(target).mesh.bounding_box.centroid + T[:3, 3]
-        eye = centre + distance * np.array(
-            [np.cos(elevation) * np.cos(azimuth), np.cos(elevation) * np.sin(azimuth), np.sin(elevation)]
-        )
-        frame = render(w.client, self.camera, T_W_C=look_at(eye, centre), noise="d435", rng=rng)
+        for _ in range(VIEW_TRIES):
+            elevation = np.radians(rng.uniform(*MOUNTS[mount]))
+            azimuth = rng.uniform(-np.pi, np.pi)
+            distance = rng.uniform(*DISTANCE)
+            eye = centre + distance * np.array(
+                [np.cos(elevation) * np.cos(azimuth), np.cos(elevation) * np.sin(azimuth), np.sin(elevation)]
+            )
+            frame = render(w.client, self.camera, T_W_C=look_at(eye, centre), noise="d435", rng=rng)
+            if np.count_nonzero(frame.segmentation == bodies["o0"]) >= MIN_VISIBLE_PX:
+                break
         return Scene(target, T, [str(o) for o in others[: len(placed) - 1]], mount, distance, frame, bodies["o0"])

@@ -1,5 +1,7 @@
 """From a trained archive to a shipped repertoire: every successful elite replayed once more in a fresh
 simulation at ``O_sim`` from its recorded TCP poses (what deployment will execute), kept only if it succeeds again.
+``verify_repertoire`` runs the same check on a repertoire file later (after a change to the simulation or the
+platform's model, say).
 """
 
 from __future__ import annotations
@@ -62,3 +64,26 @@ def build_repertoire(
         "history": [list(map(float, h)) for h in result.history],
     }
     return Repertoire(cfg.platform, cfg.object, result.T_W_Osim, kept, meta), {"kept": len(kept), "dropped": dropped}
+
+
+def verify_repertoire(rep: Repertoire, progress: Callable[[str], None] | None = None) -> tuple[Repertoire, list[int]]:
+    """Replay every trajectory of ``rep`` in a fresh simulation at ``O_sim``; the repertoire of those that succeed,
+    and the indices of those that failed."""
+    fresh = Evaluator(rep.platform, rep.object, stance=rep.meta.get("stance", "mesh"))
+    failed: list[int] = []
+    try:
+        if not np.allclose(fresh.T_W_Osim, rep.T_W_Osim, atol=1e-6):
+            raise ValueError(
+                f"{rep.platform}/{rep.object}: the simulation rests the object at another pose than the repertoire's "
+                "T_W_Osim (was the object model changed?): retrain instead"
+            )
+        for i, t in enumerate(rep.trajectories):
+            if not fresh.replay(t.tcp_poses, t.closing_index, t.synergy).success:
+                failed.append(i)
+            if progress:
+                progress(f"verifying {rep.platform}/{rep.object}: {i + 1}/{len(rep)} replayed, {len(failed)} failed")
+    finally:
+        fresh.close()
+    kept = [t for i, t in enumerate(rep.trajectories) if i not in set(failed)]
+    meta = {**rep.meta, "reverified": str(date.today()), "dropped_on_reverify": len(failed)}
+    return Repertoire(rep.platform, rep.object, rep.T_W_Osim, kept, meta), failed
