@@ -116,8 +116,8 @@ def test_an_object_knocked_into_the_air_fails(fr3):
         body = world.add_object(name, rest_pose(obj))
         world.step(240)
         T_W_O = world.object_pose(name)
-        top = (T_W_O @ np.append(obj.bounds.mean(axis=0), 1.0))[:3] + [0.0, 0.0, 0.02]
-        P = _top_down(top + [0.0, 0.0, 0.04])  # fingertips 4 cm above the can's centre, above its rim
+        centre = (T_W_O @ np.append(obj.bounds.mean(axis=0), 1.0))[:3]
+        P = _top_down(centre + np.array([0.0, 0.0, 0.06]))  # fingertips 6 cm above the can's centre: over its rim
         A, L = P.copy(), P.copy()
         A[2, 3] += 0.01
         L[2, 3] += 0.15
