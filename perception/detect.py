@@ -16,7 +16,7 @@ from qdgrasp.errors import NotFoundError, PerceptionError
 from qdgrasp.objects import load_object
 from qdgrasp.perception.camera import Frame
 from qdgrasp.perception.names import resolve_name
-from qdgrasp.perception.segment import Segment, TablePlane, fit_table, gap, join, segment_objects, size_fit
+from qdgrasp.perception.segment import Segment, TablePlane, fit_table, gap, join, segment_regions, size_fit
 
 MIN_FIT = 0.15  # below this size/colour fit a region is not the object
 JOIN_GAP = 0.04  # m: regions this close may be parts of one object
@@ -49,14 +49,19 @@ class GeometricDetector:
         obj = resolve_name(name)
         frame.check()
         table = fit_table(frame)
-        segments = segment_objects(frame, table)
+        segments, parts = segment_regions(frame, table)
         model = load_object(obj)
         scored = [(s, size_fit(s, model)) for s in segments]
-        # parts of one object that depth discontinuities cut apart: a pair close in 3-D whose union fits better
-        near = [(a, b) for i, a in enumerate(segments) for b in segments[i + 1 :] if gap(a, b) < JOIN_GAP]
-        for a, b in near:
-            joined = join(a, b, table)
-            scored.append((joined, size_fit(joined, model)))
+        # parts of one object that depth discontinuities cut apart: a pair close in 3-D whose union fits better;
+        # and objects touching another one: the parts of a merged region, and their pairs
+        groups = [segments, *parts.values()]
+        for group in parts.values():
+            scored += [(s, size_fit(s, model)) for s in group]
+        for group in groups:
+            near = [(a, b) for i, a in enumerate(group) for b in group[i + 1 :] if gap(a, b) < JOIN_GAP]
+            for a, b in near:
+                joined = join(a, b, table)
+                scored.append((joined, size_fit(joined, model)))
         ranked = sorted(scored, key=lambda sf: -sf[1])
         top = ranked[0][1] if ranked else 0.0
         good = [(s, f) for s, f in ranked if f >= max(MIN_FIT, 0.5 * top)][: self.max_candidates]

@@ -89,6 +89,19 @@ def segment_objects(
 ) -> list[Segment]:
     """Connected regions standing above ``table``, split where depth jumps, then regions closer than
     ``merge_distance`` in 3-D joined again (a mug's rim and its inside are one object); largest first."""
+    return segment_regions(frame, table, min_height, min_pixels, depth_edge, merge_distance)[0]
+
+
+def segment_regions(
+    frame: Frame,
+    table: TablePlane,
+    min_height: float = 0.007,
+    min_pixels: int = 60,
+    depth_edge: float = 0.012,
+    merge_distance: float = 0.015,
+) -> tuple[list[Segment], dict[int, list[Segment]]]:
+    """``segment_objects``, and for each of its regions made of several parts, the parts (by region index): two
+    objects that touch are one region, and the right object is then a part or a union of parts."""
     frame.check()
     H, W = frame.shape
     z = frame.depth.astype(float)
@@ -100,28 +113,33 @@ def segment_objects(
     height[v, u] = table.height(pts[v, u])
     sigma = np.where(valid, depth_sigma(np.nan_to_num(z)), 0.0)
     above = valid & (height > np.maximum(min_height, 3 * sigma))
-    labels = _components(above, np.where(valid, z, 0.0), depth_edge + 3 * sigma)
-    labels = _merge_close(labels, pts, merge_distance, min_pixels=10)
-    segments = []
+    pieces = _components(above, np.where(valid, z, 0.0), depth_edge + 3 * sigma)
+    labels = _merge_close(pieces, pts, merge_distance, min_pixels=10)
     rgb = frame.rgb.astype(float) / 255.0 if frame.rgb is not None else None
+
+    def segment(mask: np.ndarray) -> Segment:
+        p = pts[mask]
+        ys, xs = np.nonzero(mask)
+        return Segment(
+            mask=mask,
+            points=p,
+            height=float(np.percentile(height[mask], 98)),
+            footprint=_footprint(p, table.normal),
+            colour=rgb[mask].mean(axis=0) if rgb is not None else np.full(3, np.nan),
+            touches_border=bool(xs.min() == 0 or ys.min() == 0 or xs.max() == W - 1 or ys.max() == H - 1),
+        )
+
+    segments, parts = [], {}
     ids, counts = np.unique(labels[labels > 0], return_counts=True)
     for i in ids[np.argsort(-counts)]:
         mask = labels == i
         if mask.sum() < min_pixels:
             break
-        p = pts[mask]
-        ys, xs = np.nonzero(mask)
-        segments.append(
-            Segment(
-                mask=mask,
-                points=p,
-                height=float(np.percentile(height[mask], 98)),
-                footprint=_footprint(p, table.normal),
-                colour=rgb[mask].mean(axis=0) if rgb is not None else np.full(3, np.nan),
-                touches_border=bool(xs.min() == 0 or ys.min() == 0 or xs.max() == W - 1 or ys.max() == H - 1),
-            )
-        )
-    return segments
+        inside, sizes = np.unique(pieces[mask], return_counts=True)
+        if len(inside) > 1:
+            parts[len(segments)] = [segment(pieces == k) for k in inside[sizes >= min_pixels]]
+        segments.append(segment(mask))
+    return segments, parts
 
 
 def _components(mask: np.ndarray, z: np.ndarray, jump: np.ndarray) -> np.ndarray:
