@@ -25,6 +25,9 @@ from qdgrasp.perception.segment import Segment, TablePlane
 
 SINK_TOLERANCE = 0.006  # m below the table plane before a hypothesis counts as sinking into it
 PRUNE_AFTER = 4  # coarse ICP gates run on every hypothesis; then only the best-fitting share ``prune`` goes on
+# an elongated object seen in part (its handle hidden or too thin to segment) is not centred on what is seen: its
+# resting hypotheses are also placed slid along the long axis by these fractions of its length
+ELONGATED, SLIDES = 2.2, (-1 / 6, 1 / 6)
 
 
 @dataclass
@@ -86,9 +89,13 @@ def _align_z(d: np.ndarray) -> np.ndarray:
     return out
 
 
-def rotation_hypotheses(up: np.ndarray, n_directions: int = 48, n_spin: int = 12, n_yaw: int = 24) -> np.ndarray:
+N_YAW = 24
+N_RESTING = 6 * N_YAW  # the last hypotheses of rotation_hypotheses: resting on a face
+
+
+def rotation_hypotheses(up: np.ndarray, n_directions: int = 48, n_spin: int = 12, n_yaw: int = N_YAW) -> np.ndarray:
     """R_W_O candidates (H,3,3): a near-uniform grid of SO(3), plus each object axis (±x, ±y, ±z) pointing along the
-    table normal ``up`` at ``n_yaw`` headings (objects resting on a face are the common case)."""
+    table normal ``up`` at ``n_yaw`` headings (objects resting on a face are the common case), last."""
     spin = _rz(np.arange(n_spin) * 2 * np.pi / n_spin)
     grid = np.einsum("aij,bjk->abik", _align_z(fibonacci_sphere(n_directions)), spin).reshape(-1, 3, 3)
     faces = [np.eye(3)[:, i] * s for i in range(3) for s in (1.0, -1.0)]
@@ -141,7 +148,9 @@ class PoseEstimator:
         up = table.normal if table is not None else np.array([0.0, 0.0, 1.0])
         clock = _Clock()
         R = rotation_hypotheses(up)
-        T = self._place(R, pts, camera)
+        keep = self._distinct_modulo_symmetry(R)
+        T = self._place(R[keep], pts, camera)
+        T = np.concatenate([T, self._slid(T[keep >= len(R) - N_RESTING])])
         rough, tight = COARSE_GATES[:PRUNE_AFTER], COARSE_GATES[PRUNE_AFTER:]
         T, fit, _ = icp(g, coarse, T, camera, rough, dtype=torch.float32, candidates=4)
         n_kept = max(4 * self.refine, int(np.ceil(self.prune * len(T))))
@@ -177,6 +186,46 @@ class PoseEstimator:
         T[:, :3, :3] = R
         T[:, :3, 3] = centre - np.einsum("hij,hj->hi", R, c_vis)
         return T
+
+    def _distinct_modulo_symmetry(self, R: np.ndarray, tolerance_deg: float = 4.0) -> np.ndarray:
+        """Indices of the rotations that differ modulo the object's symmetry group: for a body of revolution only
+        the direction of its axis matters (the bowl's 720 hypotheses are 74), for a sphere nothing does, and a box's
+        discrete group merges its equivalent rotations."""
+        sym = self.geom.model.symmetry
+        if len(sym.axes) > 1:  # two continuous axes generate every rotation
+            return np.arange(1)
+        group = np.asarray(sym.rotations, float)
+        if len(sym.axes) == 0 and len(group) == 1:
+            return np.arange(len(R))
+        similar = np.full((len(R), len(R)), -np.inf)
+        for g in group:
+            if len(sym.axes) == 1:  # the cosine of the angle between the axes
+                a = np.asarray(sym.axes[0], float)
+                np.maximum(similar, (R @ (g @ a)) @ (R @ a).T, out=similar)
+            else:  # the cosine of the rotation angle between R_i g and R_j
+                np.maximum(similar, ((R @ g).reshape(-1, 9) @ R.reshape(-1, 9).T - 1) / 2, out=similar)
+        near = similar > np.cos(np.radians(tolerance_deg))
+        covered = np.zeros(len(R), bool)
+        keep = []
+        for i in range(len(R)):
+            if not covered[i]:
+                keep.append(i)
+                covered |= near[i]
+        return np.array(keep)
+
+    def _slid(self, T: np.ndarray) -> np.ndarray:
+        """Copies of poses ``T`` moved along the model's long axis (none unless the model is elongated)."""
+        e = np.asarray(self.geom.model.extents, float)
+        length, second = np.sort(e)[::-1][:2]
+        if length < ELONGATED * second:
+            return T[:0]
+        axis = np.eye(3)[int(np.argmax(e))]
+        along = T[:, :3, :3] @ axis  # the long axis in the world, per pose
+        T = T[np.abs(along[:, 2]) < 0.5]  # lying: standing on its end, it is seen whole
+        out = [T.copy() for _ in SLIDES]
+        for S, f in zip(out, SLIDES, strict=True):
+            S[:, :3, 3] += (S[:, :3, :3] @ axis) * f * length
+        return np.concatenate(out)
 
     def _scorer(self, frame: Frame, segment: Segment, coarse_points: bool) -> DepthAgreement:
         g = self.geom
