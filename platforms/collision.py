@@ -200,7 +200,8 @@ class CollisionChecker:
                 f"{self.platform.name}: expected finite arm configurations of shape (k, {len(self._arm_idx)}); "
                 f"found {Q.shape}"
             )
-        full = np.broadcast_to(self._q_ref, (len(Q), len(self._q_ref))).copy()
+        full = np.empty((len(Q), len(self._q_ref)))
+        full[:] = self._q_ref
         full[:, self._arm_idx] = Q
         return full
 

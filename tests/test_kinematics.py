@@ -128,6 +128,16 @@ def test_restarts_cap_the_work_on_unreachable_targets(platform):
         kin.ik(T, restarts=-1)
 
 
+def test_the_reach_bound_is_sound(platform):
+    """No reachable pose is ever declared beyond reach; a target metres away is."""
+    kin = platform.kinematics()
+    T = kin.fk(random_configurations(kin, 2000, seed=9))
+    assert not kin.beyond_reach(T).any()
+    far = T[:3].copy()
+    far[:, :3, 3] += [3.0, 0.0, 0.0]
+    assert kin.beyond_reach(far).all()
+
+
 @pytest.mark.parametrize("backend", ["placo", "pybullet"])
 def test_other_backends_agree(platform, backend):
     ref = platform.kinematics()

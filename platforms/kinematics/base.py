@@ -67,6 +67,11 @@ class Kinematics(abc.ABC):
             raise KinematicsError(f"{self.platform.name}: restarts must be >= 0; found {count}")
         return self.seeds[:count]
 
+    def beyond_reach(self, T_targets: np.ndarray) -> np.ndarray:
+        """(B,) True where a target is certainly unreachable (a sound bound, no IK needed); backends without a
+        bound return all False."""
+        return np.zeros(len(T_targets), bool)
+
     def within_limits(self, q: np.ndarray, tol: float = 1e-9) -> np.ndarray:
         return np.all((q >= self.lower - tol) & (q <= self.upper + tol), axis=-1)
 

@@ -38,6 +38,15 @@ class Chain:
         self.tcp = frame.placement.homogeneous.copy()
         self.T_W_B = np.ascontiguousarray(T_W_B, dtype=float)
 
+    def reach(self) -> tuple[np.ndarray, np.ndarray, float]:
+        """A sound reach bound: the first joint's origin in the world, the last joint's origin in the TCP frame
+        (both fixed), and the largest distance between them over all configurations (the sum of the link lengths
+        between joint origins; infinite with a prismatic joint)."""
+        origin = (self.T_W_B @ self.placements[0])[:3, 3]
+        last = np.linalg.inv(self.tcp)[:3, 3]
+        radius = float(np.linalg.norm(self.placements[1:, :3, 3], axis=1).sum()) if self.revolute.all() else np.inf
+        return origin, last, radius
+
     def fk_jacobian(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """World TCP poses (B,4,4) and world-aligned Jacobians (B,6,n), rows [v; omega]."""
         q = np.ascontiguousarray(np.atleast_2d(q), dtype=float)

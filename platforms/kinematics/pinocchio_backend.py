@@ -65,5 +65,11 @@ class PinocchioKinematics(Kinematics):
         J = pin.computeFrameJacobian(self.model, self.data, q, self.tcp_id, pin.LOCAL_WORLD_ALIGNED)
         return self._R6 @ J
 
+    def beyond_reach(self, T_targets: np.ndarray) -> np.ndarray:
+        origin, last, radius = self.chain.reach()
+        T = np.asarray(T_targets, float)
+        wrist = T[:, :3, 3] + T[:, :3, :3] @ last  # the last joint's origin, fixed relative to the TCP
+        return np.linalg.norm(wrist - origin, axis=1) > radius
+
     def _ik(self, T_targets, q0, seeds) -> IKResult:
         return solve(self.chain, T_targets, q0, self.lower, self.upper, self.params, seeds, self.local)

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from qdgrasp.platforms.collision import CollisionChecker
+from qdgrasp.platforms.kinematics.solver import IKResult
 
 
 @dataclass(frozen=True)
@@ -46,17 +47,27 @@ def compress(T: np.ndarray, closing: int, cfg: FilterConfig) -> tuple[np.ndarray
 
 def compress_many(T: np.ndarray, closing, cfg: FilterConfig) -> list[tuple[np.ndarray, int]]:
     """``compress`` for a stack of trajectories of one length (G, M, 4, 4) at once."""
+    out = []
+    for row, c in zip(_moving(T, closing, cfg), closing, strict=True):
+        idx = np.flatnonzero(row)
+        out.append((idx, int(np.searchsorted(idx, c))))
+    return out
+
+
+def _moving(T: np.ndarray, closing, cfg: FilterConfig) -> np.ndarray:
+    """(G, M) mask of the waypoints ``compress`` keeps."""
     dp = np.linalg.norm(np.diff(T[..., :3, 3], axis=-2), axis=-1)
     cos = (np.einsum("gkij,gkij->gk", T[:, :-1, :3, :3], T[:, 1:, :3, :3]) - 1) / 2
     keep = np.ones((T.shape[0], T.shape[1]), bool)
     keep[:, 1:] = (dp > cfg.dedup_position) | (np.arccos(np.clip(cos, -1, 1)) > cfg.dedup_angle)
     keep[np.arange(len(keep)), closing] = True
     keep[:, -1] = True
-    out = []
-    for row, c in zip(keep, closing, strict=True):
-        idx = np.flatnonzero(row)
-        out.append((idx, int(np.searchsorted(idx, c))))
-    return out
+    return keep
+
+
+def _merge(res: IKResult, where: np.ndarray, part: IKResult) -> None:
+    for name in ("q", "success", "position_error", "orientation_error", "iterations"):
+        getattr(res, name)[where] = getattr(part, name)
 
 
 def motion_configs(q: np.ndarray, step: float) -> tuple[np.ndarray, np.ndarray]:
@@ -94,18 +105,19 @@ class FeasibilityFilter:
         c = self.checker
         c.set_gripper(self.preshape[synergy])
         configs, owner = motion_configs(q, self.cfg.motion_step)
+        if self.object_body is None:  # nothing to allow: the whole motion at once
+            k = c.first_collision(configs, exhaustive)
+            return self._collision_verdict(configs[k], owner, k, idx) if k >= 0 else None
         split = int(np.searchsorted(owner, closing))
-        for lo, hi, allowed in ((0, split, False), (split, len(configs), True)):
-            if lo == hi:
-                continue
-            if self.object_body is not None:
+        try:
+            for lo, hi, allowed in ((0, split, False), (split, len(configs), True)):
+                if lo == hi:
+                    continue
                 c.allow_contact(self.object_body, self.gripper_links, allowed=allowed)
-            k = c.first_collision(configs[lo:hi], exhaustive)
-            if k >= 0:
-                if self.object_body is not None:
-                    c.allow_contact(self.object_body, self.gripper_links, allowed=False)
-                return self._collision_verdict(configs[lo + k], owner, lo + k, idx)
-        if self.object_body is not None:
+                k = c.first_collision(configs[lo:hi], exhaustive)
+                if k >= 0:  # named with the same contacts allowed
+                    return self._collision_verdict(configs[lo + k], owner, lo + k, idx)
+        finally:
             c.allow_contact(self.object_body, self.gripper_links, allowed=False)
         return None
 
@@ -118,15 +130,18 @@ class FeasibilityFilter:
         return Verdict(False, f"{kind.replace('_', ' ')} {where} waypoint {w}: {rep.reason}", kind, w)
 
     def _ik_along(self, T: np.ndarray, q_prev: np.ndarray, first: bool):
-        """Batched IK of one waypoint per trajectory, warm-started at the previous waypoint's solution."""
+        """Batched IK of one waypoint per trajectory, warm-started at the previous waypoint's solution (at the first
+        waypoint, targets certainly beyond reach are not solved: failed, with an infinite error)."""
         if first:
-            return self.kin.ik_batch(T, q_prev, restarts=self.cfg.ik_restarts)
+            res = IKResult(q_prev.copy(), np.zeros(len(T), bool), *np.full((2, len(T)), np.inf), np.zeros(len(T), int))
+            near = np.flatnonzero(~self.kin.beyond_reach(T))
+            if near.size:
+                _merge(res, near, self.kin.ik_batch(T[near], q_prev[near], restarts=self.cfg.ik_restarts))
+            return res
         res = self.kin.ik_batch(T, q_prev, restarts=0)
         failed = np.flatnonzero(~res.success)
         if failed.size:
-            again = self.kin.ik_batch(T[failed], q_prev[failed], restarts=self.cfg.ik_restarts)
-            for name in ("q", "success", "position_error", "orientation_error", "iterations"):
-                getattr(res, name)[failed] = getattr(again, name)
+            _merge(res, failed, self.kin.ik_batch(T[failed], q_prev[failed], restarts=self.cfg.ik_restarts))
         return res
 
     def _jump(self, q_prev, q, i) -> Verdict | None:
@@ -145,18 +160,24 @@ class FeasibilityFilter:
         B = len(trajectories)
         if B == 0:
             return []
-        kept: list = [None] * B
         by_length: dict[int, list[int]] = {}
         for b, T in enumerate(trajectories):
             by_length.setdefault(len(T), []).append(b)
-        for group in by_length.values():
-            stack = np.stack([trajectories[b] for b in group])
-            for b, k in zip(group, compress_many(stack, [closing[b] for b in group], self.cfg), strict=True):
-                kept[b] = k
-        lengths = np.array([len(k[0]) for k in kept])
+        groups = []  # trajectories of one length: their rows, stacked poses and kept-waypoint masks
+        for rows in by_length.values():
+            stack = np.stack([trajectories[b] for b in rows])
+            groups.append((np.array(rows), stack, _moving(stack, [closing[b] for b in rows], self.cfg)))
+        kept: list = [None] * B
+        lengths = np.zeros(B, int)
+        for rows, _, keep in groups:
+            lengths[rows] = keep.sum(axis=1)
+            for b, row in zip(rows, keep, strict=True):
+                idx = np.flatnonzero(row)
+                kept[b] = (idx, int(np.searchsorted(idx, closing[b])))
         waypoints = np.zeros((B, int(lengths.max()), 4, 4))  # the kept waypoints, padded
-        for b, (idx, _) in enumerate(kept):
-            waypoints[b, : len(idx)] = trajectories[b][idx]
+        for rows, stack, keep in groups:
+            g, m = np.nonzero(keep)
+            waypoints[rows[g], (np.cumsum(keep, axis=1) - 1)[g, m]] = stack[g, m]
         verdicts: list[Verdict | None] = [None] * B
         q_all = [np.empty((n, self.kin.n)) for n in lengths]
         alive = np.arange(B)
@@ -172,8 +193,12 @@ class FeasibilityFilter:
             for k in np.flatnonzero(~ok):
                 b, w = alive[k], int(kept[alive[k]][0][i])
                 if not res.success[k]:
-                    mm = res.position_error[k] * 1e3
-                    verdicts[b] = Verdict(False, f"no IK solution at waypoint {w} ({mm:.1f} mm off)", "ik", w)
+                    off = (
+                        f"{res.position_error[k] * 1e3:.1f} mm off"
+                        if np.isfinite(res.position_error[k])
+                        else "beyond reach"
+                    )
+                    verdicts[b] = Verdict(False, f"no IK solution at waypoint {w} ({off})", "ik", w)
                 else:
                     verdicts[b] = self._jump(q_prev[b], res.q[k], w)
             for k in np.flatnonzero(ok):
