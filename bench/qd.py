@@ -66,6 +66,7 @@ def main() -> None:
         **per_core_rates(args.platform, args.object),
     }
     histories = {}
+    path = out / f"{args.platform}_{args.object}.json"
     for algo in ALGORITHMS:
         r = train(
             TrainConfig(args.platform, args.object, args.budget, algo, seed=args.seed, workers=args.workers),
@@ -83,6 +84,7 @@ def main() -> None:
             "evals_to_100_cells": int(to100[0, 0]) if len(to100) else None,
             "wall_s_to_100_cells": float(to100[0, 3]) if len(to100) else None,
         }
+        path.write_text(json.dumps({**result, "history": histories}, indent=2))  # what is done survives a stop
     best_other = max(result["me-rand"]["successful_cells"], result["random"]["successful_cells"], 1)
     result["me_scs_over_next"] = result["me-scs"]["successful_cells"] / best_other
     result["history"] = histories
@@ -91,7 +93,7 @@ def main() -> None:
         out / f"{args.platform}_{args.object}_cells.png",
         f"{args.platform}/{args.object}: successful cells vs evaluations",
     )
-    (out / f"{args.platform}_{args.object}.json").write_text(json.dumps(result, indent=2))
+    path.write_text(json.dumps(result, indent=2))
     print(json.dumps({k: v for k, v in result.items() if k != "history"}, indent=2))
 
 
