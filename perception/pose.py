@@ -154,7 +154,7 @@ class PoseEstimator:
         rough, tight = COARSE_GATES[:PRUNE_AFTER], COARSE_GATES[PRUNE_AFTER:]
         T, fit, _ = icp(g, coarse, T, camera, rough, dtype=torch.float32, candidates=4)
         n_kept = max(4 * self.refine, int(np.ceil(self.prune * len(T))))
-        T = T[np.argsort(-fit, kind="stable")[:n_kept]]  # what fits worst after the rough gates never wins
+        T = T[np.argsort(-fit, kind="stable")[:n_kept]]  # the worst-fitting half rarely wins (docs/perception.md)
         T, _, _ = icp(g, coarse, T, camera, tight, dtype=torch.float32, candidates=4)
         clock("coarse_icp")
         sparse = g.sparse[:1500]

@@ -14,6 +14,8 @@ from qdgrasp.perception.geometry import model_geometry
 from qdgrasp.perception.locate import locate
 from qdgrasp.perception.metrics import pose_errors
 from qdgrasp.perception.names import AmbiguousNameError, resolve_name
+from qdgrasp.perception.pose import PoseEstimator, rotation_hypotheses
+from qdgrasp.perception.segment import fit_table, segment_objects
 from qdgrasp.perception.track import Tracker
 from qdgrasp.platforms import load_platform
 from qdgrasp.sim.camera import render
@@ -142,6 +144,42 @@ def test_segmentation_isolates_the_object_among_distractors(maker):
             assert precision > 0.9 and recall > 0.6, (
                 f"{name} from {eye}: precision {precision:.2f}, recall {recall:.2f}"
             )
+
+
+def test_an_object_touching_another_is_still_found(maker):
+    """A soup can against a lying drill (a benchmark scene): depth and 3-D proximity make them one region, and the
+    detector still offers the can alone, whose pose is then found."""
+    bodies = _place(
+        maker,
+        {"tomato_soup_can": (0.7418, 0.1991, 2.0823), "power_drill": (0.6499, -0.0132, -1.4597),
+         "bleach_cleanser": (0.3991, -0.297, 1.7469)},
+    )  # fmt: skip
+    frame = _frame(maker, (1.2503, 0.4155, 0.2713), target=(0.742, 0.199, 0.05))
+    can, drill = frame.segmentation == bodies["tomato_soup_can"], frame.segmentation == bodies["power_drill"]
+    regions = segment_objects(frame, fit_table(frame))
+    assert any((r.mask & can).sum() > 100 and (r.mask & drill).sum() > 100 for r in regions), "the scene lost its point"
+    seg = GeometricDetector().detect(frame, "tomato_soup_can").best
+    assert (seg.mask & can).sum() / seg.mask.sum() > 0.9 and (seg.mask & can).sum() / can.sum() > 0.6
+    est = locate(frame, "tomato_soup_can")
+    assert pose_errors(model_geometry("tomato_soup_can"), est.best.T_W_O, maker.world.object_pose("tomato_soup_can"))[
+        "success"
+    ]
+
+
+def test_hypotheses_are_distinct_modulo_symmetry():
+    """A body of revolution needs one hypothesis per direction of its axis, a sphere one, a box fewer than an
+    asymmetric object; and every dropped hypothesis has a kept equivalent."""
+    R = rotation_hypotheses(np.array([0.0, 0.0, 1.0]))
+    counts = {
+        name: len(PoseEstimator(name)._distinct_modulo_symmetry(R)) for name in ("bowl", "orange", "rubiks_cube", "mug")
+    }
+    assert counts["orange"] == 1 and counts["mug"] == len(R)
+    assert counts["bowl"] < len(R) / 6 and counts["rubiks_cube"] < len(R) / 3
+    bowl = PoseEstimator("bowl")
+    keep = bowl._distinct_modulo_symmetry(R)
+    axis = np.asarray(bowl.geom.model.symmetry.axes[0])
+    kept_axes = R[keep] @ axis
+    assert np.all((R @ axis @ kept_axes.T).max(axis=1) > np.cos(np.radians(4.0)))
 
 
 @pytest.mark.parametrize("name", catalogue())

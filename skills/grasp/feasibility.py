@@ -42,20 +42,16 @@ class Verdict:
 def compress(T: np.ndarray, closing: int, cfg: FilterConfig) -> tuple[np.ndarray, int]:
     """Indices of the waypoints that move (repeats while closing and holding dropped; the first, the closing and
     the last waypoint always kept) and the closing index among them. Rigid adaptation leaves them unchanged."""
-    return compress_many(T[None], [closing], cfg)[0]
+    return _indices(_moving(T[None], [closing], cfg)[0], closing)
 
 
-def compress_many(T: np.ndarray, closing, cfg: FilterConfig) -> list[tuple[np.ndarray, int]]:
-    """``compress`` for a stack of trajectories of one length (G, M, 4, 4) at once."""
-    out = []
-    for row, c in zip(_moving(T, closing, cfg), closing, strict=True):
-        idx = np.flatnonzero(row)
-        out.append((idx, int(np.searchsorted(idx, c))))
-    return out
+def _indices(keep: np.ndarray, closing: int) -> tuple[np.ndarray, int]:
+    idx = np.flatnonzero(keep)
+    return idx, int(np.searchsorted(idx, closing))
 
 
 def _moving(T: np.ndarray, closing, cfg: FilterConfig) -> np.ndarray:
-    """(G, M) mask of the waypoints ``compress`` keeps."""
+    """(G, M) mask of the waypoints ``compress`` keeps, for a stack of trajectories of one length (G, M, 4, 4)."""
     dp = np.linalg.norm(np.diff(T[..., :3, 3], axis=-2), axis=-1)
     cos = (np.einsum("gkij,gkij->gk", T[:, :-1, :3, :3], T[:, 1:, :3, :3]) - 1) / 2
     keep = np.ones((T.shape[0], T.shape[1]), bool)
@@ -172,8 +168,7 @@ class FeasibilityFilter:
         for rows, _, keep in groups:
             lengths[rows] = keep.sum(axis=1)
             for b, row in zip(rows, keep, strict=True):
-                idx = np.flatnonzero(row)
-                kept[b] = (idx, int(np.searchsorted(idx, closing[b])))
+                kept[b] = _indices(row, closing[b])
         waypoints = np.zeros((B, int(lengths.max()), 4, 4))  # the kept waypoints, padded
         for rows, stack, keep in groups:
             g, m = np.nonzero(keep)
