@@ -54,10 +54,9 @@ class GeometricDetector:
         scored = [(s, size_fit(s, model)) for s in segments]
         # parts of one object that depth discontinuities cut apart: a pair close in 3-D whose union fits better;
         # and objects touching another one: the parts of a merged region, and their pairs
-        groups = [segments, *parts.values()]
-        for group in parts.values():
+        for group in parts:
             scored += [(s, size_fit(s, model)) for s in group]
-        for group in groups:
+        for group in [segments, *parts]:
             near = [(a, b) for i, a in enumerate(group) for b in group[i + 1 :] if gap(a, b) < JOIN_GAP]
             for a, b in near:
                 joined = join(a, b, table)

@@ -79,19 +79,6 @@ def fit_table(
     return TablePlane(n, -float(n @ centre), best_count / len(sample))
 
 
-def segment_objects(
-    frame: Frame,
-    table: TablePlane,
-    min_height: float = 0.007,
-    min_pixels: int = 60,
-    depth_edge: float = 0.012,
-    merge_distance: float = 0.015,
-) -> list[Segment]:
-    """Connected regions standing above ``table``, split where depth jumps, then regions closer than
-    ``merge_distance`` in 3-D joined again (a mug's rim and its inside are one object); largest first."""
-    return segment_regions(frame, table, min_height, min_pixels, depth_edge, merge_distance)[0]
-
-
 def segment_regions(
     frame: Frame,
     table: TablePlane,
@@ -99,9 +86,11 @@ def segment_regions(
     min_pixels: int = 60,
     depth_edge: float = 0.012,
     merge_distance: float = 0.015,
-) -> tuple[list[Segment], dict[int, list[Segment]]]:
-    """``segment_objects``, and for each of its regions made of several parts, the parts (by region index): two
-    objects that touch are one region, and the right object is then a part or a union of parts."""
+) -> tuple[list[Segment], list[list[Segment]]]:
+    """Connected regions standing above ``table``, split where depth jumps, then regions closer than
+    ``merge_distance`` in 3-D joined again (a mug's rim and its inside are one object), largest first; and, for each
+    region made of several such parts, the parts: two objects that touch are one region, and the right object is
+    then a part or a union of parts."""
     frame.check()
     H, W = frame.shape
     z = frame.depth.astype(float)
@@ -129,7 +118,7 @@ def segment_regions(
             touches_border=bool(xs.min() == 0 or ys.min() == 0 or xs.max() == W - 1 or ys.max() == H - 1),
         )
 
-    segments, parts = [], {}
+    segments, parts = [], []
     ids, counts = np.unique(labels[labels > 0], return_counts=True)
     for i in ids[np.argsort(-counts)]:
         mask = labels == i
@@ -137,7 +126,7 @@ def segment_regions(
             break
         inside, sizes = np.unique(pieces[mask], return_counts=True)
         if len(inside) > 1:
-            parts[len(segments)] = [segment(pieces == k) for k in inside[sizes >= min_pixels]]
+            parts.append([segment(pieces == k) for k in inside[sizes >= min_pixels]])
         segments.append(segment(mask))
     return segments, parts
 

@@ -15,7 +15,7 @@ from qdgrasp.perception.locate import locate
 from qdgrasp.perception.metrics import pose_errors
 from qdgrasp.perception.names import AmbiguousNameError, resolve_name
 from qdgrasp.perception.pose import PoseEstimator, rotation_hypotheses
-from qdgrasp.perception.segment import fit_table, segment_objects
+from qdgrasp.perception.segment import fit_table, segment_regions
 from qdgrasp.perception.track import Tracker
 from qdgrasp.platforms import load_platform
 from qdgrasp.sim.camera import render
@@ -156,7 +156,7 @@ def test_an_object_touching_another_is_still_found(maker):
     )  # fmt: skip
     frame = _frame(maker, (1.2503, 0.4155, 0.2713), target=(0.742, 0.199, 0.05))
     can, drill = frame.segmentation == bodies["tomato_soup_can"], frame.segmentation == bodies["power_drill"]
-    regions = segment_objects(frame, fit_table(frame))
+    regions, _ = segment_regions(frame, fit_table(frame))
     assert any((r.mask & can).sum() > 100 and (r.mask & drill).sum() > 100 for r in regions), "the scene lost its point"
     seg = GeometricDetector().detect(frame, "tomato_soup_can").best
     assert (seg.mask & can).sum() / seg.mask.sum() > 0.9 and (seg.mask & can).sum() / can.sum() > 0.6
