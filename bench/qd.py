@@ -1,7 +1,11 @@
 """QD benchmark: successful cells vs evaluations for ME-scs, ME-rand and random sampling at equal budget, wall time
 to 100 successful cells, and evaluations/s per core against the raw pybullet stepping rate of the same scene.
 
-    python bench/qd.py [--platform fr3] [--object mug] [--budget 20000] [--workers 2] [--out docs/bench/qd]
+    python bench/qd.py [--platform fr3] [--object mug] [--budget 20000] [--workers 2] [--encoding compact|published]
+                       [--out docs/bench/qd] [--checkpoints runs/qd]
+
+Each algorithm checkpoints into ``--checkpoints`` and resumes from there: a stopped run continues where it was, and
+a finished one extends to a larger ``--budget``.
 """
 
 from __future__ import annotations
@@ -18,12 +22,13 @@ import pybullet as pb
 
 from qdgrasp.skills.grasp.plot import plot_history
 from qdgrasp.skills.grasp.train.evaluate import Evaluator
+from qdgrasp.skills.grasp.train.genome import ENCODINGS
 from qdgrasp.skills.grasp.train.search import ALGORITHMS, TrainConfig, print_progress, train
 
 
-def per_core_rates(platform: str, obj: str, n: int = 200) -> dict:
+def per_core_rates(platform: str, obj: str, encoding: str, n: int = 200) -> dict:
     """One process: evaluations/s on random genomes, and raw steps/s of the same world (the limit)."""
-    ev = Evaluator(platform, obj)
+    ev = Evaluator(platform, obj, encoding=encoding)
     rng = np.random.default_rng(0)
     genomes = ev.space.random(rng, n)
     t0 = time.perf_counter()
@@ -52,7 +57,9 @@ def main() -> None:
     ap.add_argument("--budget", type=int, default=20000)
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--encoding", default="compact", choices=ENCODINGS)
     ap.add_argument("--out", default="docs/bench/qd")
+    ap.add_argument("--checkpoints", default="runs/qd", help="where each algorithm's checkpoint lives")
     args = ap.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -63,13 +70,25 @@ def main() -> None:
         "object": args.object,
         "budget": args.budget,
         "workers": args.workers,
-        **per_core_rates(args.platform, args.object),
+        "encoding": args.encoding,
+        **per_core_rates(args.platform, args.object, args.encoding),
     }
     histories = {}
-    path = out / f"{args.platform}_{args.object}.json"
+    stem = f"{args.platform}_{args.object}" + ("" if args.encoding == "compact" else f"_{args.encoding}")
+    path = out / f"{stem}.json"
     for algo in ALGORITHMS:
         r = train(
-            TrainConfig(args.platform, args.object, args.budget, algo, seed=args.seed, workers=args.workers),
+            TrainConfig(
+                args.platform,
+                args.object,
+                args.budget,
+                algo,
+                seed=args.seed,
+                workers=args.workers,
+                encoding=args.encoding,
+                checkpoint=str(Path(args.checkpoints) / f"{stem}_{algo}_seed{args.seed}.ckpt"),
+            ),
+            resume=True,
             progress=print_progress,
         )
         print()
@@ -90,8 +109,8 @@ def main() -> None:
     result["history"] = histories
     plot_history(
         histories,
-        out / f"{args.platform}_{args.object}_cells.png",
-        f"{args.platform}/{args.object}: successful cells vs evaluations",
+        out / f"{stem}_cells.png",
+        f"{args.platform}/{args.object} ({args.encoding} genome): successful cells vs evaluations",
     )
     path.write_text(json.dumps(result, indent=2))
     print(json.dumps({k: v for k, v in result.items() if k != "history"}, indent=2))

@@ -149,6 +149,7 @@ def _train(args) -> int:
         target_cells=args.target_cells,
         stance=args.stance,
         init=args.init,
+        encoding=args.encoding,
     )
     result = train(cfg, resume=args.resume, progress=print_progress)
     print(file=sys.stderr)
@@ -173,7 +174,7 @@ def _repertoire_show(args) -> int:
     print(f"{args.file}: platform {rep.platform}, object {rep.object}, {len(rep)} trajectories in {len(cells)} cells")
     print(
         f"  made by {rep.meta.get('algorithm')} with {rep.meta.get('evaluations')} evaluations "
-        f"(seed {rep.meta.get('seed')}), {rep.meta.get('created')}"
+        f"({rep.meta.get('encoding', 'compact')} genome, seed {rep.meta.get('seed')}), {rep.meta.get('created')}"
     )
     print(f"  quality: min {q.min():.3f}, median {np.median(q):.3f}, max {q.max():.3f}")
     if np.isfinite(rob).any():
@@ -316,6 +317,12 @@ def build_parser() -> argparse.ArgumentParser:
         default="random",
         choices=["random", "topdown"],
         help="first population: random (as published) or top-down orientations (narrow objects)",
+    )
+    tr.add_argument(
+        "--encoding",
+        default="compact",
+        choices=["compact", "published"],
+        help="genome: compact (non-redundant, one orientation) or published (18 genes, 3 Euler angles per via-point)",
     )
     tr.add_argument("--target-cells", type=int, help="stop early once this many successful cells are filled")
     tr.add_argument("--robustness", type=int, default=0, help="noisy replays per kept trajectory (0: skip)")

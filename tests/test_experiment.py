@@ -81,6 +81,7 @@ def test_train_then_show_and_plot(tmp_path):
     assert not rep.with_suffix(".ckpt").exists()
     show = subprocess.run([*QDGRASP, "repertoire", "show", str(rep)], capture_output=True, text=True, timeout=60)
     assert show.returncode == 0 and "platform fr3, object tomato_soup_can" in show.stdout
+    assert "(compact genome, seed 0)" in show.stdout
     plot = subprocess.run(
         [*QDGRASP, "repertoire", "plot", str(rep), "--out", str(tmp_path / "can.png")],
         capture_output=True,

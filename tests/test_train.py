@@ -12,7 +12,7 @@ import pytest
 from qdgrasp.skills.grasp.repertoire import Repertoire, RepertoireError, Trajectory
 from qdgrasp.skills.grasp.train.archive import Elite, GridArchive
 from qdgrasp.skills.grasp.train.evaluate import Evaluator
-from qdgrasp.skills.grasp.train.genome import TOP_DOWN, GenomeSpace
+from qdgrasp.skills.grasp.train.genome import TOP_DOWN, EulerGenomeSpace, GenomeSpace
 from qdgrasp.skills.grasp.train.search import TrainConfig, mutate, train
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -59,6 +59,46 @@ def test_encode_inverts_decode():
     np.testing.assert_allclose(P2, P, atol=1e-12)
 
 
+def test_published_genome_decodes_its_via_points_inside_its_box_and_inverts():
+    bounds = np.array([[-0.05, -0.04, 0.0], [0.05, 0.04, 0.1]])
+    space = EulerGenomeSpace(bounds, ("a", "b", "c"))
+    assert space.dim == 19
+    rng = np.random.default_rng(0)
+    picks = []
+    for g in space.random(rng, 1000):
+        *poses, syn = space.decode(g)
+        for T in poses:
+            assert np.all(T[:3, 3] >= space.box[0] - 1e-12) and np.all(T[:3, 3] <= space.box[1] + 1e-12)
+            assert np.allclose(T[:3, :3] @ T[:3, :3].T, np.eye(3), atol=1e-9)
+        picks.append(syn)
+    assert min(picks.count(s) for s in space.synergies) > 0.25 * 1000
+    # three independent orientations: the approach and the prehension of a random genome rarely agree
+    A, P, _, _ = space.decode(space.random(rng, 1)[0])
+    assert not np.allclose(A[:3, :3], P[:3, :3], atol=0.1)
+    # the descriptor grid stays on the object (the published global bounds collapsed the UR5 archive)
+    np.testing.assert_allclose(space.descriptor_box, [bounds[0] - 0.02, bounds[1] + 0.02])
+    P = np.eye(4)
+    P[:3, :3], P[:3, 3] = TOP_DOWN, [0.01, -0.02, 0.05]
+    A, P2, L, syn = space.decode(space.encode(P, approach=0.1, lift=0.15, synergy="b"))
+    np.testing.assert_allclose(P2, P, atol=1e-12)
+    np.testing.assert_allclose(A[:3, 3], [0.01, -0.02, 0.15], atol=1e-12)  # 0.1 m back along the TCP's z
+    np.testing.assert_allclose(L[:3, 3], [0.01, -0.02, 0.20], atol=1e-12)
+    assert syn == "b"
+
+
+@pytest.mark.parametrize("space_cls", [GenomeSpace, EulerGenomeSpace])
+def test_with_orientation_sets_every_via_point(space_cls):
+    """How a first population is seeded with top-down TCPs (``--init topdown``), in either encoding."""
+    from scipy.spatial.transform import Rotation
+
+    space = space_cls(np.array([[-0.05, -0.04, 0.0], [0.05, 0.04, 0.1]]), ("close",))
+    rng = np.random.default_rng(1)
+    R = Rotation.random(20, random_state=2).as_matrix()
+    for g, r in zip(space.with_orientation(space.random(rng, 20), R), R, strict=True):
+        for T in space.decode(g)[:3]:
+            np.testing.assert_allclose(T[:3, :3], r, atol=1e-9)
+
+
 # -- rollouts -------------------------------------------------------------------------------------------------------
 def test_scripted_good_grasp_succeeds_and_is_deterministic(can_evaluator):
     g = _top_down_genome(can_evaluator)
@@ -91,6 +131,19 @@ def test_descriptor_is_object_relative():
     finally:
         here.close()
         there.close()
+
+
+def test_the_same_grasp_in_the_published_encoding_succeeds_alike(can_evaluator):
+    published = Evaluator("fr3", "tomato_soup_can", encoding="published")
+    try:
+        P = np.eye(4)
+        P[:3, :3], P[:3, 3] = TOP_DOWN, can_evaluator.obj.bounds.mean(axis=0)
+        a = can_evaluator.evaluate(can_evaluator.space.encode(P))
+        b = published.evaluate(published.space.encode(P))
+        assert a.success and b.success, (a.reason, b.reason)
+        np.testing.assert_allclose(a.descriptor, b.descriptor, atol=1e-6)
+    finally:
+        published.close()
 
 
 def test_replay_of_the_recorded_poses_succeeds(can_evaluator):
@@ -197,6 +250,8 @@ def test_bad_training_requests_are_refused():
         TrainConfig("fr3", "mug", algorithm="cma-me")
     with pytest.raises(ConfigError, match="positive"):
         TrainConfig("fr3", "mug", budget=0)
+    with pytest.raises(ConfigError, match="compact, published"):
+        TrainConfig("fr3", "mug", encoding="quaternion")
 
 
 # -- repertoire files -------------------------------------------------------------------------------------------------

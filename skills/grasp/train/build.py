@@ -54,6 +54,7 @@ def build_repertoire(
         "cell_size": cfg.cell_size,
         "stance": cfg.stance,
         "init": cfg.init,
+        "encoding": cfg.encoding,
         "archive_shape": list(result.archive.shape),
         "archive_lower": result.archive.lower.tolist(),
         "archive_upper": result.archive.upper.tolist(),

@@ -14,7 +14,7 @@ from qdgrasp.objects import load_object
 from qdgrasp.platforms import load_platform
 from qdgrasp.sim.grasp_episode import GraspEpisode, rest_pose
 from qdgrasp.sim.world import World
-from qdgrasp.skills.grasp.train.genome import GenomeSpace
+from qdgrasp.skills.grasp.train.genome import genome_space
 
 O_SIM_XY = (0.55, 0.0)  # where the object rests during training, in the robot's world frame
 ENERGY_REF = 400.0  # N m s: the energy that scores 0 in the quality's energy term
@@ -68,7 +68,15 @@ def grasp_synergies(platform) -> tuple[str, ...]:
 
 
 class Evaluator:
-    def __init__(self, platform: str, obj: str, o_sim_xy=O_SIM_XY, o_sim_yaw: float = 0.0, stance: str = "mesh"):
+    def __init__(
+        self,
+        platform: str,
+        obj: str,
+        o_sim_xy=O_SIM_XY,
+        o_sim_yaw: float = 0.0,
+        stance: str = "mesh",
+        encoding: str = "compact",
+    ):
         self.platform = load_platform(platform)
         self.obj = load_object(obj)
         self.kin = self.platform.kinematics()
@@ -78,7 +86,7 @@ class Evaluator:
         self.world.step(240)  # settle, then this is O_sim
         self.T_W_Osim = self.world.object_pose(self.obj.name)
         self.episode = GraspEpisode(self.world, self.obj.name)
-        self.space = GenomeSpace(self.obj.bounds, grasp_synergies(self.platform))
+        self.space = genome_space(encoding, self.obj.bounds, grasp_synergies(self.platform))
 
     def waypoints_W(self, genome: np.ndarray) -> tuple[list[np.ndarray], str]:
         A, P, L, synergy = self.space.decode(genome)

@@ -1,6 +1,10 @@
 """The genome: three Cartesian via-points in the object frame, plus a synergy gene for multi-synergy hands.
 
-All genes lie in [-1, 1]. Layout (13 genes, the last only used when the gripper has several synergies):
+Two encodings, all genes in [-1, 1], the synergy gene last and only where the gripper has several synergies:
+``GenomeSpace`` ("compact", the default) and ``EulerGenomeSpace`` ("published", Huber et al. 2023, facts §3).
+Both place the descriptor grid on the object's bounding box grown by ``margin`` (object-relative bounds).
+
+Compact layout (13 genes):
 
 - 0-2: prehension position, mapped linearly into the object's bounding box grown by ``margin``;
 - 3-5: prehension orientation, a rotation vector (radius <= pi: the cube is mapped onto the ball, so each
@@ -9,6 +13,11 @@ All genes lie in [-1, 1]. Layout (13 genes, the last only used when the gripper 
   plus a lateral offset of up to ``lateral`` in the TCP's x-y plane; same orientation as the prehension;
 - 9-11: lift via-point: ``lift_min..lift_max`` above the prehension point (object frame z), +-``lateral`` in x-y;
 - 12: synergy index.
+
+Published layout (19 genes): for approach, prehension and lift in turn, xyz mapped linearly into the object's box
+grown by ``reach`` and three Euler angles in [-2 pi, 2 pi] (redundant: many genomes, one pose); 18: synergy index.
+Each via-point has its own orientation, so most random genomes do not grasp: the sparse-reward regime ME-scs was
+designed for.
 """
 
 from __future__ import annotations
@@ -21,11 +30,59 @@ from scipy.spatial.transform import Rotation
 TOP_DOWN = np.diag([1.0, -1.0, -1.0])  # TCP z pointing down the object's z axis
 
 
+ENCODINGS = ("compact", "published")
+
+
+def genome_space(encoding: str, bounds_O: np.ndarray, synergies: tuple[str, ...]) -> GenomeSpace | EulerGenomeSpace:
+    if encoding == "compact":
+        return GenomeSpace(bounds_O, synergies)
+    if encoding == "published":
+        return EulerGenomeSpace(bounds_O, synergies)
+    raise ValueError(f"unknown genome encoding '{encoding}'; choose one of {', '.join(ENCODINGS)}")
+
+
 @dataclass(frozen=True)
-class GenomeSpace:
+class _Space:
+    """What both encodings share: the object's box, the synergies (uniform over the last gene), the descriptor
+    grid, sampling."""
+
     bounds_O: np.ndarray  # (2,3) object bounding box in the object frame
     synergies: tuple[str, ...]
-    margin: float = 0.02
+    margin: float = 0.02  # the descriptor grid covers the bounding box grown by this
+
+    POSE_GENES = 0
+
+    @property
+    def dim(self) -> int:
+        return self.POSE_GENES + (1 if len(self.synergies) > 1 else 0)
+
+    @property
+    def descriptor_box(self) -> np.ndarray:
+        return np.array([self.bounds_O[0] - self.margin, self.bounds_O[1] + self.margin])
+
+    def random(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        return rng.uniform(-1.0, 1.0, size=(n, self.dim))
+
+    def _with_synergy(self, g: np.ndarray, synergy: str | None) -> np.ndarray:
+        if len(self.synergies) > 1:
+            k = self.synergies.index(synergy or self.synergies[0])
+            g[self.POSE_GENES] = 2.0 * (k + 0.5) / len(self.synergies) - 1.0
+        if np.any(np.abs(g) > 1.0 + 1e-9):
+            raise ValueError("pose outside the genome's box")
+        return g
+
+    def _synergy(self, g: np.ndarray) -> str:
+        if len(self.synergies) == 1:
+            return self.synergies[0]
+        n = len(self.synergies)
+        return self.synergies[min(int((g[self.POSE_GENES] + 1.0) / 2.0 * n), n - 1)]
+
+
+@dataclass(frozen=True)
+class GenomeSpace(_Space):
+    """The compact encoding (the module docstring has the layout)."""
+
+    POSE_GENES = 12
     approach_min: float = 0.05
     approach_max: float = 0.15
     lateral: float = 0.03
@@ -33,15 +90,9 @@ class GenomeSpace:
     lift_max: float = 0.25
 
     @property
-    def dim(self) -> int:
-        return 12 + (1 if len(self.synergies) > 1 else 0)
-
-    @property
     def box(self) -> np.ndarray:
-        return np.array([self.bounds_O[0] - self.margin, self.bounds_O[1] + self.margin])
-
-    def random(self, rng: np.random.Generator, n: int) -> np.ndarray:
-        return rng.uniform(-1.0, 1.0, size=(n, self.dim))
+        """Where the prehension point lies: the descriptor grid's box."""
+        return self.descriptor_box
 
     def encode(
         self,
@@ -58,12 +109,13 @@ class GenomeSpace:
         g[3:6] = Rotation.from_matrix(prehension_O[:3, :3] @ TOP_DOWN.T).as_rotvec() / np.pi
         g[6] = 2.0 * (approach - self.approach_min) / (self.approach_max - self.approach_min) - 1.0
         g[9] = 2.0 * (lift - self.lift_min) / (self.lift_max - self.lift_min) - 1.0
-        if len(self.synergies) > 1:
-            k = self.synergies.index(synergy or self.synergies[0])
-            g[12] = 2.0 * (k + 0.5) / len(self.synergies) - 1.0
-        if np.any(np.abs(g) > 1.0 + 1e-9):
-            raise ValueError("pose outside the genome's box")
-        return g
+        return self._with_synergy(g, synergy)
+
+    def with_orientation(self, genomes: np.ndarray, R_O_TCP: np.ndarray) -> np.ndarray:
+        """``genomes`` with their orientation genes set so that they decode to ``R_O_TCP`` (n,3,3)."""
+        out = np.array(genomes, float)
+        out[:, 3:6] = Rotation.from_matrix(R_O_TCP @ TOP_DOWN.T).as_rotvec() / np.pi
+        return out
 
     def decode(self, g: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, str]:
         """Approach, prehension and lift TCP poses ``T_O_TCP`` (object frame) and the synergy name."""
@@ -80,8 +132,51 @@ class GenomeSpace:
         L = P.copy()
         up = self.lift_min + (g[9] + 1.0) / 2.0 * (self.lift_max - self.lift_min)
         L[:3, 3] = p + np.array([g[10] * self.lateral, g[11] * self.lateral, up])
-        if len(self.synergies) > 1:
-            k = min(int((g[12] + 1.0) / 2.0 * len(self.synergies)), len(self.synergies) - 1)
-        else:
-            k = 0
-        return A, P, L, self.synergies[k]
+        return A, P, L, self._synergy(g)
+
+
+@dataclass(frozen=True)
+class EulerGenomeSpace(_Space):
+    """The published encoding: three independent poses, xyz in a box around the object, XYZ Euler angles."""
+
+    POSE_GENES = 18
+    reach: float = 0.10  # via-points lie in the bounding box grown by this
+
+    @property
+    def box(self) -> np.ndarray:
+        return np.array([self.bounds_O[0] - self.reach, self.bounds_O[1] + self.reach])
+
+    def encode(
+        self,
+        prehension_O: np.ndarray,
+        approach: float = 0.1,
+        lift: float = 0.15,
+        synergy: str | None = None,
+    ) -> np.ndarray:
+        """The genome approaching ``prehension_O`` along its TCP axis from ``approach`` m and lifting ``lift`` m."""
+        lo, hi = self.box
+        R, p = prehension_O[:3, :3], prehension_O[:3, 3]
+        angles = Rotation.from_matrix(R).as_euler("xyz") / (2.0 * np.pi)
+        g = np.zeros(self.dim)
+        for i, x in enumerate((p - approach * R[:, 2], p, p + np.array([0.0, 0.0, lift]))):
+            g[6 * i : 6 * i + 3] = 2.0 * (x - lo) / (hi - lo) - 1.0
+            g[6 * i + 3 : 6 * i + 6] = angles
+        return self._with_synergy(g, synergy)
+
+    def with_orientation(self, genomes: np.ndarray, R_O_TCP: np.ndarray) -> np.ndarray:
+        out = np.array(genomes, float)
+        angles = Rotation.from_matrix(R_O_TCP).as_euler("xyz") / (2.0 * np.pi)
+        for i in range(3):
+            out[:, 6 * i + 3 : 6 * i + 6] = angles
+        return out
+
+    def decode(self, g: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, str]:
+        g = np.clip(np.asarray(g, float), -1.0, 1.0)
+        lo, hi = self.box
+        poses = []
+        for i in range(3):
+            T = np.eye(4)
+            T[:3, 3] = lo + (g[6 * i : 6 * i + 3] + 1.0) / 2.0 * (hi - lo)
+            T[:3, :3] = Rotation.from_euler("xyz", 2.0 * np.pi * g[6 * i + 3 : 6 * i + 6]).as_matrix()
+            poses.append(T)
+        return poses[0], poses[1], poses[2], self._synergy(g)

@@ -20,6 +20,7 @@ import numpy as np
 from qdgrasp.errors import ConfigError
 from qdgrasp.skills.grasp.train.archive import Elite, GridArchive
 from qdgrasp.skills.grasp.train.evaluate import Evaluator
+from qdgrasp.skills.grasp.train.genome import ENCODINGS, TOP_DOWN
 from qdgrasp.skills.grasp.train.workers import make_pool
 
 ALGORITHMS = ("me-scs", "me-rand", "random")
@@ -44,10 +45,13 @@ class TrainConfig:
     target_cells: int | None = None  # stop early once this many successful cells are filled
     stance: str = "mesh"  # how the object rests at O_sim: "mesh" (its own up axis) or "edge" (flat objects on edge)
     init: str = "random"  # first population: "random" (as published) or "topdown" (orientation genes at top-down)
+    encoding: str = "compact"  # the genome: "compact" (non-redundant, object-relative) or "published" (18 genes)
 
     def __post_init__(self):
         if self.algorithm not in ALGORITHMS:
             raise ConfigError(f"unknown algorithm '{self.algorithm}'; choose one of {', '.join(ALGORITHMS)}")
+        if self.encoding not in ENCODINGS:
+            raise ConfigError(f"unknown encoding '{self.encoding}'; choose one of {', '.join(ENCODINGS)}")
         if self.init not in ("random", "topdown"):
             raise ConfigError(f"init must be 'random' or 'topdown'; found '{self.init}'")
         if self.budget < 1 or self.population < 1:
@@ -69,10 +73,11 @@ def mutate(parents: np.ndarray, rng: np.random.Generator, sigma: float, rate: fl
 
 
 def train(cfg: TrainConfig, resume: bool = False, progress: Callable[[str], None] | None = None) -> TrainResult:
-    local = Evaluator(cfg.platform, cfg.object, stance=cfg.stance)
+    scene = {"stance": cfg.stance, "encoding": cfg.encoding}
+    local = Evaluator(cfg.platform, cfg.object, **scene)
     space, T_W_Osim = local.space, local.T_W_Osim
     local.close()
-    archive = GridArchive.around(space.box, cfg.cell_size)
+    archive = GridArchive.around(space.descriptor_box, cfg.cell_size)
     rng = np.random.default_rng(cfg.seed)
     evals, dry, history, elapsed0 = 0, 0, [], 0.0
     if resume and cfg.checkpoint and Path(cfg.checkpoint).exists():
@@ -86,7 +91,7 @@ def train(cfg: TrainConfig, resume: bool = False, progress: Callable[[str], None
         archive.load_state(ck["archive"])
         rng.bit_generator.state = ck["rng"]
         evals, dry, history, elapsed0 = ck["evals"], ck["dry"], ck["history"], ck["elapsed"]
-    pool = make_pool(cfg.platform, cfg.object, cfg.workers, cfg.cluster, cfg.stance)
+    pool = make_pool(cfg.platform, cfg.object, cfg.workers, cfg.cluster, **scene)
     t0 = time.monotonic() - elapsed0
     last_ck = evals
     try:
@@ -95,7 +100,7 @@ def train(cfg: TrainConfig, resume: bool = False, progress: Callable[[str], None
             if cfg.algorithm == "random" or not archive.cells or dry >= cfg.reinit_after:
                 genomes = space.random(rng, n)
                 if cfg.init == "topdown" and cfg.algorithm != "random":
-                    genomes[:, 3:6] = _world_top_down(T_W_Osim, rng, n)
+                    genomes = space.with_orientation(genomes, _world_top_down(T_W_Osim, rng, n))
                 dry = 0 if dry >= cfg.reinit_after else dry
             else:
                 parents = archive.select(n, rng, success_greedy=cfg.algorithm == "me-scs")
@@ -126,13 +131,12 @@ def train(cfg: TrainConfig, resume: bool = False, progress: Callable[[str], None
 
 
 def _world_top_down(T_W_Osim: np.ndarray, rng: np.random.Generator, n: int) -> np.ndarray:
-    """Orientation genes of TCPs pointing straight down in the world (random yaw), whatever way the object rests:
-    the decoded orientation is R_O_TCP = rot(genes) . TOP_DOWN, so rot(genes) = R_W_O^T . Rz(yaw)."""
+    """Object-frame orientations (n,3,3) of TCPs pointing straight down in the world (random yaw), whatever way
+    the object rests: R_O_TCP = R_W_O^T . Rz(yaw) . TOP_DOWN."""
     from scipy.spatial.transform import Rotation
 
     yaw = rng.uniform(-np.pi / 2, np.pi / 2, n)
-    R = T_W_Osim[:3, :3].T @ Rotation.from_euler("z", yaw[:, None]).as_matrix()
-    return Rotation.from_matrix(R).as_rotvec() / np.pi
+    return T_W_Osim[:3, :3].T @ Rotation.from_euler("z", yaw).as_matrix() @ TOP_DOWN
 
 
 # what may differ between a run and its resumption

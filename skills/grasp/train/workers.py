@@ -25,10 +25,10 @@ def _yield_cpu() -> None:
         os.nice(WORKER_NICENESS)
 
 
-def _init(platform: str, obj: str, stance: str = "mesh") -> None:
+def _init(platform: str, obj: str, scene: dict) -> None:
     global _worker
     _yield_cpu()
-    _worker = Evaluator(platform, obj, stance=stance)
+    _worker = Evaluator(platform, obj, **scene)
 
 
 def _evaluate_chunk(genomes: np.ndarray) -> list[Evaluation]:
@@ -36,15 +36,16 @@ def _evaluate_chunk(genomes: np.ndarray) -> list[Evaluation]:
 
 
 class LocalPool:
-    """``workers`` processes, each with its own world (0: evaluate in this process)."""
+    """``workers`` processes, each with its own world (0: evaluate in this process); ``scene``: the Evaluator's
+    keyword arguments."""
 
-    def __init__(self, platform: str, obj: str, workers: int, stance: str = "mesh"):
+    def __init__(self, platform: str, obj: str, workers: int, **scene):
         self.workers = workers
         if workers <= 0:
-            _init(platform, obj, stance)
+            _init(platform, obj, scene)
             self.pool = None
         else:
-            self.pool = mp.get_context("spawn").Pool(workers, initializer=_init, initargs=(platform, obj, stance))
+            self.pool = mp.get_context("spawn").Pool(workers, initializer=_init, initargs=(platform, obj, scene))
 
     def map(self, genomes: np.ndarray) -> list[Evaluation]:
         if self.pool is None:
@@ -61,7 +62,7 @@ class LocalPool:
 class RayPool:
     """The same evaluations on Ray actors (``address``: 'auto', 'ray://host:port', or None for a local instance)."""
 
-    def __init__(self, platform: str, obj: str, workers: int, address: str | None, stance: str = "mesh"):
+    def __init__(self, platform: str, obj: str, workers: int, address: str | None, **scene):
         try:
             import ray
         except ImportError as exc:
@@ -75,7 +76,7 @@ class RayPool:
                 **({} if address else {"num_cpus": max(1, workers)}),
             )
         actor = ray.remote(_RayWorker)
-        self.actors = [actor.remote(platform, obj, stance) for _ in range(max(1, workers))]
+        self.actors = [actor.remote(platform, obj, **scene) for _ in range(max(1, workers))]
 
     def map(self, genomes: np.ndarray) -> list[Evaluation]:
         chunks = [c for c in np.array_split(genomes, len(self.actors) * 4) if len(c)]
@@ -88,15 +89,15 @@ class RayPool:
 
 
 class _RayWorker:
-    def __init__(self, platform: str, obj: str, stance: str = "mesh"):
+    def __init__(self, platform: str, obj: str, **scene):
         _yield_cpu()
-        self.evaluator = Evaluator(platform, obj, stance=stance)
+        self.evaluator = Evaluator(platform, obj, **scene)
 
     def evaluate(self, genomes: Sequence[np.ndarray]) -> list[Evaluation]:
         return [self.evaluator.evaluate(g).compact() for g in genomes]
 
 
-def make_pool(platform: str, obj: str, workers: int, cluster: str | None, stance: str = "mesh"):
+def make_pool(platform: str, obj: str, workers: int, cluster: str | None, **scene):
     if cluster is None:
-        return LocalPool(platform, obj, workers, stance)
-    return RayPool(platform, obj, workers, None if cluster == "local" else cluster, stance)
+        return LocalPool(platform, obj, workers, **scene)
+    return RayPool(platform, obj, workers, None if cluster == "local" else cluster, **scene)
