@@ -27,19 +27,20 @@ from qdgrasp.skills.grasp.train.search import ALGORITHMS, TrainConfig, print_pro
 
 
 def per_core_rates(platform: str, obj: str, encoding: str, n: int = 200) -> dict:
-    """One process: evaluations/s on random genomes, and raw steps/s of the same world (the limit)."""
+    """One process: raw steps/s of the grasp world at rest (the limit; measured first: a world left with the gripper
+    commanded shut by the last episode steps slower), then evaluations/s on random genomes."""
     ev = Evaluator(platform, obj, encoding=encoding)
-    rng = np.random.default_rng(0)
-    genomes = ev.space.random(rng, n)
-    t0 = time.perf_counter()
-    results = [ev.evaluate(g) for g in genomes]
-    dt = time.perf_counter() - t0
     state = ev.world.save()
     t0 = time.perf_counter()
     for _ in range(5000):
         pb.stepSimulation(physicsClientId=ev.world.client)
     raw = 5000 / (time.perf_counter() - t0)
     ev.world.restore(state)
+    rng = np.random.default_rng(0)
+    genomes = ev.space.random(rng, n)
+    t0 = time.perf_counter()
+    results = [ev.evaluate(g) for g in genomes]
+    dt = time.perf_counter() - t0
     executed = [r for r in results if r.reason != "unreachable"]
     ev.close()
     return {
