@@ -386,6 +386,9 @@ def main(argv: list[str] | None = None) -> int:
     except QDGraspError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # `qdgrasp ... | head`: the reader left; not an error of ours (Python docs' recipe)
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 1
 
 
 if __name__ == "__main__":
