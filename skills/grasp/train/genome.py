@@ -30,17 +30,6 @@ from scipy.spatial.transform import Rotation
 TOP_DOWN = np.diag([1.0, -1.0, -1.0])  # TCP z pointing down the object's z axis
 
 
-ENCODINGS = ("compact", "published")
-
-
-def genome_space(encoding: str, bounds_O: np.ndarray, synergies: tuple[str, ...]) -> GenomeSpace | EulerGenomeSpace:
-    if encoding == "compact":
-        return GenomeSpace(bounds_O, synergies)
-    if encoding == "published":
-        return EulerGenomeSpace(bounds_O, synergies)
-    raise ValueError(f"unknown genome encoding '{encoding}'; choose one of {', '.join(ENCODINGS)}")
-
-
 @dataclass(frozen=True)
 class _Space:
     """What both encodings share: the object's box, the synergies (uniform over the last gene), the descriptor
@@ -180,3 +169,13 @@ class EulerGenomeSpace(_Space):
             T[:3, :3] = Rotation.from_euler("xyz", 2.0 * np.pi * g[6 * i + 3 : 6 * i + 6]).as_matrix()
             poses.append(T)
         return poses[0], poses[1], poses[2], self._synergy(g)
+
+
+SPACES = {"compact": GenomeSpace, "published": EulerGenomeSpace}
+ENCODINGS = tuple(SPACES)
+
+
+def genome_space(encoding: str, bounds_O: np.ndarray, synergies: tuple[str, ...]) -> GenomeSpace | EulerGenomeSpace:
+    if encoding not in SPACES:
+        raise ValueError(f"unknown genome encoding '{encoding}'; choose one of {', '.join(ENCODINGS)}")
+    return SPACES[encoding](bounds_O, synergies)
