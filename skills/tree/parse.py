@@ -12,7 +12,7 @@ qualified with the instance name. Parameters of type ``key`` are how a subtree r
 
 from __future__ import annotations
 
-import contextlib
+import math
 import os
 import re
 from collections.abc import Iterable, Mapping
@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import yaml
+import numpy as np
 
 from qdgrasp.errors import ConfigError, NotFoundError
 from qdgrasp.skills.tree import registry
@@ -45,7 +45,7 @@ from qdgrasp.skills.tree.spec import (
     TreeSpec,
     Where,
 )
-from qdgrasp.yamlio import LineMap, Loc, dotted, load_yaml
+from qdgrasp.yamlio import LineMap, Loc, dotted, load_yaml, parse_yaml
 
 FILE_KEYS = ("description", "params", "subtrees", "tree")
 SUBTREE_KEYS = ("description", "params", "tree")
@@ -67,6 +67,10 @@ CONDITION_OPS = ("exists", "equals", "not_equals")
 PARAM_RE = re.compile(r"\$\{([A-Za-z_][A-Za-z0-9_]*)\}")
 _NAME_RE = re.compile(r"[A-Za-z_][A-Za-z0-9_\-]*")
 _BAD = object()  # a value already reported as a problem
+MAX_NODES = 10_000  # nodes of a tree once every subtree use is expanded (trees/grasp.yaml: about 50)
+MAX_SUBTREE_DEPTH = 32  # subtrees used inside subtrees, levels deep
+MAX_SECONDS = 7 * 24 * 3600.0  # a timeout longer than a week is a typo, not a plan
+MAX_ATTEMPTS = 1000  # retry attempts
 
 
 # ---- problems ------------------------------------------------------------------------------------------------------
@@ -152,6 +156,7 @@ class _Loader:
         self.problems: list[Problem] = []
         self.files: dict[Path, _File | None] = {}
         self.ids: set[str] = set()
+        self.expanded = 0  # instance nodes made so far, against MAX_NODES
 
     # problems
 
@@ -160,6 +165,25 @@ class _Loader:
         problem = Problem(lines.file, lines.line(line_of or loc), dotted(loc) or None, message)
         if problem not in self.problems:
             self.problems.append(problem)
+
+    def fatal(self, s: _Scope, loc: Loc, message: str) -> None:
+        """A problem that stops loading at once (further expansion would only repeat it, at great cost)."""
+        self.err(s.lines, loc, message)
+        self.raise_if_any()
+
+    def count(self, s: _Scope, loc: Loc) -> None:
+        """One more node in the expanded tree; refuse trees whose subtree uses multiply beyond ``MAX_NODES``."""
+        if s.template:
+            return
+        self.expanded += 1
+        if self.expanded > MAX_NODES:
+            chain = " -> ".join(d.label for d in (*s.stack, s.definition))
+            self.fatal(
+                s,
+                loc,
+                f"the tree expands to more than {MAX_NODES} nodes (subtrees used within subtrees multiply): "
+                f"stopped expanding {chain}",
+            )
 
     def raise_if_any(self) -> None:
         if self.problems:
@@ -301,6 +325,9 @@ class _Loader:
                 lines, loc, f"parameter '{decl.name}' is a blackboard key, written '{{name}}'; found {describe(value)}"
             )
             return _BAD
+        if not _finite(value):
+            self.err(lines, loc, f"parameter '{decl.name}': expected finite numbers; found {describe(value)}")
+            return _BAD
         if decl.type == "any":
             return value
         try:
@@ -375,10 +402,12 @@ class _Loader:
 
     def expand(self, s: _Scope) -> None:
         for node, defn, loc in s.pending:
+            chain = " -> ".join(d.label for d in (*s.stack, s.definition, defn))
             if defn is s.definition or defn in s.stack:
-                chain = " -> ".join(d.label for d in (*s.stack, s.definition, defn))
                 self.err(s.lines, loc, f"subtree cycle: {chain}", (*loc, "subtree"))
                 continue
+            if len(s.stack) + 1 >= MAX_SUBTREE_DEPTH:
+                self.fatal(s, loc, f"subtrees nested more than {MAX_SUBTREE_DEPTH} levels deep: {chain}")
             namespace = "/" + "/".join(re.sub(r"[^A-Za-z0-9_]", "_", part) for part in node.name.split("/"))
             body = self.instance(defn, node.params, namespace, node.name + "/", (*s.stack, s.definition))
             if body is not None:
@@ -389,6 +418,7 @@ class _Loader:
         return Where(s.lines.file, s.lines.line((*loc, kind)), dotted(loc))
 
     def node(self, data: Any, loc: Loc, s: _Scope) -> Node | None:
+        self.count(s, loc)
         if not isinstance(data, dict):
             self.err(s.lines, loc, f"expected a node: a mapping with one of {', '.join(KINDS)}; found {describe(data)}")
             return None
@@ -505,7 +535,8 @@ class _Loader:
                 return _BAD
         return value
 
-    def number(self, settings: dict, key: str, sloc: Loc, s: _Scope, kind: type, what: str) -> Any:
+    def number(self, settings: dict, key: str, sloc: Loc, s: _Scope, kind: type, what: str, most: float) -> Any:
+        """A positive number at most ``most`` (finite: ``.inf`` would switch a timeout off)."""
         if key not in settings:
             self.err(s.lines, sloc, f"missing '{key}': {what}")
             return _BAD
@@ -517,6 +548,9 @@ class _Loader:
             ok = ok and isinstance(value, int)
         if not ok:
             self.err(s.lines, (*sloc, key), f"expected {what}; found {describe(value)}")
+            return _BAD
+        if not value <= most:  # also nan
+            self.err(s.lines, (*sloc, key), f"expected {what}, at most {most:g}; found {value}")
             return _BAD
         return value
 
@@ -611,7 +645,7 @@ class _Loader:
         )
 
     def retry(self, st: dict, sloc: Loc, s: _Scope, common: dict) -> Node:
-        attempts = self.number(st, "attempts", sloc, s, int, "the number of attempts, an integer >= 1")
+        attempts = self.number(st, "attempts", sloc, s, int, "the number of attempts, an integer >= 1", MAX_ATTEMPTS)
         codes = self.sub(st.get("codes"), (*sloc, "codes"), s)
         if isinstance(codes, str):
             codes = [codes]
@@ -627,7 +661,7 @@ class _Loader:
         )
 
     def timeout(self, st: dict, sloc: Loc, s: _Scope, common: dict) -> Node:
-        seconds = self.number(st, "seconds", sloc, s, float, "a duration in seconds, > 0")
+        seconds = self.number(st, "seconds", sloc, s, float, "a duration in seconds, > 0", MAX_SECONDS)
         if isinstance(seconds, int):
             seconds = float(seconds)
         return Timeout(**common, seconds=1.0 if seconds is _BAD else seconds, children=self.child(st, sloc, s))
@@ -736,6 +770,9 @@ class _Loader:
                     except TypeError as exc:
                         self.err(s.lines, ploc, f"input '{port}' of {bname}: {exc}")
                         continue
+                    if not _finite(binding):
+                        self.err(s.lines, ploc, f"input '{port}' of {bname}: expected finite numbers; found {binding}")
+                        continue
                 bound[section][port] = binding
         for section, ports in (("inputs", cls.inputs), ("outputs", cls.outputs)):
             for port, spec in ports.items():
@@ -836,8 +873,11 @@ class _Loader:
                 )
                 continue
             if isinstance(value, str) and decl.type not in ("str", "key", "any"):
-                with contextlib.suppress(yaml.YAMLError):
-                    value = yaml.safe_load(value)
+                try:
+                    value = parse_yaml(value, f"parameter '{name}'")[0]
+                except ConfigError as exc:
+                    self.err(lines, ("params", name), str(exc))
+                    continue
             value = self.param_value(decl, value, ("params", name), lines, "/")
             if value is not _BAD:
                 values[name] = value
@@ -850,6 +890,19 @@ class _Loader:
                     f"params={{'{name}': ...}} or --param {name}=VALUE)",
                 )
         return values
+
+
+def _finite(value: Any) -> bool:
+    """No inf or nan anywhere in a literal (numbers, lists, tuples, arrays, mappings)."""
+    if isinstance(value, float):
+        return math.isfinite(value)
+    if isinstance(value, list | tuple):
+        return all(_finite(v) for v in value)
+    if isinstance(value, dict):
+        return all(_finite(v) for v in value.values())
+    if isinstance(value, np.ndarray) and value.dtype.kind in "fc":
+        return bool(np.all(np.isfinite(value)))
+    return True
 
 
 def _as_text(value: Any) -> str:
