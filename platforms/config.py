@@ -2,29 +2,80 @@
 
 Only per-field checks live here. Checks that relate fields to each other or to the robot description (joint
 names, limits, synergies, the driver class) are done by the loader, which knows where each value sits in the file.
+
+Numbers are strict and finite (``qdgrasp.yamlio.StrictModel``) and lie within physical ranges, the constants below:
+a value outside them is a typo or an attempt to switch a check off (``status_timeout: .inf`` is no watchdog), never a
+robot. docs/platforms.md lists the ranges with their reasons.
 """
 
 from __future__ import annotations
 
 import math
 from typing import Annotated, Literal
+from urllib.parse import parse_qs
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import BaseModel, Field, field_validator, model_validator
 
-Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]
-Name = Annotated[str, Field(min_length=1)]
+from qdgrasp.yamlio import STRICT
+
+MAX_POSITION = 100.0  # m: poses (base, camera, tool offset) within 100 m of the world origin
+MAX_ANGLE = 4 * math.pi  # rad: rpy angles and joint position limits (two turns either way)
+MAX_VELOCITY = 20.0  # rad/s or m/s: above the fastest industrial joint (about 14 rad/s)
+MAX_ACCELERATION = 500.0  # rad/s^2 or m/s^2
+MAX_JERK = 1e6  # rad/s^3 or m/s^3 (the FR3: 5000)
+STATUS_TIMEOUT = (0.0, 1.0)  # s, (low, high]: beyond 1 s the arm moves blind for a second
+COMMAND_RATE = (50.0, 2000.0)  # Hz, [low, high]: robot interfaces take 125 Hz (UR) to 1 kHz (FR3)
 
 
 class Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = STRICT
+
+
+Vec3 = Annotated[list[Annotated[float, Field(ge=-MAX_POSITION, le=MAX_POSITION)]], Field(min_length=3, max_length=3)]
+Angles = Annotated[list[Annotated[float, Field(ge=-MAX_ANGLE, le=MAX_ANGLE)]], Field(min_length=3, max_length=3)]
+Name = Annotated[str, Field(min_length=1)]
+CanInterface = Literal["virtual", "udp_multicast", "socketcan", "pcan", "kvaser", "slcan"]
+StatusTimeout = Annotated[
+    float,
+    Field(
+        gt=STATUS_TIMEOUT[0],
+        le=STATUS_TIMEOUT[1],
+        description="s without status before the driver stops the robot and raises; in (0, 1]",
+    ),
+]
+AllowNetwork = Annotated[
+    bool,
+    Field(
+        description="let this transport's traffic leave the host (LCM ttl > 0, a network provider); "
+        "default false: loopback only"
+    ),
+]
+
+
+def lcm_url_problem(url: str, allow_network: bool) -> str | None:
+    """Why ``url`` may send LCM traffic off this host, or None. LCM's udpm default ttl is 0 (host only)."""
+    provider, sep, rest = url.partition("://")
+    if not sep:
+        return f"expected an LCM URL such as udpm://239.255.76.67:7667?ttl=0; found {url!r}"
+    if allow_network or provider == "memq":
+        return None
+    if provider != "udpm":
+        return f"LCM provider '{provider}' reaches other hosts; use udpm with ttl=0, or set allow_network: true"
+    query = parse_qs(rest.partition("?")[2], keep_blank_values=True)
+    ttl = query.get("ttl", ["0"])[-1]
+    if not ttl.isdigit():
+        return f"expected an integer ttl in {url!r}; found {ttl!r}"
+    if int(ttl) > 0:
+        return f"ttl={ttl} sends LCM packets off this host; use ttl=0, or set allow_network: true to allow it"
+    return None
 
 
 class Pose(Strict):
     """A rigid transform: position plus either roll-pitch-yaw (rad, fixed axes XYZ as in URDF) or a quaternion."""
 
     xyz: Vec3 = [0.0, 0.0, 0.0]
-    rpy: Vec3 | None = None
+    rpy: Angles | None = None
     quat: Annotated[list[float], Field(min_length=4, max_length=4, description="[x, y, z, w]")] | None = None
 
     @model_validator(mode="after")
@@ -69,11 +120,13 @@ class RobotDescription(Strict):
 
 
 class JointLimit(Strict):
-    lower: float | None = None
-    upper: float | None = None
-    velocity: float | None = Field(None, gt=0)
-    acceleration: float | None = Field(None, gt=0)
-    jerk: float | None = Field(None, gt=0)
+    """Overrides of one joint's limits; they may only narrow the URDF's (see ``Arm.limits_replace_urdf``)."""
+
+    lower: float | None = Field(None, ge=-MAX_ANGLE, le=MAX_ANGLE, description="rad or m")
+    upper: float | None = Field(None, ge=-MAX_ANGLE, le=MAX_ANGLE, description="rad or m")
+    velocity: float | None = Field(None, gt=0, le=MAX_VELOCITY, description="rad/s or m/s, in (0, 20]")
+    acceleration: float | None = Field(None, gt=0, le=MAX_ACCELERATION, description="rad/s^2 or m/s^2, in (0, 500]")
+    jerk: float | None = Field(None, gt=0, le=MAX_JERK, description="rad/s^3 or m/s^3, in (0, 1e6]")
 
     @model_validator(mode="after")
     def _ordered(self) -> JointLimit:
@@ -90,9 +143,19 @@ class Tcp(Strict):
 class Arm(Strict):
     joints: list[Name] = Field(min_length=1)
     tcp: Tcp
-    limits: dict[Name, JointLimit] = Field({}, description="overrides of the URDF where the real robot differs")
-    default_acceleration: float = Field(5.0, gt=0, description="rad/s^2 for joints without an acceleration limit")
-    configurations: dict[Name, list[float]] = Field(
+    limits: dict[Name, JointLimit] = Field(
+        {}, description="overrides of the URDF where the real robot differs: they may only narrow its limits"
+    )
+    limits_replace_urdf: bool = Field(
+        False,
+        description="true only where the URDF is a kinematic stand-in for another robot (fr3: the Panda's "
+        "description): 'limits' then replace its limits instead of narrowing them, within the physical ranges "
+        "and one turn per revolute joint",
+    )
+    default_acceleration: float = Field(
+        5.0, gt=0, le=MAX_ACCELERATION, description="rad/s^2 for joints without an acceleration limit, in (0, 500]"
+    )
+    configurations: dict[Name, list[Annotated[float, Field(ge=-MAX_ANGLE, le=MAX_ANGLE)]]] = Field(
         description="named arm configurations; 'home' is required. Optionally 'folded': one known to self-collide"
     )
 
@@ -105,15 +168,17 @@ class Arm(Strict):
 
 
 class IkParams(Strict):
-    position_tolerance: float = Field(1e-4, gt=0, description="m")
-    orientation_tolerance: float = Field(1e-3, gt=0, description="rad")
-    max_iterations: int = Field(30, ge=1, description="iterations per attempt")
-    local_restarts: int = Field(4, ge=0, description="restarts near the seed (small perturbations) tried first")
-    restarts: int = Field(64, ge=0, description="random restart seeds tried after the seeded attempt")
-    parallel_seeds: int = Field(8, ge=1, description="restart seeds tried at once per target (vectorised)")
-    damping: float = Field(1e-4, gt=0, description="Levenberg-Marquardt damping")
-    error_damping: float = Field(0.1, ge=0, description="extra damping per squared error (Sugihara-style)")
-    seed: int = 0
+    position_tolerance: float = Field(1e-4, gt=0, le=0.01, description="m")
+    orientation_tolerance: float = Field(1e-3, gt=0, le=0.1, description="rad")
+    max_iterations: int = Field(30, ge=1, le=10_000, description="iterations per attempt")
+    local_restarts: int = Field(
+        4, ge=0, le=10_000, description="restarts near the seed (small perturbations) tried first"
+    )
+    restarts: int = Field(64, ge=0, le=10_000, description="random restart seeds tried after the seeded attempt")
+    parallel_seeds: int = Field(8, ge=1, le=4096, description="restart seeds tried at once per target (vectorised)")
+    damping: float = Field(1e-4, gt=0, le=1.0, description="Levenberg-Marquardt damping")
+    error_damping: float = Field(0.1, ge=0, le=100.0, description="extra damping per squared error (Sugihara-style)")
+    seed: int = Field(0, ge=0, lt=2**32)
 
 
 class Ik(Strict):
@@ -127,13 +192,13 @@ class Synergy(Strict):
     Keys are actuated gripper joints; a parallel gripper may use the key ``width`` (m) instead.
     """
 
-    preshape: dict[Name, float]
-    close: dict[Name, float]
+    preshape: dict[Name, Annotated[float, Field(ge=-MAX_ANGLE, le=MAX_ANGLE)]]
+    close: dict[Name, Annotated[float, Field(ge=-MAX_ANGLE, le=MAX_ANGLE)]]
 
 
 class Parallel(Strict):
-    max_width: float = Field(gt=0, description="m, fully open")
-    joint_per_width: float = Field(gt=0, description="joint value per metre of opening (0.5 for two fingers)")
+    max_width: float = Field(gt=0, le=1.0, description="m, fully open")
+    joint_per_width: float = Field(gt=0, le=100.0, description="joint value per metre of opening (0.5 for two fingers)")
 
 
 class Gripper(Strict):
@@ -149,20 +214,31 @@ class LcmTransport(Strict):
     protocol: Literal["drake_panda", "joint"] = Field(
         description="drake_panda: drake's lcmt_panda_command/status; joint: qdgrasp_lcm.lcmt_joint_command/status"
     )
-    url: Name = "udpm://239.255.76.67:7667?ttl=0"
+    url: Name = Field("udpm://239.255.76.67:7667?ttl=0", description="LCM URL; ttl must be 0 unless allow_network")
     command_channel: Name
     status_channel: Name
-    status_timeout: float = Field(0.15, gt=0, description="s without status before the driver raises")
+    status_timeout: StatusTimeout = 0.15
+    allow_network: AllowNetwork = False
+
+    @model_validator(mode="after")
+    def _host_only(self) -> LcmTransport:
+        problem = lcm_url_problem(self.url, self.allow_network)
+        if problem:
+            raise ValueError(problem)
+        return self
 
 
 class CanTransport(Strict):
     kind: Literal["can"]
     protocol: Literal["sih"] = Field(description="sih: the SIH hand frames (see platforms/ur5_sih/README.md)")
-    interface: Literal["virtual", "udp_multicast", "socketcan", "pcan", "kvaser", "slcan"] = "udp_multicast"
+    interface: CanInterface = "udp_multicast"
     channel: Name
-    bitrate: int = Field(1_000_000, gt=0)
-    node_ids: dict[Name, int] = Field(description="CAN ids of the frames (command, status, heartbeat, ...)")
-    status_timeout: float = Field(0.15, gt=0, description="s without a status frame before the driver raises")
+    bitrate: int = Field(1_000_000, ge=10_000, le=8_000_000, description="bit/s (CAN FD data phase: up to 8 M)")
+    node_ids: dict[Name, Annotated[int, Field(ge=0, le=0x1FFFFFFF)]] = Field(
+        description="CAN ids of the frames (command, status, heartbeat, ...): 11 or 29 bits"
+    )
+    status_timeout: StatusTimeout = 0.15
+    allow_network: AllowNetwork = False
 
     @model_validator(mode="after")
     def _ids(self) -> CanTransport:
@@ -179,19 +255,24 @@ class Driver(Strict):
     class_: Name = Field(
         alias="class",
         pattern=r"^[\w./-]+\.py:[A-Za-z_]\w*$",
-        description="'driver.py:ClassName', relative to the platform folder",
+        description="'driver.py:ClassName': a file inside the platform folder (no '..', no absolute path)",
     )
-    command_rate: float = Field(250.0, gt=0, description="Hz at which arm commands are streamed")
+    command_rate: float = Field(
+        250.0,
+        ge=COMMAND_RATE[0],
+        le=COMMAND_RATE[1],
+        description="Hz at which arm commands are streamed, in [50, 2000]",
+    )
     transports: dict[Name, Transport] = Field({}, description="named endpoints: 'arm' and 'hand'")
 
 
 class Camera(Strict):
-    width: int = Field(gt=0)
-    height: int = Field(gt=0)
-    fx: float = Field(gt=0)
-    fy: float = Field(gt=0)
-    cx: float
-    cy: float
+    width: int = Field(gt=0, le=16384)
+    height: int = Field(gt=0, le=16384)
+    fx: float = Field(gt=0, le=1e5, description="pixels")
+    fy: float = Field(gt=0, le=1e5, description="pixels")
+    cx: float = Field(ge=-16384, le=16384, description="pixels")
+    cy: float = Field(ge=-16384, le=16384, description="pixels")
     T_W_C: Pose = Field(description="camera pose in the world (optical frame: z forward, x right, y down)")
     depth_noise: Literal["none", "d435", "d455"] = "d435"
 

@@ -9,7 +9,9 @@ what ``qdgrasp platform new`` copies and is not itself a platform.
 from __future__ import annotations
 
 import importlib.metadata
+import math
 import os
+import xml.etree.ElementTree as ET
 from functools import lru_cache
 from pathlib import Path
 
@@ -17,7 +19,7 @@ import numpy as np
 
 from qdgrasp.errors import ConfigError, NotFoundError
 from qdgrasp.platforms.config import PlatformConfig
-from qdgrasp.platforms.description import build_description
+from qdgrasp.platforms.description import build_description, resolve
 from qdgrasp.platforms.driver import Driver
 from qdgrasp.platforms.platform import Platform
 from qdgrasp.yamlio import LineMap, load_yaml, validate
@@ -100,6 +102,7 @@ def _load_cached(config_file: Path, _mtime: int) -> Platform:
     if cfg.name != folder.name and folder != TEMPLATE_DIR:
         raise lines.error(("name",), f"expected the folder name '{folder.name}'; found '{cfg.name}'")
     _check_consistency(cfg, lines)
+    _check_limit_overrides(cfg, folder, lines)
     description = build_description(cfg.name, folder, cfg.robot, lines, cfg.arm.limits)
     platform = Platform(cfg, folder, lines, description)
     _check_against_description(platform, lines)
@@ -141,10 +144,69 @@ def _check_consistency(cfg: PlatformConfig, lines: LineMap) -> None:
         )
 
 
+def _urdf_joints(cfg: PlatformConfig, folder: Path) -> dict[str, tuple[str, ET.Element | None, Path]]:
+    """Type, ``<limit>`` element and file of every joint in the platform's URDF and attachments, as written there."""
+    joints: dict[str, tuple[str, ET.Element | None, Path]] = {}
+    for ref in (cfg.robot.urdf, *(a.urdf for a in cfg.robot.attach)):
+        path = resolve(ref, folder)
+        try:
+            root = ET.parse(path).getroot()
+        except (OSError, ET.ParseError):
+            continue  # build_description reports it, located
+        for j in root.iter("joint"):
+            joints[j.get("name")] = (j.get("type", ""), j.find("limit"), path)
+    return joints
+
+
+def _check_limit_overrides(cfg: PlatformConfig, folder: Path, lines: LineMap) -> None:
+    """``arm.limits`` may only narrow the URDF's limits (unless ``limits_replace_urdf``); a range over one turn of a
+    revolute joint must come from the URDF itself."""
+    joints = _urdf_joints(cfg, folder)
+    for name, o in cfg.arm.limits.items():
+        if name not in joints:
+            continue  # reported against arm.joints later
+        kind, lim, urdf = joints[name]
+        keys = ("velocity",) if kind == "continuous" else ("lower", "upper", "velocity")
+        urdf_value = {k: float(lim.get(k)) for k in keys if lim is not None and lim.get(k) is not None}
+        for key in () if cfg.arm.limits_replace_urdf else urdf_value:
+            value, limit = getattr(o, key), urdf_value[key]
+            if value is not None and (value < limit - 1e-9 if key == "lower" else value > limit + 1e-9):
+                raise lines.error(
+                    ("arm", "limits", name, key),
+                    f"joint '{name}': {key} {value} is wider than the URDF's {limit} ({urdf}); "
+                    "an override may only narrow the URDF's limits",
+                )
+        if kind in ("revolute", "continuous") and (o.lower is not None or o.upper is not None):
+            lo = o.lower if o.lower is not None else urdf_value.get("lower", -math.inf)
+            hi = o.upper if o.upper is not None else urdf_value.get("upper", math.inf)
+            from_urdf = urdf_value.get("lower", math.inf) <= lo and hi <= urdf_value.get("upper", -math.inf)
+            if hi - lo > 2 * math.pi + 1e-9 and not from_urdf:
+                raise lines.error(
+                    ("arm", "limits", name, "lower" if o.lower is not None else "upper"),
+                    f"joint '{name}': range [{lo}, {hi}] spans more than one turn (2 pi); "
+                    "give both lower and upper, within one turn (a wider range must come from the URDF)",
+                )
+
+
+def _driver_file(p: Platform, lines: LineMap) -> Path:
+    """The file of ``driver.class``: it must lie inside the platform folder (symlinks resolved)."""
+    file = p.config.driver.class_.split(":")[0]
+    folder = p.folder.resolve()
+    path = (folder / file).resolve()
+    if Path(file).is_absolute() or ".." in Path(file).parts or not path.is_relative_to(folder):
+        raise lines.error(
+            ("driver", "class"),
+            f"expected a file inside the platform folder {folder}; found '{file}' (resolves to {path}): "
+            "driver code runs only from the platform's own folder",
+        )
+    if not path.is_file():
+        raise lines.error(("driver", "class"), f"driver file not found: {path}")
+    return path
+
+
 def _check_against_description(p: Platform, lines: LineMap) -> None:
     """What the schema alone cannot know: names and values that must agree with the URDF and the folder."""
     cfg, desc = p.config, p.description
-    import xml.etree.ElementTree as ET
 
     root = ET.parse(desc.urdf_path).getroot()
     links = {link.get("name") for link in root.findall("link")}
@@ -195,15 +257,16 @@ def _check_against_description(p: Platform, lines: LineMap) -> None:
                         ("gripper", "synergies", syn, phase), f"expected joint '{j}' within [{lo}, {hi}]; found {v:.4g}"
                     )
 
-    file, cls = cfg.driver.class_.split(":")
-    if not (p.folder / file).is_file():
-        raise lines.error(("driver", "class"), f"driver file not found: {p.folder / file}")
+    cls = cfg.driver.class_.split(":")[1]
+    path = _driver_file(p, lines)
     try:
         driver_cls = p.driver_class()
     except AttributeError:
-        raise lines.error(("driver", "class"), f"class '{cls}' is not defined in {p.folder / file}") from None
+        raise lines.error(("driver", "class"), f"class '{cls}' is not defined in {path}") from None
+    except SystemExit as exc:  # a module that exits must not make `platform validate` succeed (or end the caller)
+        raise lines.error(("driver", "class"), f"importing {path} called sys.exit({exc.code!r})") from None
     except Exception as exc:
-        raise lines.error(("driver", "class"), f"importing {p.folder / file} failed: {exc!r}") from exc
+        raise lines.error(("driver", "class"), f"importing {path} failed: {exc!r}") from exc
     if not (isinstance(driver_cls, type) and issubclass(driver_cls, Driver)):
         raise lines.error(
             ("driver", "class"), f"expected a subclass of qdgrasp.platforms.driver.Driver; found {driver_cls!r}"

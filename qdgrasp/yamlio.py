@@ -26,7 +26,7 @@ from pathlib import Path
 from typing import Any, ClassVar, TypeVar
 
 import yaml
-from pydantic import BaseModel, ValidationError
+from pydantic import BaseModel, ConfigDict, ValidationError
 from yaml.composer import Composer
 from yaml.constructor import ConstructorError, SafeConstructor
 from yaml.nodes import MappingNode, Node, ScalarNode, SequenceNode
@@ -335,3 +335,11 @@ def validate(model: type[M], data: Any, lines: LineMap, context: dict | None = N
 def _show(value: Any) -> str:
     text = repr(value)
     return text if len(text) <= 80 else text[:77] + "..."
+
+
+STRICT = ConfigDict(extra="forbid", frozen=True, strict=True, allow_inf_nan=False)
+"""The model config of every file schema: unknown fields forbidden, values strictly typed and finite.
+
+Strict: the text ``'-2.7437'`` is not a number, ``true`` is not 1, ``1`` is not text (an int is still a float).
+Finite: ``.inf`` and ``.nan`` are refused wherever a float is expected (an infinite timeout is no timeout).
+"""

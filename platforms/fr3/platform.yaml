@@ -15,6 +15,7 @@ arm:
   tcp:
     link: panda_hand
     offset: {xyz: [0.0, 0.0, 0.1034]}   # between the fingertips
+  limits_replace_urdf: true   # the Panda URDF stands in for the FR3's kinematics: its limits are not the FR3's
   limits:   # FR3 datasheet: position (rad), velocity (rad/s), acceleration (rad/s^2), jerk (rad/s^3)
     panda_joint1: {lower: -2.7437, upper: 2.7437, velocity: 2.62, acceleration: 10.0, jerk: 5000.0}
     panda_joint2: {lower: -1.7837, upper: 1.7837, velocity: 2.62, acceleration: 10.0, jerk: 5000.0}

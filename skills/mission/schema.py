@@ -7,14 +7,18 @@ import math
 from pathlib import Path
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import BaseModel, Field, field_validator, model_validator
 
 from qdgrasp.errors import ConfigError, NotFoundError
-from qdgrasp.yamlio import load_yaml, validate
+from qdgrasp.platforms.config import AllowNetwork, CanInterface, lcm_url_problem
+from qdgrasp.yamlio import STRICT, load_yaml, validate
+
+MAX_TASK_SECONDS = 7 * 24 * 3600.0  # a task timeout beyond a week is a typo
+MAX_PLACE = 10.0  # m: objects are placed within 10 m of the world origin
 
 
 class Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = STRICT
 
 
 class PlacedObject(Strict):
@@ -26,8 +30,10 @@ class PlacedObject(Strict):
     @field_validator("pose")
     @classmethod
     def _xy_yaw(cls, v):
-        if isinstance(v, list) and (len(v) != 3 or not all(math.isfinite(x) for x in v)):
-            raise ValueError("expected [x, y, yaw] (m, m, rad)")
+        if isinstance(v, list) and (
+            len(v) != 3 or not all(math.isfinite(x) for x in v) or max(abs(v[0]), abs(v[1])) > MAX_PLACE
+        ):
+            raise ValueError(f"expected [x, y, yaw] (m, m, rad), finite, x and y within {MAX_PLACE:g} m")
         return v
 
 
@@ -39,17 +45,25 @@ class World(Strict):
     )
     camera: str | None = Field(None, description="the platform camera perception uses (default: its first)")
     objects: list[PlacedObject] = []
-    lcm_url: str | None = None
+    lcm_url: str | None = Field(None, description="replaces the platform's LCM URL; ttl must be 0 unless allow_network")
     can_channel: str | None = None
-    can_interface: str | None = None
+    can_interface: CanInterface | None = None
+    allow_network: AllowNetwork = False
     realtime: bool = Field(False, description="sim: step the physics in real time (as with --gui)")
+
+    @model_validator(mode="after")
+    def _host_only(self) -> World:
+        problem = self.lcm_url and lcm_url_problem(self.lcm_url, self.allow_network)
+        if problem:
+            raise ValueError(problem)
+        return self
 
 
 class Task(Strict):
     tree: str = Field(description="tree name (trees/) or path")
     name: str | None = None
     params: dict = {}
-    timeout: Annotated[float, Field(gt=0)] = 120.0
+    timeout: Annotated[float, Field(gt=0, le=MAX_TASK_SECONDS, description="s, at most a week")] = 120.0
     on_failure: Literal["continue", "abort"] = "continue"
 
 
