@@ -15,7 +15,7 @@ from typing import Annotated, Literal
 from urllib.parse import parse_qs
 
 import numpy as np
-from pydantic import BaseModel, Field, field_validator, model_validator
+from pydantic import BaseModel, Field, ValidationInfo, field_validator, model_validator
 
 from qdgrasp.yamlio import STRICT
 
@@ -214,18 +214,19 @@ class LcmTransport(Strict):
     protocol: Literal["drake_panda", "joint"] = Field(
         description="drake_panda: drake's lcmt_panda_command/status; joint: qdgrasp_lcm.lcmt_joint_command/status"
     )
+    allow_network: AllowNetwork = False  # before url: the url's check reads it
     url: Name = Field("udpm://239.255.76.67:7667?ttl=0", description="LCM URL; ttl must be 0 unless allow_network")
     command_channel: Name
     status_channel: Name
     status_timeout: StatusTimeout = 0.15
-    allow_network: AllowNetwork = False
 
-    @model_validator(mode="after")
-    def _host_only(self) -> LcmTransport:
-        problem = lcm_url_problem(self.url, self.allow_network)
+    @field_validator("url")
+    @classmethod
+    def _host_only(cls, url: str, info: ValidationInfo) -> str:
+        problem = lcm_url_problem(url, bool(info.data.get("allow_network")))
         if problem:
             raise ValueError(problem)
-        return self
+        return url
 
 
 class CanTransport(Strict):

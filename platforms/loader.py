@@ -153,7 +153,7 @@ def _urdf_joints(cfg: PlatformConfig, folder: Path) -> dict[str, tuple[str, ET.E
             root = ET.parse(path).getroot()
         except (OSError, ET.ParseError):
             continue  # build_description reports it, located
-        for j in root.iter("joint"):
+        for j in root.findall("joint"):  # not the <joint> references inside <transmission>
             joints[j.get("name")] = (j.get("type", ""), j.find("limit"), path)
     return joints
 

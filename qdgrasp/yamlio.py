@@ -319,8 +319,10 @@ def validate(model: type[M], data: Any, lines: LineMap, context: dict | None = N
         return model.model_validate(data, context=context)
     except ValidationError as exc:
         errors = exc.errors(include_url=False)
-        first = errors[0]
-        loc = tuple(p for p in first["loc"] if not (isinstance(p, str) and p.startswith("function-")))
+        locs = [_data_loc(data, e["loc"], e["type"] == "missing") for e in errors]
+        # the branches of a union fail together: report the one that got deepest into the value
+        k = max((i for i, loc in enumerate(locs) if loc[: len(locs[0])] == locs[0]), key=lambda i: len(locs[i]))
+        first, loc = errors[k], locs[k]
         found = first.get("input")
         message = f"expected: {first['msg'][0].lower()}{first['msg'][1:]}; found: {_show(found)}"
         if first["type"] == "missing":
@@ -330,6 +332,21 @@ def validate(model: type[M], data: Any, lines: LineMap, context: dict | None = N
         if len(errors) > 1:
             message += f" (and {len(errors) - 1} more problem(s))"
         raise lines.error(loc, message) from None
+
+
+def _data_loc(data: Any, loc: Sequence[str | int], missing: bool) -> Loc:
+    """A pydantic location as a path into the data. Union tags (``lcm``, ``list[float]``, ``function-after[...]``)
+    are not keys of the file: a name the data does not have is dropped, except the last one of a missing field."""
+    out: list[str | int] = []
+    for i, part in enumerate(loc):
+        key = isinstance(data, dict) and part in data
+        index = isinstance(data, list) and isinstance(part, int) and 0 <= part < len(data)
+        if key or index:
+            data = data[part]
+        elif isinstance(part, str) and not (missing and i == len(loc) - 1):
+            continue
+        out.append(part)
+    return tuple(out)
 
 
 def _show(value: Any) -> str:

@@ -7,7 +7,7 @@ import math
 from pathlib import Path
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, Field, field_validator, model_validator
+from pydantic import BaseModel, Field, ValidationInfo, field_validator
 
 from qdgrasp.errors import ConfigError, NotFoundError
 from qdgrasp.platforms.config import AllowNetwork, CanInterface, lcm_url_problem
@@ -45,18 +45,19 @@ class World(Strict):
     )
     camera: str | None = Field(None, description="the platform camera perception uses (default: its first)")
     objects: list[PlacedObject] = []
+    allow_network: AllowNetwork = False  # before lcm_url: its check reads it
     lcm_url: str | None = Field(None, description="replaces the platform's LCM URL; ttl must be 0 unless allow_network")
     can_channel: str | None = None
     can_interface: CanInterface | None = None
-    allow_network: AllowNetwork = False
     realtime: bool = Field(False, description="sim: step the physics in real time (as with --gui)")
 
-    @model_validator(mode="after")
-    def _host_only(self) -> World:
-        problem = self.lcm_url and lcm_url_problem(self.lcm_url, self.allow_network)
+    @field_validator("lcm_url")
+    @classmethod
+    def _host_only(cls, url: str | None, info: ValidationInfo) -> str | None:
+        problem = url and lcm_url_problem(url, bool(info.data.get("allow_network")))
         if problem:
             raise ValueError(problem)
-        return self
+        return url
 
 
 class Task(Strict):

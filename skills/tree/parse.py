@@ -200,9 +200,8 @@ class _Loader:
         try:
             data, lines = load_yaml(path)
         except ConfigError as exc:
-            text = str(exc)
-            prefix = ":".join(str(p) for p in (exc.file, exc.line) if p is not None) + ": "
-            self.problems.append(Problem(exc.file, exc.line, None, text.removeprefix(prefix)))
+            prefix = str(ConfigError("", file=exc.file, line=exc.line, field=exc.field))
+            self.problems.append(Problem(exc.file, exc.line, exc.field, str(exc).removeprefix(prefix)))
             return None
         if data is None:
             data = {}
@@ -247,6 +246,8 @@ class _Loader:
     def definition(self, tf: _File, name: str, loc: Loc, data: dict) -> _Definition:
         if "tree" not in data:
             self.err(tf.lines, loc, "missing 'tree': the root node of the tree")
+        elif data["tree"] is None:
+            self.err(tf.lines, (*loc, "tree"), "expected the root node of the tree under 'tree:'; found no value")
         description = data.get("description") or ""
         if not isinstance(description, str):
             self.err(tf.lines, (*loc, "description"), f"expected text; found {describe(description)}")
