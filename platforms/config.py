@@ -47,8 +47,8 @@ StatusTimeout = Annotated[
 AllowNetwork = Annotated[
     bool,
     Field(
-        description="let this transport's traffic leave the host (LCM ttl > 0, a network provider); "
-        "default false: loopback only"
+        description="let this transport's packets leave the host (default: TTL 0, loopback only); "
+        "LCM: allows a ttl > 0 or a network provider in the url"
     ),
 ]
 
