@@ -66,6 +66,7 @@ PARAM_TYPE_NAMES = (*PARAM_TYPES, "any", "key")
 CONDITION_OPS = ("exists", "equals", "not_equals")
 PARAM_RE = re.compile(r"\$\{([A-Za-z_][A-Za-z0-9_]*)\}")
 _NAME_RE = re.compile(r"[A-Za-z_][A-Za-z0-9_\-]*")
+_NOT_KEY_RE = re.compile(r"[^A-Za-z0-9_/]")
 _BAD = object()  # a value already reported as a problem
 MAX_NODES = 10_000  # nodes of a tree once every subtree use is expanded (trees/grasp.yaml: about 50)
 MAX_SUBTREE_DEPTH = 32  # subtrees used inside subtrees, levels deep
@@ -403,13 +404,13 @@ class _Loader:
 
     def expand(self, s: _Scope) -> None:
         for node, defn, loc in s.pending:
-            chain = " -> ".join(d.label for d in (*s.stack, s.definition, defn))
-            if defn is s.definition or defn in s.stack:
+            if defn is s.definition or defn in s.stack or len(s.stack) + 1 >= MAX_SUBTREE_DEPTH:
+                chain = " -> ".join(d.label for d in (*s.stack, s.definition, defn))
+                if len(s.stack) + 1 >= MAX_SUBTREE_DEPTH:
+                    self.fatal(s, loc, f"subtrees nested more than {MAX_SUBTREE_DEPTH} levels deep: {chain}")
                 self.err(s.lines, loc, f"subtree cycle: {chain}", (*loc, "subtree"))
                 continue
-            if len(s.stack) + 1 >= MAX_SUBTREE_DEPTH:
-                self.fatal(s, loc, f"subtrees nested more than {MAX_SUBTREE_DEPTH} levels deep: {chain}")
-            namespace = "/" + "/".join(re.sub(r"[^A-Za-z0-9_]", "_", part) for part in node.name.split("/"))
+            namespace = "/" + _NOT_KEY_RE.sub("_", node.name)  # each part of the name, '/' kept between
             body = self.instance(defn, node.params, namespace, node.name + "/", (*s.stack, s.definition))
             if body is not None:
                 node.children = [body]
