@@ -504,3 +504,29 @@ def test_scalars_resolve_by_the_yaml_1_2_core_schema(tmp_path, text, value):
     path.write_text(f"v: {text}\n")
     got = load_yaml(path)[0]["v"]
     assert got == value and type(got) is type(value)
+
+
+# ---- objects -------------------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "field", "words"),
+    [
+        ("mass_kg: 0.118", "mass_kg: .inf", "mass_kg", "finite"),
+        ("mass_kg: 0.118", "mass_kg: '0.118'", "mass_kg", "valid number"),
+        ("mass_kg: 0.118", "mass_kg: 0.118\nmass_kg: 50", "mass_kg", "lines 6 and 7"),
+    ],
+    ids=["inf", "text", "duplicate"],
+)
+def test_object_files_are_strict_too(tmp_path, old, new, field, words):
+    from qdgrasp.objects.catalogue import BUILTIN_DIR, load_config
+
+    folder = tmp_path / "mug"
+    shutil.copytree(BUILTIN_DIR / "mug", folder)
+    path = folder / "object.yaml"
+    text = path.read_text()
+    assert old in text
+    path.write_text(text.replace(old, new))
+    with pytest.raises(ConfigError) as info:
+        load_config(folder)
+    located(info, path.resolve(), line_of(path, new.splitlines()[-1]), field, words)
