@@ -1,9 +1,18 @@
 """A driver assembled from the platform's transports: the arm and hand links named in ``driver.transports``.
 
 A streaming thread sends arm targets at ``driver.command_rate`` while connected: the active trajectory's samples,
-or a hold at the last target. It watches the status stream: when the state goes stale or reports a fault, the
-running motion fails with a DriverError and streaming stops (so the robot's own watchdog stops the arm); when
-fresh status returns (a restarted bridge), the hold target re-synchronises to the measured position.
+or a hold at the last target. Every tick it asks each transport what is wrong with it (``trouble``: status stale,
+a fault the robot reports, a SIH heartbeat saying STOPPED, a second source on the status channel). On any trouble
+on any transport the running arm and gripper motions fail with a DriverError naming the transport, and streaming
+stops: the arm's own watchdog then stops it. Stopping, not holding, because the measured state may be false (a
+second publisher): a hold would command whatever it says. A second source is latched until reconnect.
+
+When a transport's robot side comes back after silence (its ``epoch`` changes: a restarted bridge), nothing old is
+replayed: the arm holds where it is measured and the hand gets no target until a new command.
+
+Scheduling: after a gap in this process's own scheduling (``starved``: a tick later than half the status timeout),
+statuses that arrived meanwhile are still queued for the receive threads, so ages say nothing about the robot yet:
+they are judged on the next tick. A dead robot stays silent on the next tick too; a starved driver does not.
 """
 
 from __future__ import annotations
@@ -29,12 +38,14 @@ class TransportDriver(Driver):
             raise DriverError(f"{self.platform.name}: driver.transports has no 'arm' endpoint")
         g = self.platform.gripper
         lim = self.platform.description.joint_limits
-        self.arm = open_link(transports["arm"], self.platform.n_arm)
+        self.arm = open_link(transports["arm"], self.platform.n_arm, v_max=self.platform.limits.velocity)
         self.hand = None
         if "hand" in transports:
             lower = [lim[j][0] for j in g.actuated]
             upper = [lim[j][1] for j in g.actuated]
+            # no jump bound on the hand: simulated fingers snap faster than the URDF's velocity (24 rad/s measured)
             self.hand = open_link(transports["hand"], len(g.actuated), lower, upper)
+        self._epochs = {"arm": 0, "hand": 0}
         self._hold: np.ndarray | None = None
         self._traj: tuple[JointTrajectory, float, Motion] | None = None
         self._hand_target: np.ndarray | None = None
@@ -73,27 +84,31 @@ class TransportDriver(Driver):
         a = self.arm.latest
         if a is None:
             return None
-        state = RobotState(a.q, a.dq, stamp=a.stamp, healthy=a.healthy, message=a.message)
-        if self.hand is not None:
-            h = self.hand.latest
-            if h is None or time.monotonic() - h.stamp > self.hand_timeout:
-                state.healthy, state.message = False, "hand status missing or stale"
-            else:
-                state.gripper = dict(zip(self.platform.gripper.actuated, h.q, strict=True))
-                if not h.healthy:
-                    state.healthy, state.message = False, h.message
+        state = RobotState(a.q, a.dq, stamp=a.stamp)
+        why = self._trouble(time.monotonic(), starved=False, arm_age=False)
+        if why:
+            state.healthy, state.message = False, why
+        if self.hand is not None and self.hand.latest is not None:
+            state.gripper = dict(zip(self.platform.gripper.actuated, self.hand.latest.q, strict=True))
         return state
 
-    def _fresh(self, now: float, starved: bool) -> tuple[bool, str]:
-        a = self.arm.latest
-        if starved and a is not None:
-            return a.healthy, a.message
-        if a is None or now - a.stamp > self.status_timeout:
-            age = "none" if a is None else f"{(now - a.stamp) * 1e3:.0f} ms old"
-            return False, f"arm status lost ({age}, limit {self.status_timeout * 1e3:.0f} ms)"
-        if not a.healthy:
-            return False, a.message
-        return True, ""
+    def _trouble(self, now: float, starved: bool, arm_age: bool = True) -> str:
+        """What is wrong with any transport, named ('arm: ...', 'hand: ...'); '' when all are fine. ``arm_age``
+        False: the arm's age is left to the caller (read_state reports it in its own words)."""
+        why = self.arm.trouble(now, self.status_timeout if arm_age else float("inf"), starved)
+        if why:
+            return f"arm: {why}"
+        if self.hand is not None:
+            why = self.hand.trouble(now, self.hand_timeout, starved)
+            if why:
+                return f"hand: {why}"
+        return ""
+
+    def _restarted(self, name: str, link) -> bool:
+        """Whether ``link``'s robot side came back after silence since the last tick (a new source latched)."""
+        changed = link.epoch != self._epochs[name]
+        self._epochs[name] = link.epoch
+        return changed
 
     def _stream(self) -> None:
         period = 1.0 / self.platform.config.driver.command_rate
@@ -115,19 +130,25 @@ class TransportDriver(Driver):
                 next_tick = time.monotonic()  # fell behind (suspended process): do not burst
 
     def _tick(self, now: float) -> None:
-        # After a gap in this process's own scheduling (loaded machine, swap), status that arrived meanwhile is
-        # still queued for the receive threads: ages say nothing about the robot yet, so judge them next tick.
         starved, self._last_check = now - self._last_check > self.status_timeout / 2, now
         with self._stream_lock:
-            self._tick_arm(now, starved)
+            why = self._trouble(now, starved)
+            if self._restarted("arm", self.arm):
+                self._hold = None  # never replay an old target into a restarted robot
+                if self._traj is not None and not why:
+                    why = "arm: robot side restarted"
+            if self.hand is not None and self._restarted("hand", self.hand):
+                self._hand_target = None
+                if self._hand_motion is not None and not why:
+                    why = "hand: robot side restarted"
+            self._tick_arm(now, why)
             if self.hand is not None:
-                self._tick_hand(now, starved)
+                self._tick_hand(now, why)
 
-    def _tick_arm(self, now: float, starved: bool) -> None:
-        fresh, why = self._fresh(now, starved)
+    def _tick_arm(self, now: float, why: str) -> None:
         if self._traj is not None:
             traj, t0, motion = self._traj
-            if not fresh:
+            if why:
                 self._traj, self._hold = None, None
                 motion._finish(DriverError(f"{self.platform.name}: motion aborted: {why}"))
                 return
@@ -138,24 +159,25 @@ class TransportDriver(Driver):
             if t >= traj.duration + SETTLE_S:
                 self._traj, self._hold = None, traj.q[-1].copy()
                 motion._finish()
-        elif fresh:
+        elif not why:
             if self._hold is None:
                 self._hold = self.arm.latest.q.copy()  # (re)connected: hold where the robot is
             self.arm.send(self._hold, np.zeros(self.platform.n_arm))
         else:
-            self._hold = None  # never replay an old target into a restarted robot
+            self._hold = None  # stop streaming: the robot's watchdog stops the arm; and never replay this target
 
-    def _tick_hand(self, now: float, starved: bool) -> None:
-        if self._hand_target is not None and now - self._last_hand >= HAND_PERIOD_S:
+    def _tick_hand(self, now: float, why: str) -> None:
+        if why:
+            self._hand_target = None  # a hand back from a fault or a restart gets no old target
+        elif self._hand_target is not None and now - self._last_hand >= HAND_PERIOD_S:
             self.hand.send(self._hand_target, np.zeros_like(self._hand_target))
             self._last_hand = now
         if self._hand_motion is None:
             return
         motion, t_end = self._hand_motion
-        h = self.hand.latest
-        if h is None or (not starved and now - h.stamp > self.hand_timeout):
+        if why:
             self._hand_motion = None
-            motion._finish(DriverError(f"{self.platform.name}: gripper motion aborted: hand status lost"))
+            motion._finish(DriverError(f"{self.platform.name}: gripper motion aborted: {why}"))
         elif now >= t_end:
             self._hand_motion = None
             motion._finish()
@@ -165,6 +187,7 @@ class TransportDriver(Driver):
     def _start_trajectory(self, traj: JointTrajectory) -> Motion:
         motion = Motion(traj.duration, cancel_hook=self._cancel_trajectory)
         with self._stream_lock:
+            self._epochs["arm"] = self.arm.epoch  # planned from this robot's state: a later restart fails it
             self._traj = (traj, time.monotonic(), motion)
         return motion
 
@@ -179,6 +202,7 @@ class TransportDriver(Driver):
             raise DriverError(f"{self.platform.name}: driver.transports has no 'hand' endpoint")
         motion = Motion(duration, cancel_hook=self._cancel_gripper)
         with self._stream_lock:
+            self._epochs["hand"] = self.hand.epoch
             self._hand_target = np.array([targets[j] for j in self.platform.gripper.actuated])
             self._hand_motion = (motion, time.monotonic() + duration)
         return motion

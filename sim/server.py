@@ -3,6 +3,12 @@
 ``qdgrasp sim-server --platform fr3`` answers the FR3 driver as drake-franka-driver would (lcmt_panda_* at 1 kHz)
 and the hand as its bridge would; ``--platform ur5_sih`` speaks the joint LCM messages and the SIH CAN frames.
 Its watchdog holds the arm where it is when commands stop arriving for ``watchdog`` seconds.
+
+It refuses to start on endpoints where another robot side already publishes status (two robots on one channel
+would both follow the driver's commands, and the driver would plan from a mix of their states). On a graceful stop
+it says so on every transport (drake's kUserStopped, the joint status's fault mode, the SIH heartbeat STOPPED), so
+the driver stops at once instead of after its status timeout. Robot-side faults for tests: SIGUSR1 toggles the
+hand's fault flag, SIGUSR2 its heartbeat between OPERATIONAL and STOPPED.
 """
 
 from __future__ import annotations
@@ -14,8 +20,10 @@ import time
 
 import numpy as np
 
+from qdgrasp.errors import DriverError
 from qdgrasp.platforms.platform import Platform
-from qdgrasp.platforms.transports.links import open_link
+from qdgrasp.platforms.transports import sih_can
+from qdgrasp.platforms.transports.links import open_link, someone_publishing
 from qdgrasp.sim.world import TIME_STEP, World
 
 
@@ -51,6 +59,8 @@ class SimServer:
         self.hold, _ = self.world.arm_state()
         self.q_des, self.dq_des = self.hold.copy(), np.zeros(platform.n_arm)
         self.stats = {"status_sent": 0, "watchdog_stops": 0}
+        self.hand_fault = False  # robot-side faults, injected by tests (SIGUSR1 / SIGUSR2 in ``serve``)
+        self.heartbeat = sih_can.OPERATIONAL
 
     def summary(self) -> dict:
         """Counters for logs and benchmarks: statuses sent, commands received and rejected, watchdog stops."""
@@ -97,21 +107,37 @@ class SimServer:
             self.arm.publish(q, dq, self.q_des, self.dq_des, self.moving)
             self.stats["status_sent"] += 1
             if self.hand is not None and tick % hand_every == 0:
-                gq = np.array(list(self.world.gripper_state().values()))
-                self.hand.publish(gq, np.zeros_like(gq), gq, np.zeros_like(gq), False)
+                self._publish_hand(healthy=not self.hand_fault)
                 if hasattr(self.hand, "publish_heartbeat") and tick % (10 * hand_every) == 0:
-                    self.hand.publish_heartbeat()
+                    self.hand.publish_heartbeat(self.heartbeat)
             tick += 1
             time.sleep(max(0.0, start + tick * period - time.monotonic()))
             if time.monotonic() - (start + tick * period) > 0.05:  # far behind: skip ticks rather than burst
                 tick = int((time.monotonic() - start) / period)
+        self._say_stopping()
+
+    def _publish_hand(self, healthy: bool) -> None:
+        gq = np.array(list(self.world.gripper_state().values()))
+        self.hand.publish(gq, np.zeros_like(gq), gq, np.zeros_like(gq), False, healthy=healthy)
+
+    def _say_stopping(self) -> None:
+        """Tell the driver that this robot side is going away (a few times: UDP may drop one)."""
+        q, dq = self.world.arm_state()
+        for _ in range(3):
+            self.arm.publish(q, dq, self.q_des, self.dq_des, False, healthy=False, stopping=True)
+            if self.hand is not None:
+                self._publish_hand(healthy=False)
+                if hasattr(self.hand, "publish_heartbeat"):
+                    self.hand.publish_heartbeat(sih_can.STOPPED)
+            time.sleep(0.001)
 
 
 def serve(
     platform: Platform, gui: bool = False, seed: int = 0, duration: float | None = None, objects: dict | None = None
 ) -> None:
     """Entry point of ``qdgrasp sim-server``: prints one 'ready' line, serves until a signal. ``objects``: catalogue
-    name -> T_W_O placed on the table before serving."""
+    name -> T_W_O placed on the table before serving. DriverError if another robot side publishes there."""
+    refuse_if_served(platform)
     server = SimServer(platform, gui=gui, seed=seed)
     for name, T in (objects or {}).items():
         server.world.add_object(name, T, key=name)
@@ -119,8 +145,16 @@ def serve(
     def stop(*_):
         server.stop_event.set()
 
+    def toggle_hand_fault(*_):
+        server.hand_fault = not server.hand_fault
+
+    def toggle_heartbeat(*_):
+        server.heartbeat = sih_can.STOPPED if server.heartbeat == sih_can.OPERATIONAL else sih_can.OPERATIONAL
+
     signal.signal(signal.SIGTERM, stop)
     signal.signal(signal.SIGINT, stop)
+    signal.signal(signal.SIGUSR1, toggle_hand_fault)
+    signal.signal(signal.SIGUSR2, toggle_heartbeat)
     endpoints = ", ".join(
         f"{n}: {t.protocol} {getattr(t, 'url', None) or t.interface + ' ' + t.channel}"
         for n, t in platform.config.driver.transports.items()
@@ -138,3 +172,18 @@ def serve(
     finally:
         server.close()
         print(f"qdgrasp sim-server stopped: {json.dumps(server.summary())}", flush=True)
+
+
+def refuse_if_served(platform: Platform, seconds: float = 0.25) -> None:
+    """DriverError when statuses are already heard on one of the platform's endpoints (listened ``seconds`` each).
+    Two simulators started within the same ``seconds`` can still both start: the drivers' source check is the
+    guard that does not depend on timing."""
+    for name, t in platform.config.driver.transports.items():
+        heard = someone_publishing(t, seconds)
+        if heard:
+            where = getattr(t, "url", None) or f"{t.interface} {t.channel}"
+            raise DriverError(
+                f"{platform.name}: another robot side is already publishing on '{name}' ({where}, "
+                f"{heard} statuses in {seconds:g} s): refusing to start a second one there; "
+                "stop it or give this one other endpoints (--lcm-url, --can-channel)"
+            )

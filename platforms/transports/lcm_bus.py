@@ -8,11 +8,14 @@ from collections.abc import Callable
 
 import lcm
 
+from qdgrasp.platforms.transports.network import lcm_url
+
 
 class LcmBus:
-    def __init__(self, url: str):
-        self.url = url
-        self.lc = lcm.LCM(url)
+    def __init__(self, url: str, allow_network: bool = False):
+        """``url`` gets an explicit ttl=0 (host only) unless ``allow_network``; ``self.url`` is what LCM opened."""
+        self.url = lcm_url(url, allow_network)
+        self.lc = lcm.LCM(self.url)
         self.rejected: Counter[str] = Counter()  # channel -> messages that failed to decode or validate
         self.received: Counter[str] = Counter()
         self.sent: Counter[str] = Counter()

@@ -6,6 +6,9 @@ classes run in the drivers and in ``qdgrasp sim-server``, so a test of one again
 - ``drake_panda`` (LCM): drake's lcmt_panda_command / lcmt_panda_status, position control.
 - ``joint`` (LCM): qdgrasp_lcm.lcmt_joint_command / lcmt_joint_status.
 - ``sih`` (CAN): the SIH hand frames of ``sih_can``.
+
+Every client checks that its statuses come from one robot (``source.StatusGuard``, latched on connect) and says
+what is wrong with its link in ``trouble()``; every socket is opened host-only unless allowed (``network``).
 """
 
 from __future__ import annotations
@@ -23,6 +26,8 @@ from qdgrasp.platforms.transports import sih_can
 from qdgrasp.platforms.transports.lcm_bus import LcmBus
 from qdgrasp.platforms.transports.lcmtypes.drake import lcmt_panda_command, lcmt_panda_status
 from qdgrasp.platforms.transports.lcmtypes.qdgrasp_lcm import lcmt_joint_command, lcmt_joint_status
+from qdgrasp.platforms.transports.network import can_bus_kwargs, seal_can_socket
+from qdgrasp.platforms.transports.source import StatusGuard
 
 MODE_IDLE, MODE_MOVE, MODE_FAULT = 1, 2, 4
 _DRAKE_FAULT_MODES = {0: "other", 3: "guiding", 4: "reflex", 5: "user stopped", 6: "automatic error recovery"}
@@ -44,16 +49,48 @@ def _utime() -> int:
 
 
 class _Link:
+    #: statuses per second a robot of this protocol sends at most (clients: a second publisher doubles it)
+    STATUS_RATE = 1000.0
+
     def __init__(self, n: int):
         self.n = n
         self.latest: JointSample | None = None
         self.rejected: Counter[str] = Counter()
+        self.guard: StatusGuard | None = None  # clients only: one robot per status stream
+        self._t0 = time.monotonic()  # servers: the simulated robot's clock starts with it
 
-    def _accept(self, sample: JointSample) -> bool:
+    def _robot_utime(self) -> int:
+        """The robot's own clock (us since it started, like libfranka's robot time): distinct per robot."""
+        return int((time.monotonic() - self._t0) * 1e6) + 1
+
+    @property
+    def fault(self) -> str | None:
+        """Why this link's status stream was refused for good (a second source); None while it is one robot."""
+        return None if self.guard is None else self.guard.fault
+
+    @property
+    def epoch(self) -> int:
+        """Counts the sources latched: it changes when the robot side comes back after silence (a restart)."""
+        return 0 if self.guard is None else self.guard.epoch
+
+    def _accept(self, sample: JointSample, robot_time: float | None = None) -> bool:
         if sample.q.shape != (self.n,) or not np.all(np.isfinite(sample.q)):
+            return False
+        if self.guard is not None and self.guard.check(robot_time, sample.q, sample.stamp) is not None:
             return False
         self.latest = sample
         return True
+
+    def trouble(self, now: float, timeout: float, starved: bool = False) -> str:
+        """'' while the status is fresh, from one robot and healthy; else why not. ``starved``: this process was
+        not scheduled for a while, so an old status says nothing about the robot yet (ages are not judged)."""
+        if self.fault is not None:
+            return self.fault
+        a = self.latest
+        if a is None or (not starved and now - a.stamp > timeout):
+            age = "none" if a is None else f"{(now - a.stamp) * 1e3:.0f} ms old"
+            return f"status lost ({age}, limit {timeout * 1e3:.0f} ms)"
+        return "" if a.healthy else a.message
 
 
 # -- LCM ------------------------------------------------------------------------------------------------------------
@@ -61,8 +98,9 @@ class _LcmLink(_Link):
     def __init__(self, cfg: LcmTransport, n: int):
         super().__init__(n)
         self.cfg = cfg
-        self.bus = LcmBus(cfg.url)
+        self.bus = LcmBus(cfg.url, cfg.allow_network)
         self.rejected = self.bus.rejected
+        self.where = f"{self.bus.url} {cfg.status_channel}"
 
     def close(self) -> None:
         self.bus.close()
@@ -85,7 +123,8 @@ class DrakePandaClient(_LcmLink):
                 time.monotonic(),
                 fault is None,
                 f"robot mode: {fault}" if fault else "",
-            )
+            ),
+            m.robot_utime * 1e-6,
         )
 
     def send(self, q, dq) -> None:
@@ -107,9 +146,12 @@ class DrakePandaServer(_LcmLink):
             return False
         return self._accept(JointSample(np.array(m.joint_position), np.array(m.joint_velocity), time.monotonic()))
 
-    def publish(self, q, dq, q_des, dq_des, moving: bool, healthy: bool = True, success_rate: float = 1.0) -> None:
+    def publish(
+        self, q, dq, q_des, dq_des, moving: bool, healthy: bool = True, success_rate: float = 1.0, stopping=False
+    ) -> None:
+        """``stopping``: the robot side is shutting down (published as drake's kUserStopped, a fault)."""
         m = lcmt_panda_status()
-        m.utime = m.robot_utime = _utime()
+        m.utime, m.robot_utime = _utime(), self._robot_utime()
         m.num_joints = self.n
         m.joint_position, m.joint_velocity = list(map(float, q)), list(map(float, dq))
         m.joint_position_desired, m.joint_velocity_desired = list(map(float, q_des)), list(map(float, dq_des))
@@ -117,7 +159,9 @@ class DrakePandaServer(_LcmLink):
         m.joint_acceleration_desired = m.joint_torque = m.joint_torque_desired = m.joint_torque_external = zeros
         m.control_command_success_rate = success_rate
         m.robot_mode = (
-            (lcmt_panda_status.kMove if moving else lcmt_panda_status.kIdle) if healthy else lcmt_panda_status.kReflex
+            (lcmt_panda_status.kMove if moving else lcmt_panda_status.kIdle)
+            if healthy
+            else (lcmt_panda_status.kUserStopped if stopping else lcmt_panda_status.kReflex)
         )
         m.position_control_enabled, m.velocity_control_enabled, m.torque_control_enabled = True, False, False
         self.bus.publish(self.cfg.status_channel, m)
@@ -140,7 +184,8 @@ class JointLcmClient(_LcmLink):
                 time.monotonic(),
                 healthy,
                 "" if healthy else "robot reports a fault",
-            )
+            ),
+            m.utime * 1e-6,
         )
 
     def send(self, q, dq) -> None:
@@ -163,7 +208,7 @@ class JointLcmServer(_LcmLink):
 
     def publish(self, q, dq, q_des, dq_des, moving: bool, healthy: bool = True, **_) -> None:
         m = lcmt_joint_status()
-        m.utime, m.num_joints = _utime(), self.n
+        m.utime, m.num_joints = self._robot_utime(), self.n  # the robot's clock, as drake's robot_utime
         m.position, m.velocity, m.effort = list(map(float, q)), list(map(float, dq)), [0.0] * self.n
         m.mode = (MODE_MOVE if moving else MODE_IDLE) if healthy else MODE_FAULT
         self.bus.publish(self.cfg.status_channel, m)
@@ -173,15 +218,19 @@ class JointLcmServer(_LcmLink):
 class _SihLink(_Link):
     """Shared by both ends: a python-can bus and a reader thread that dispatches on the arbitration id."""
 
+    STATUS_RATE = 100.0
+
     def __init__(self, cfg: CanTransport, n: int, lower, upper):
         if n != sih_can.N_JOINTS:
             raise ValueError(f"the sih protocol carries {sih_can.N_JOINTS} joints; the gripper has {n}")
         super().__init__(n)
         self.cfg = cfg
         self.scaling = sih_can.Scaling(np.asarray(lower, float), np.asarray(upper, float))
-        kwargs = {} if cfg.interface in ("virtual", "udp_multicast") else {"bitrate": cfg.bitrate}
+        kwargs = can_bus_kwargs(cfg.interface, cfg.bitrate, cfg.allow_network)
         self.bus = can.Bus(interface=cfg.interface, channel=cfg.channel, **kwargs)
+        seal_can_socket(self.bus)
         self.ids = cfg.node_ids
+        self.where = f"{cfg.interface} {cfg.channel} id 0x{self.ids['status']:x}"
         self.seq = 0
         self.heartbeat: tuple[int, float] | None = None
         self._stop = threading.Event()
@@ -197,7 +246,7 @@ class _SihLink(_Link):
             if msg is None or msg.is_error_frame:
                 continue
             try:
-                ok = self._on_frame(msg.arbitration_id, bytes(msg.data))
+                ok = self._on_frame(msg.arbitration_id, bytes(msg.data), msg.timestamp)
             except (sih_can.FrameError, ValueError):
                 ok = False
             if ok is False:
@@ -216,12 +265,16 @@ class _SihLink(_Link):
 
 
 class SihCanClient(_SihLink):
-    def _on_frame(self, can_id: int, data: bytes):
+    """The frames carry no robot clock: the bus's receive stamp of each frame (the kernel's, for udp_multicast)
+    stands in for it, so a starved reader still sees the frames' true spacing."""
+
+    def _on_frame(self, can_id: int, data: bytes, stamp: float):
         if can_id == self.ids["status"]:
             q, flags, _seq = sih_can.decode_status(self.scaling, data)
             fault = bool(flags & sih_can.FLAG_FAULT)
             return self._accept(
-                JointSample(q, np.zeros(self.n), time.monotonic(), not fault, "hand reports a fault" if fault else "")
+                JointSample(q, np.zeros(self.n), time.monotonic(), not fault, "hand reports a fault" if fault else ""),
+                stamp,
             )
         if can_id == self.ids["heartbeat"] and len(data) == 1:
             self.heartbeat = (data[0], time.monotonic())
@@ -234,9 +287,16 @@ class SihCanClient(_SihLink):
         self.seq = (self.seq + 1) & 0xFF
         self._send(self.ids["command"], sih_can.encode_command(self.scaling, q, speed, self.seq))
 
+    def trouble(self, now: float, timeout: float, starved: bool = False) -> str:
+        """Also the heartbeat: a hand whose heartbeat says STOPPED (or pre-operational) cannot be commanded."""
+        why = super().trouble(now, timeout, starved)
+        if not why and self.heartbeat is not None and self.heartbeat[0] != sih_can.OPERATIONAL:
+            why = f"heartbeat says {sih_can.STATE_NAMES.get(self.heartbeat[0], hex(self.heartbeat[0]))}"
+        return why
+
 
 class SihCanServer(_SihLink):
-    def _on_frame(self, can_id: int, data: bytes):
+    def _on_frame(self, can_id: int, data: bytes, _stamp: float):
         if can_id == self.ids["command"]:
             q, _speed, self.seq = sih_can.decode_command(self.scaling, data)
             return self._accept(JointSample(q, np.zeros(self.n), time.monotonic()))
@@ -256,7 +316,38 @@ CLIENTS = {"drake_panda": DrakePandaClient, "joint": JointLcmClient, "sih": SihC
 SERVERS = {"drake_panda": DrakePandaServer, "joint": JointLcmServer, "sih": SihCanServer}
 
 
-def open_link(cfg, n: int, lower=None, upper=None, server: bool = False):
-    """The client (driver side) or server (robot side) end of ``cfg``'s protocol for ``n`` joints."""
+def open_link(cfg, n: int, lower=None, upper=None, server: bool = False, v_max=None):
+    """The client (driver side) or server (robot side) end of ``cfg``'s protocol for ``n`` joints; ``v_max``
+    (rad/s per joint) bounds the jump between two statuses that the client accepts from one robot."""
     cls = (SERVERS if server else CLIENTS)[cfg.protocol]
-    return cls(cfg, n, lower, upper) if cfg.kind == "can" else cls(cfg, n)
+    link = cls(cfg, n, lower, upper) if cfg.kind == "can" else cls(cfg, n)
+    if not server:
+        v = np.full(n, np.inf) if v_max is None else np.asarray(v_max, float)
+        link.guard = StatusGuard(link.where, v, cls.STATUS_RATE, cfg.status_timeout)
+    return link
+
+
+def someone_publishing(cfg, seconds: float = 0.3) -> int:
+    """Statuses heard on ``cfg``'s status channel (LCM) or status/heartbeat ids (CAN) within ``seconds``: another
+    robot side already serving these endpoints, before a simulator starts on them."""
+    deadline, heard = time.monotonic() + seconds, 0
+    if cfg.kind == "lcm":
+        bus = LcmBus(cfg.url, cfg.allow_network)
+        bus.lc.subscribe(cfg.status_channel, lambda _ch, _data: None)
+        try:
+            while time.monotonic() < deadline:
+                heard += bus.lc.handle_timeout(max(1, int((deadline - time.monotonic()) * 1e3)))
+        finally:
+            bus.close()
+        return heard
+    kwargs = can_bus_kwargs(cfg.interface, cfg.bitrate, cfg.allow_network)
+    bus = can.Bus(interface=cfg.interface, channel=cfg.channel, **kwargs)
+    seal_can_socket(bus)
+    try:
+        while time.monotonic() < deadline:
+            msg = bus.recv(timeout=max(0.0, deadline - time.monotonic()))
+            if msg is not None and msg.arbitration_id in (cfg.node_ids["status"], cfg.node_ids["heartbeat"]):
+                heard += 1
+    finally:
+        bus.shutdown()
+    return heard

@@ -1,0 +1,62 @@
+"""Where a transport's packets may go: this host only (TTL 0), unless its ``allow_network: true`` says otherwise.
+
+LCM's udpm and python-can's ``udp_multicast`` are IP multicast. A multicast packet with TTL 0 is delivered to the
+sockets of this host and never put on a wire; TTL 1 reaches every machine on the LAN. LCM's own default is 0, but
+a URL may say ``ttl=1``; python-can's ``udp_multicast`` defaults to TTL 1. So every link is opened through here:
+
+- LCM: the URL's ``ttl`` must be 0 (or absent, then ``ttl=0`` is written into it) unless ``allow_network``;
+- CAN ``udp_multicast``: ``hop_limit=0`` (IPv4 TTL / IPv6 hop limit) unless ``allow_network`` (then python-can's 1).
+  Its socket also gets ``IP_MULTICAST_ALL=0`` (Linux): by default a socket bound to the group's port receives every
+  group that any socket on the host joined, so two buses on different groups but the same port would hear each other.
+
+Hardware CAN interfaces (socketcan, pcan, ...) are not IP and stay on their bus.
+"""
+
+from __future__ import annotations
+
+import socket
+from urllib.parse import parse_qsl, urlencode, urlsplit, urlunsplit
+
+from qdgrasp.errors import ConfigError
+
+IP_MULTICAST_ALL = getattr(socket, "IP_MULTICAST_ALL", 49)  # Linux; not exported by every Python build
+ALLOW_HINT = "set 'allow_network: true' on the transport to let its traffic leave this host"
+
+
+def lcm_url(url: str, allow_network: bool = False) -> str:
+    """``url`` with an explicit ttl: 0 added when absent; a ttl > 0 without ``allow_network`` is a ConfigError."""
+    parts = urlsplit(url)
+    if parts.scheme != "udpm":
+        return url  # memq:// and file:// never touch the network
+    query = dict(parse_qsl(parts.query, keep_blank_values=True))
+    try:
+        ttl = int(query.get("ttl", "0"))
+    except ValueError:
+        raise ConfigError(f"LCM url {url!r}: ttl must be an integer, got {query['ttl']!r}", field="url") from None
+    if ttl < 0 or ttl > 255:
+        raise ConfigError(f"LCM url {url!r}: ttl must be within 0..255, got {ttl}", field="url")
+    if ttl > 0 and not allow_network:
+        raise ConfigError(f"LCM url {url!r}: ttl={ttl} sends beyond this host; {ALLOW_HINT}", field="url")
+    query["ttl"] = str(ttl)
+    return urlunsplit(parts._replace(query=urlencode(query)))
+
+
+def can_bus_kwargs(interface: str, bitrate: int, allow_network: bool = False) -> dict:
+    """Keyword arguments of ``can.Bus`` for ``interface``: the TTL for udp_multicast, the bitrate for hardware."""
+    if interface == "udp_multicast":
+        return {"hop_limit": 1 if allow_network else 0}
+    if interface == "virtual":
+        return {}
+    return {"bitrate": bitrate}
+
+
+def seal_can_socket(bus) -> None:
+    """Receive only the bus's own multicast group (see the module docstring); a no-op for other interfaces."""
+    sock = can_socket(bus)
+    if sock is not None and sock.family == socket.AF_INET:
+        sock.setsockopt(socket.IPPROTO_IP, IP_MULTICAST_ALL, 0)
+
+
+def can_socket(bus) -> socket.socket | None:
+    """The UDP socket under a python-can ``udp_multicast`` bus (None for other interfaces): for tests and checks."""
+    return getattr(getattr(bus, "_multicast", None), "_socket", None)
