@@ -84,10 +84,11 @@ class TransportDriver(Driver):
         a = self.arm.latest
         if a is None:
             return None
+        now = time.monotonic()
         state = RobotState(a.q, a.dq, stamp=a.stamp)
-        why = self._trouble(time.monotonic(), starved=False, arm_age=False)
-        if why:
-            state.healthy, state.message = False, why
+        why = self._trouble(now, starved=False, arm_age=False)
+        if why:  # a fault judged now: stamped now, so that read_state reports it rather than the age
+            state.healthy, state.message, state.stamp = False, why, now
         if self.hand is not None and self.hand.latest is not None:
             state.gripper = dict(zip(self.platform.gripper.actuated, self.hand.latest.q, strict=True))
         return state
