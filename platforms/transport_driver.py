@@ -43,8 +43,11 @@ class TransportDriver(Driver):
         if "hand" in transports:
             lower = [lim[j][0] for j in g.actuated]
             upper = [lim[j][1] for j in g.actuated]
-            # no jump bound on the hand: simulated fingers snap faster than the URDF's velocity (24 rad/s measured)
-            self.hand = open_link(transports["hand"], len(g.actuated), lower, upper)
+            try:  # no jump bound on the hand: simulated fingers snap faster than their URDF velocity (24 rad/s)
+                self.hand = open_link(transports["hand"], len(g.actuated), lower, upper)
+            except Exception:
+                self.arm.close()
+                raise
         self._epochs = {"arm": 0, "hand": 0}
         self._hold: np.ndarray | None = None
         self._traj: tuple[JointTrajectory, float, Motion] | None = None
