@@ -57,6 +57,7 @@ class _Link:
         self.latest: JointSample | None = None
         self.rejected: Counter[str] = Counter()
         self.guard: StatusGuard | None = None  # clients only: one robot per status stream
+        self._report: tuple[str, float] | None = None  # the robot's last fault report and when it came
         self._t0 = time.monotonic()  # servers: the simulated robot's clock starts with it
 
     def _robot_utime(self) -> int:
@@ -78,6 +79,8 @@ class _Link:
             return False
         if self.guard is not None and self.guard.check(robot_time, sample.q, sample.stamp) is not None:
             return False
+        if not sample.healthy:
+            self._report = (sample.message, sample.stamp)
         self.latest = sample
         return True
 
@@ -90,7 +93,11 @@ class _Link:
         if a is None or (not starved and now - a.stamp > timeout):
             age = "none" if a is None else f"{(now - a.stamp) * 1e3:.0f} ms old"
             return f"status lost ({age}, limit {timeout * 1e3:.0f} ms)"
-        return "" if a.healthy else a.message
+        if not a.healthy:
+            return a.message
+        if self._report is not None and now - self._report[1] <= min(timeout, 1.0):
+            return self._report[0]  # one fault report counts for a status timeout, even if the next says healthy
+        return ""
 
 
 # -- LCM ------------------------------------------------------------------------------------------------------------
