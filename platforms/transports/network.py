@@ -4,7 +4,7 @@ LCM's udpm and python-can's ``udp_multicast`` are IP multicast. A multicast pack
 sockets of this host and never put on a wire; TTL 1 reaches every machine on the LAN. LCM's own default is 0, but
 a URL may say ``ttl=1``; python-can's ``udp_multicast`` defaults to TTL 1. So every link is opened through here:
 
-- LCM: the URL's ``ttl`` must be 0 (or absent, then ``ttl=0`` is written into it) unless ``allow_network``;
+- LCM: the URL's ``ttl`` must be 0 (or absent: LCM's default, then written out) unless ``allow_network``;
 - CAN ``udp_multicast``: ``hop_limit=0`` (IPv4 TTL / IPv6 hop limit) unless ``allow_network`` (then python-can's 1).
   Its socket also gets ``IP_MULTICAST_ALL=0`` (Linux): by default a socket bound to the group's port receives every
   group that any socket on the host joined, so two buses on different groups but the same port would hear each other.
@@ -18,27 +18,23 @@ import socket
 from urllib.parse import parse_qsl, urlencode, urlsplit, urlunsplit
 
 from qdgrasp.errors import ConfigError
+from qdgrasp.platforms.config import lcm_url_problem
 
 IP_MULTICAST_ALL = getattr(socket, "IP_MULTICAST_ALL", 49)  # Linux; not exported by every Python build
-ALLOW_HINT = "set 'allow_network: true' on the transport to let its traffic leave this host"
 
 
 def lcm_url(url: str, allow_network: bool = False) -> str:
-    """``url`` with an explicit ttl: 0 added when absent; a ttl > 0 without ``allow_network`` is a ConfigError."""
+    """``url`` as LCM should open it: ``config.lcm_url_problem`` (the one check, also run on the files) raises
+    here too, since endpoints replaced at run time (``--lcm-url``, ``with_endpoints``) skip the schema; a udpm URL
+    without a ttl gets ``ttl=0`` written out, so what LCM opened says what it does."""
+    problem = lcm_url_problem(url, allow_network)
+    if problem:
+        raise ConfigError(f"LCM url {url!r}: {problem}", field="url")
     parts = urlsplit(url)
-    if parts.scheme != "udpm":
-        return url  # memq:// and file:// never touch the network
     query = dict(parse_qsl(parts.query, keep_blank_values=True))
-    try:
-        ttl = int(query.get("ttl", "0"))
-    except ValueError:
-        raise ConfigError(f"LCM url {url!r}: ttl must be an integer, got {query['ttl']!r}", field="url") from None
-    if ttl < 0 or ttl > 255:
-        raise ConfigError(f"LCM url {url!r}: ttl must be within 0..255, got {ttl}", field="url")
-    if ttl > 0 and not allow_network:
-        raise ConfigError(f"LCM url {url!r}: ttl={ttl} sends beyond this host; {ALLOW_HINT}", field="url")
-    query["ttl"] = str(ttl)
-    return urlunsplit(parts._replace(query=urlencode(query)))
+    if parts.scheme != "udpm" or "ttl" in query:
+        return url
+    return urlunsplit(parts._replace(query=urlencode({**query, "ttl": "0"})))
 
 
 def can_bus_kwargs(interface: str, bitrate: int, allow_network: bool = False) -> dict:

@@ -130,9 +130,9 @@ def test_lcm_links_open_their_url_with_ttl_0(platform, server):
 
 
 def test_a_ttl_above_0_needs_allow_network():
-    with pytest.raises(ConfigError, match=r"ttl=1 sends beyond this host.*allow_network: true"):
+    with pytest.raises(ConfigError, match=r"ttl=1 sends LCM packets off this host.*allow_network: true"):
         lcm_url("udpm://239.255.76.67:7667?ttl=1")
-    with pytest.raises(ConfigError, match="ttl must be an integer"):
+    with pytest.raises(ConfigError, match="integer ttl"):
         lcm_url("udpm://239.255.76.67:7667?ttl=one")
     assert lcm_url("udpm://239.255.76.67:7667?ttl=1", allow_network=True).endswith("ttl=1")
     assert lcm_url("udpm://239.255.76.67:7667") == "udpm://239.255.76.67:7667?ttl=0"
