@@ -79,12 +79,17 @@ class Platform:
         return GripperModel(self.config.gripper, self.description.mimics)
 
     def with_endpoints(
-        self, lcm_url: str | None = None, can_channel: str | None = None, can_interface: str | None = None
+        self,
+        lcm_url: str | None = None,
+        can_channel: str | None = None,
+        can_interface: str | None = None,
+        allow_network: bool | None = None,
     ) -> Platform:
-        """The same platform with its LCM URL and/or CAN bus replaced (e.g. to run two simulators side by side)."""
+        """The same platform with its LCM URL and/or CAN bus replaced (e.g. to run two simulators side by side).
+        ``allow_network``: set on every transport (a mission's own permission); None keeps the platform's."""
         transports = {}
         for name, t in self.config.driver.transports.items():
-            update = {}
+            update = {} if allow_network is None else {"allow_network": allow_network}
             if t.kind == "lcm" and lcm_url:
                 update["url"] = lcm_url
             if t.kind == "can":

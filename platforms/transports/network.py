@@ -47,10 +47,16 @@ def can_bus_kwargs(interface: str, bitrate: int, allow_network: bool = False) ->
 
 
 def seal_can_socket(bus) -> None:
-    """Receive only the bus's own multicast group (see the module docstring); a no-op for other interfaces."""
+    """Receive only the bus's own multicast group (see the module docstring); a no-op for other interfaces.
+    What other groups delivered between python-can's join and this call is still queued: it is discarded."""
     sock = can_socket(bus)
     if sock is not None and sock.family == socket.AF_INET:
         sock.setsockopt(socket.IPPROTO_IP, IP_MULTICAST_ALL, 0)
+        while True:
+            try:
+                sock.recv(65536, socket.MSG_DONTWAIT)
+            except (BlockingIOError, InterruptedError):
+                return
 
 
 def can_socket(bus) -> socket.socket | None:

@@ -119,7 +119,12 @@ def open_session(
             platform = private_endpoints(platform) if w.lcm_url is None else platform
             server = SimServerProcess(platform, objects=poses).start()
             closers.append(server.stop)
-        platform = platform.with_endpoints(lcm_url=w.lcm_url, can_channel=w.can_channel, can_interface=w.can_interface)
+        platform = platform.with_endpoints(
+            lcm_url=w.lcm_url,
+            can_channel=w.can_channel,
+            can_interface=w.can_interface,
+            allow_network=w.allow_network or None,  # the links refuse a ttl > 0 unless allowed
+        )
         world = None
         if w.kind == "sim-server":  # a camera on a copy of the server's scene (the robot side has no camera)
             world = World(platform, seed=seed)

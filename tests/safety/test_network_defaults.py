@@ -143,3 +143,29 @@ def test_a_driver_on_a_ttl_1_url_refuses_to_connect(platform):
     p = platform.with_endpoints(lcm_url="udpm://239.255.76.67:7667?ttl=1")
     with pytest.raises(ConfigError, match="allow_network"):
         p.driver_class()(p).connect(timeout=0.5)
+
+
+def test_a_sih_link_hears_only_its_own_multicast_group():
+    """Linux delivers a datagram to every socket bound to its port whose host joined the group (IP_MULTICAST_ALL):
+    every python-can udp_multicast bus uses port 43113, so without the seal a driver heard the hand statuses of
+    every other bus on the machine, on any group (other test sessions' simulated hands)."""
+    import can
+
+    hand, n, lower, upper = _sih()
+    other = hand.model_copy(update={"channel": "239.74.254.254" if hand.channel != "239.74.254.254" else "239.74.1.1"})
+    link = open_link(hand, n, lower, upper)
+    stranger = open_link(other, n, lower, upper, server=True)  # a robot side on another group
+    try:
+        for _ in range(20):
+            stranger.publish(list(upper), None, None, None, False)
+            time.sleep(0.005)
+        bus = can.Bus(interface="udp_multicast", channel=hand.channel, hop_limit=0)  # control: its own group
+        try:
+            bus.send(can.Message(arbitration_id=0x123, data=b"\x01", is_extended_id=False))
+        finally:
+            bus.shutdown()
+        time.sleep(0.2)
+        assert link.latest is None and link.rejected.get("0x123", 0) == 1, dict(link.rejected)
+    finally:
+        link.close()
+        stranger.close()
