@@ -30,6 +30,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections import Counter
 from datetime import date
 
 import numpy as np
@@ -199,7 +200,7 @@ def false_trips(platform, minutes: float, busy: int) -> dict:
     server = SimServerProcess(platform).start()
     try:
         driver = _connect(platform)
-        reads, errors, first = 0, 0, None
+        reads, kinds = 0, Counter()
         worst_gap = 0.0
         last = time.monotonic()
         end = last + minutes * 60
@@ -207,8 +208,7 @@ def false_trips(platform, minutes: float, busy: int) -> dict:
             try:
                 driver.read_state()
             except DriverError as exc:
-                errors += 1
-                first = first or str(exc)
+                kinds[re.sub(r"\d+(\.\d+)?", "N", str(exc))] += 1
             reads += 1
             time.sleep(0.01)
             now = time.monotonic()
@@ -222,9 +222,9 @@ def false_trips(platform, minutes: float, busy: int) -> dict:
         "minutes": minutes,
         "busy_processes": busy,
         "reads": reads,
-        "false_trips": errors,
-        "first": first,
-        "sources_latched": epochs,
+        "false_trips": sum(kinds.values()),
+        "by_message": dict(kinds.most_common(5)),
+        "sources_latched": epochs,  # > 1: the robot side's own clock was silent past the timeout (a re-latch)
         "worst_gap_between_reads_ms": round(worst_gap * 1e3, 1),
     }
 

@@ -53,6 +53,7 @@ class TransportDriver(Driver):
         self._traj: tuple[JointTrajectory, float, Motion] | None = None
         self._hand_target: np.ndarray | None = None
         self._hand_motion: tuple[Motion, float] | None = None
+        self._last_check = time.monotonic()  # the streaming thread's last tick (see _starved)
         self._stop_stream = threading.Event()
         self._stream_lock = threading.Lock()
         self._streamer = threading.Thread(target=self._stream, name=f"{self.platform.name}-stream", daemon=True)
@@ -89,7 +90,7 @@ class TransportDriver(Driver):
             return None
         now = time.monotonic()
         state = RobotState(a.q, a.dq, stamp=a.stamp)
-        why = self._trouble(now, starved=False, arm_age=False)
+        why = self._trouble(now, self._starved(now), arm_age=False)
         if why:  # a fault judged now: stamped now, so that read_state reports it rather than the age
             state.healthy, state.message, state.stamp = False, why, now
         if self.hand is not None and self.hand.latest is not None:
@@ -107,6 +108,11 @@ class TransportDriver(Driver):
             if why:
                 return f"hand: {why}"
         return ""
+
+    def _starved(self, now: float) -> bool:
+        """Whether this process was not scheduled lately: the streaming thread's last tick is older than half the
+        status timeout (it ticks every few ms). Statuses may then sit unread in the sockets: ages prove nothing."""
+        return now - self._last_check > self.status_timeout / 2
 
     def _restarted(self, name: str, link) -> bool:
         """Whether ``link``'s robot side came back after silence since the last tick (a new source latched)."""
@@ -134,7 +140,7 @@ class TransportDriver(Driver):
                 next_tick = time.monotonic()  # fell behind (suspended process): do not burst
 
     def _tick(self, now: float) -> None:
-        starved, self._last_check = now - self._last_check > self.status_timeout / 2, now
+        starved, self._last_check = self._starved(now), now
         with self._stream_lock:
             why = self._trouble(now, starved)
             if self._restarted("arm", self.arm):

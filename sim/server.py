@@ -92,7 +92,7 @@ class SimServer:
         """Serve until stopped (SIGINT/SIGTERM, ``stop_event``) or for ``duration`` seconds."""
         start = time.monotonic()
         period = 1.0 / self.status_rate
-        hand_every = max(1, round(self.status_rate / self.hand_rate))
+        next_hand = next_heartbeat = start  # by time, not by tick: a loop that skips ticks must not skip the hand
         tick = 0
         if on_ready:
             on_ready()
@@ -106,10 +106,12 @@ class SimServer:
             q, dq = self.world.arm_state()
             self.arm.publish(q, dq, self.q_des, self.dq_des, self.moving)
             self.stats["status_sent"] += 1
-            if self.hand is not None and tick % hand_every == 0:
+            if self.hand is not None and now >= next_hand:
                 self._publish_hand(healthy=not self.hand_fault)
-                if hasattr(self.hand, "publish_heartbeat") and tick % (10 * hand_every) == 0:
+                next_hand = max(next_hand + 1.0 / self.hand_rate, now)
+                if hasattr(self.hand, "publish_heartbeat") and now >= next_heartbeat:
                     self.hand.publish_heartbeat(self.heartbeat)
+                    next_heartbeat = max(next_heartbeat + 10.0 / self.hand_rate, now)
             tick += 1
             time.sleep(max(0.0, start + tick * period - time.monotonic()))
             if time.monotonic() - (start + tick * period) > 0.05:  # far behind: skip ticks rather than burst

@@ -94,7 +94,8 @@ link = open_link(p.config.driver.transports["arm"], p.n_arm, server=True)
 q = p.home.copy()
 q[0] += {offset!r}
 z = np.zeros(p.n_arm)
-print("publishing", flush=True)
+print("ready", flush=True)
+sys.stdin.readline()  # 'go': started beforehand, so that a slow start on a loaded machine delays nothing
 end = time.monotonic() + {seconds!r}
 while time.monotonic() < end:
     link.publish(q, z, q, z, False)
@@ -104,7 +105,8 @@ link.close()
 
 
 def _second_publisher(platform, offset: float, seconds: float) -> subprocess.Popen:
-    """Another process publishing a robot's status on the arm's status channel (its own robot clock)."""
+    """Another process that publishes a robot's status on the arm's status channel (its own robot clock) for
+    ``seconds`` once told 'go' on its stdin."""
     hand = platform.config.driver.transports.get("hand")
     script = textwrap.dedent(SECOND_PUBLISHER).format(
         folder=str(platform.folder),
@@ -113,8 +115,8 @@ def _second_publisher(platform, offset: float, seconds: float) -> subprocess.Pop
         offset=offset,
         seconds=seconds,
     )
-    proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
-    assert proc.stdout.readline().strip() == "publishing"
+    proc = subprocess.Popen([sys.executable, "-c", script], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    assert proc.stdout.readline().strip() == "ready"
     return proc
 
 
@@ -122,13 +124,13 @@ def _second_publisher(platform, offset: float, seconds: float) -> subprocess.Pop
 def test_a_second_publisher_on_the_arm_status_channel_stops_the_robot(endpoints, server, offset):
     """The issue's reproduction: a second publisher made the FR3 driver plan from a false state. Same-state: it
     publishes exactly the robot's home, so only its clock (and rate) give it away."""
-    publisher = None
+    publisher = _second_publisher(endpoints, offset, seconds=3.0)
     with endpoints.driver_class()(endpoints) as driver:
         try:
 
             def inject():
-                nonlocal publisher
-                publisher = _second_publisher(endpoints, offset, seconds=3.0)
+                publisher.stdin.write("go\n")
+                publisher.stdin.flush()
 
             err = _failed_motion(driver, endpoints, inject)
             assert "arm: " in str(err) and "second publisher" in str(err), err
@@ -140,8 +142,7 @@ def test_a_second_publisher_on_the_arm_status_channel_stops_the_robot(endpoints,
             with pytest.raises(DriverError, match="second publisher"):
                 driver.execute(_slow_move(endpoints, endpoints.home))
         finally:
-            if publisher is not None:
-                publisher.kill()
+            publisher.kill()
     with endpoints.driver_class()(endpoints) as driver:  # a reconnect latches the one robot again
         assert driver.execute(_slow_move(endpoints, driver.read_state().q, offset=0.05)).error is None
 
@@ -245,7 +246,7 @@ def test_a_sih_heartbeat_saying_stopped_stops_the_arm(endpoints, server):
 def test_a_sim_server_stopping_on_sigterm_fails_the_motion(endpoints, server):
     with endpoints.driver_class()(endpoints) as driver:
         err = _failed_motion(driver, endpoints, lambda: server.proc.send_signal(signal.SIGTERM))
-        assert "arm: " in str(err), err
+        assert "arm: " in str(err) or "hand: " in str(err), err  # whichever says 'stopping' first
         server.proc.wait(timeout=10)
         _assert_streaming_stopped(driver)
 
