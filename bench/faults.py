@@ -200,7 +200,8 @@ def false_trips(platform, minutes: float, busy: int) -> dict:
     server = SimServerProcess(platform).start()
     try:
         driver = _connect(platform)
-        reads, kinds = 0, Counter()
+        reads, kinds, errors_at, relatched_at = 0, Counter(), [], []
+        epochs = (driver.arm.epoch, getattr(driver.hand, "epoch", 0))
         worst_gap = 0.0
         last = time.monotonic()
         end = last + minutes * 60
@@ -209,11 +210,15 @@ def false_trips(platform, minutes: float, busy: int) -> dict:
                 driver.read_state()
             except DriverError as exc:
                 kinds[re.sub(r"\d+(\.\d+)?", "N", str(exc))] += 1
+                errors_at.append(time.monotonic())
+            now_epochs = (driver.arm.epoch, getattr(driver.hand, "epoch", 0))
+            if now_epochs != epochs:  # the robot side's own clock was silent past the timeout, then came back
+                relatched_at.append(time.monotonic())
+                epochs = now_epochs
             reads += 1
             time.sleep(0.01)
             now = time.monotonic()
             worst_gap, last = max(worst_gap, now - last), now
-        epochs = {"arm": driver.arm.epoch, "hand": getattr(driver.hand, "epoch", None)}
         driver.close()
     finally:
         server.kill()
@@ -222,9 +227,13 @@ def false_trips(platform, minutes: float, busy: int) -> dict:
         "minutes": minutes,
         "busy_processes": busy,
         "reads": reads,
-        "false_trips": sum(kinds.values()),
+        "errors": sum(kinds.values()),
         "by_message": dict(kinds.most_common(5)),
-        "sources_latched": epochs,  # > 1: the robot side's own clock was silent past the timeout (a re-latch)
+        # an error followed within 1 s by a re-latch: the simulated robot itself fell silent (it shares the loaded
+        # machine); the others are the driver's own: false trips
+        "robot_side_silences": len(relatched_at),
+        "errors_during_robot_side_silences": sum(any(0 <= r - e <= 1.0 for r in relatched_at) for e in errors_at),
+        "false_trips": sum(not any(0 <= r - e <= 1.0 for r in relatched_at) for e in errors_at),
         "worst_gap_between_reads_ms": round(worst_gap * 1e3, 1),
     }
 
