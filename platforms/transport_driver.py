@@ -146,11 +146,11 @@ class TransportDriver(Driver):
             if self._restarted("arm", self.arm):
                 self._hold = None  # never replay an old target into a restarted robot
                 if self._traj is not None and not why:
-                    why = "arm: robot side restarted"
+                    why = "arm: status came back after a silence (robot side restarted?)"
             if self.hand is not None and self._restarted("hand", self.hand):
                 self._hand_target = None
                 if self._hand_motion is not None and not why:
-                    why = "hand: robot side restarted"
+                    why = "hand: status came back after a silence (robot side restarted?)"
             self._tick_arm(now, why)
             if self.hand is not None:
                 self._tick_hand(now, why)

@@ -9,6 +9,7 @@ bus of the driver's and of the robot side's SIH link, and the URL each LCM objec
 
 from __future__ import annotations
 
+import contextlib
 import socket
 import struct
 import time
@@ -16,7 +17,7 @@ from collections import Counter
 
 import pytest
 
-from qdgrasp.errors import ConfigError
+from qdgrasp.errors import ConfigError, DriverError
 from qdgrasp.platforms import load_platform
 from qdgrasp.platforms.transports.links import open_link
 from qdgrasp.platforms.transports.network import IP_MULTICAST_ALL, can_socket, lcm_url
@@ -68,14 +69,23 @@ def test_every_packet_of_the_driver_and_the_sim_server_has_ttl_0(platform):
             sniffers.append((_sniffer(group, int(port)), _lcm_channel))
         elif t.interface == "udp_multicast":
             sniffers.append((_sniffer(t.channel, CAN_UDP_PORT), _can_id))
+    expected = set()
+    for t in p.config.driver.transports.values():
+        if t.kind == "lcm":
+            expected |= {t.status_channel, t.command_channel}  # both directions
+        elif t.interface == "udp_multicast":
+            expected |= {f"0x{t.node_ids['status']:x}", f"0x{t.node_ids['command']:x}"}
     ttls: Counter = Counter()
     server = SimServerProcess(p).start()
     try:
         with p.driver_class()(p) as driver:
-            if "hand" in p.config.driver.transports:
-                driver.command_gripper(p.gripper.default_synergy, 0.5, duration=0.2)
-            deadline = time.monotonic() + 0.5
-            while time.monotonic() < deadline:
+            deadline = time.monotonic() + 5.0  # until every direction was heard (bounded)
+            last_command = 0.0
+            while time.monotonic() < deadline and not expected <= {what for what, _ in ttls}:
+                if "hand" in p.config.driver.transports and time.monotonic() - last_command > 0.5:
+                    with contextlib.suppress(DriverError):  # traffic only: a hand command now and then
+                        driver.command_gripper(p.gripper.default_synergy, 0.5, blocking=False, duration=0.2)
+                    last_command = time.monotonic()
                 for sock, label in sniffers:
                     _drain(sock, ttls, label)
                 time.sleep(0.01)
@@ -83,12 +93,7 @@ def test_every_packet_of_the_driver_and_the_sim_server_has_ttl_0(platform):
         server.kill()
         for sock, _ in sniffers:
             sock.close()
-    heard = {what for what, _ in ttls}
-    for t in p.config.driver.transports.values():
-        if t.kind == "lcm":
-            assert {t.status_channel, t.command_channel} <= heard, (t, ttls)  # both directions seen
-        elif t.interface == "udp_multicast":
-            assert {f"0x{t.node_ids['status']:x}", f"0x{t.node_ids['command']:x}"} <= heard, (t, ttls)
+    assert expected <= {what for what, _ in ttls}, ttls
     assert {ttl for _, ttl in ttls} == {0}, f"packets with TTL > 0: {ttls}"
 
 
