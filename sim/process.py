@@ -1,18 +1,28 @@
 """``qdgrasp sim-server`` as a child process, on endpoints of its own so that several never hear each other.
 
-Used by the tests, the benchmarks and anyone who wants a simulated robot behind the real driver."""
+Used by the tests, the benchmarks, the mission sessions and anyone who wants a simulated robot behind the real driver.
+The child never outlives its parent: it starts through this module's ``__main__``, which asks Linux for a
+parent-death signal (``prctl(PR_SET_PDEATHSIG, SIGTERM)``) before it imports anything heavy. That is done in the child
+itself rather than in a ``preexec_fn``, which is unsafe in a parent that runs threads (LCM, the drivers)."""
 
 from __future__ import annotations
 
+import ctypes
 import os
+import queue
 import random
 import signal
 import subprocess
 import sys
+import threading
 import time
+from collections.abc import Callable
 
+from qdgrasp.errors import QDGraspError
 from qdgrasp.platforms.platform import Platform
-from qdgrasp.sim.world import pose_to_pb
+
+PR_SET_PDEATHSIG = 1  # linux/prctl.h
+STOP_TIMEOUT = 10.0  # s a graceful stop may take before the child is killed
 
 
 def private_endpoints(platform: Platform) -> Platform:
@@ -23,6 +33,17 @@ def private_endpoints(platform: Platform) -> Platform:
     return platform.with_endpoints(lcm_url=f"udpm://239.255.76.67:{port}?ttl=0", can_channel=group)
 
 
+def die_with_parent(parent: int) -> None:
+    """Have the kernel send SIGTERM when the parent dies; exit now if it already has (a no-op off Linux)."""
+    if not sys.platform.startswith("linux"):
+        return
+    libc = ctypes.CDLL(None, use_errno=True)
+    if libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0) != 0:
+        raise OSError(ctypes.get_errno(), "prctl(PR_SET_PDEATHSIG) failed")
+    if os.getppid() != parent:  # the parent died between fork and prctl
+        os._exit(1)
+
+
 class SimServerProcess:
     """The robot side in another process; ``kill()`` is the 'server killed' fault, ``start()`` a restart."""
 
@@ -30,9 +51,14 @@ class SimServerProcess:
         self.platform = platform
         self.objects = objects or {}  # catalogue name -> T_W_O in the server's world
         self.proc: subprocess.Popen | None = None
+        self._lines: queue.Queue[str | None] = queue.Queue()
 
-    def start(self, timeout: float = 60.0) -> SimServerProcess:
-        args = [sys.executable, "-m", "qdgrasp.skills.cli", "sim-server", "--platform", str(self.platform.folder)]
+    def start(self, timeout: float = 60.0, cancelled: Callable[[], bool] | None = None) -> SimServerProcess:
+        """Start the child and wait for its 'ready' line; ``cancelled()`` true aborts the wait (the child is killed)."""
+        from qdgrasp.sim.world import pose_to_pb
+
+        args = [sys.executable, "-m", "qdgrasp.sim.process", str(os.getpid()), "sim-server"]
+        args += ["--platform", str(self.platform.folder)]
         for t in self.platform.config.driver.transports.values():
             if t.kind == "lcm":
                 args += ["--lcm-url", t.url]
@@ -41,18 +67,39 @@ class SimServerProcess:
         for name, T in self.objects.items():
             pos, quat = pose_to_pb(T)
             args += ["--object", f"{name}@" + ",".join(f"{v:.9g}" for v in [*pos, *quat])]
-        self.proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        # its own session: a Ctrl-C in the terminal reaches the parent, which stops the driver before the robot side
+        self.proc = subprocess.Popen(
+            args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True
+        )
+        self._lines = queue.Queue()
+        threading.Thread(target=self._read, args=(self.proc, self._lines), daemon=True).start()
         deadline = time.monotonic() + timeout
         lines = []
         while time.monotonic() < deadline:
-            line = self.proc.stdout.readline()
-            if not line:
+            if cancelled is not None and cancelled():
+                self.kill()
+                raise QDGraspError("sim-server start cancelled")
+            try:
+                line = self._lines.get(timeout=0.1)
+            except queue.Empty:
+                continue
+            if line is None:
                 break
             lines.append(line)
             if "sim-server ready" in line:
                 return self
         self.kill()
-        raise RuntimeError("sim-server did not start:\n" + "".join(lines))
+        raise QDGraspError("sim-server did not start:\n" + "".join(lines))
+
+    @staticmethod
+    def _read(proc: subprocess.Popen, lines: queue.Queue) -> None:
+        for line in proc.stdout:
+            lines.put(line)
+        lines.put(None)
+
+    @property
+    def pid(self) -> int | None:
+        return None if self.proc is None else self.proc.pid
 
     def kill(self) -> None:
         if self.proc is not None and self.proc.poll() is None:
@@ -60,9 +107,28 @@ class SimServerProcess:
             self.proc.wait(timeout=10)
 
     def stop(self) -> str:
-        """Graceful stop; returns what the server printed after 'ready' (its statistics line)."""
+        """Graceful stop (SIGTERM, then SIGKILL after STOP_TIMEOUT); returns what the server printed after 'ready'."""
         if self.proc is None or self.proc.poll() is not None:
             return ""
         self.proc.send_signal(signal.SIGTERM)
-        out, _ = self.proc.communicate(timeout=10)
-        return out
+        try:
+            self.proc.wait(timeout=STOP_TIMEOUT)
+        except subprocess.TimeoutExpired:
+            self.kill()
+        out = []
+        while True:
+            try:
+                line = self._lines.get(timeout=1.0)
+            except queue.Empty:
+                break
+            if line is None:
+                break
+            out.append(line)
+        return "".join(out)
+
+
+if __name__ == "__main__":  # python -m qdgrasp.sim.process PARENT_PID <qdgrasp arguments>
+    die_with_parent(int(sys.argv[1]))
+    from qdgrasp.skills.cli import main
+
+    sys.exit(main(sys.argv[2:]))

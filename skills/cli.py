@@ -251,16 +251,26 @@ def _bench_perception(args) -> int:
 
 
 def _run(args) -> int:
+    from qdgrasp.skills.mission.stop import StopRequest
+
+    stop = StopRequest()  # first: a Ctrl-C or SIGTERM from here on stops the mission, even during the imports below
+    stop.install()
     from qdgrasp.skills.mission import Executive, load_mission
 
     mission, path = load_mission(args.mission)
-    report = Executive(mission, path.stem, folder=path.parent, gui=args.gui, seed=args.seed, runs=args.runs).run()
+    executive = Executive(
+        mission, path.stem, folder=path.parent, gui=args.gui, seed=args.seed, runs=args.runs, stop=stop
+    )
+    report = executive.run()
     print()
     print(report.table())
+    verdict = "mission succeeded" if report.ok else f"mission FAILED{f' ({report.stopped})' if report.stopped else ''}"
     print(
-        f"\n{'mission succeeded' if report.ok else 'mission FAILED'} in {report.seconds:.1f} s; "
+        f"\n{verdict} in {report.seconds:.1f} s; "
         f"logs, frames and plots in {report.run_dir} (qdgrasp replay {report.run_dir}/task1_ticks.jsonl)"
     )
+    if report.signal:
+        return 128 + report.signal  # the shell's convention for a process ended by a signal
     return 0 if report.ok else 1
 
 

@@ -46,7 +46,10 @@ class SkillLeaf(Leaf):
         self.start_work(self._run)
 
     def _run(self, progress, cancelled: threading.Event) -> dict[str, Any]:
-        return self.work(progress, cancelled) or {}
+        try:
+            return self.work(progress, cancelled) or {}
+        except DriverError as exc:  # stale or faulty state wherever it is read: one code, before or during a motion
+            raise Failure("driver_fault", str(exc)) from None
 
     def work(self, progress, cancelled: threading.Event) -> dict[str, Any] | None:
         raise NotImplementedError
@@ -288,8 +291,7 @@ class Plan(SkillLeaf):
         cand["tried"] = True
         t = rep.trajectories[cand["index"]]
         verdict: Verdict = cand["verdict"]
-        checker = self.ctx.collision_scene(rep.object, self.read("pose"))
-        checker.set_gripper(self.ctx.platform.gripper.posture(t.synergy, 0.0))  # the hand approaches pre-shaped
+        checker = self.ctx.grasp_scene(rep.object, self.read("pose"), t.synergy)
         try:
             q_now = self.ctx.driver.read_state().q
             plan = make_plan(checker, verdict, t.closing_index, t.synergy, q_now, self.ctx.scale)
@@ -314,8 +316,9 @@ class Execute(MotionLeaf):
             approach = plan.approach
             q = self.ctx.driver.read_state().q
             if np.abs(q - approach.q[0]).max() > MAX_BEND:  # the arm is elsewhere: plan the approach from here
+                scene = plan.scene if plan.scene is not None else self.ctx.collision_scene()  # the scene Plan used
                 try:
-                    approach = plan_approach(self.ctx.collision_scene(), q, approach.q[-1], scale=self.ctx.scale)
+                    approach = plan_approach(scene, q, approach.q[-1], scale=self.ctx.scale)
                 except PlanningError as exc:
                     raise Failure("no_plan", f"approach from the current configuration: {exc}") from None
             self.run_motion(approach, "approach", progress, cancelled)

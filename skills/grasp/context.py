@@ -49,6 +49,13 @@ class SkillContext:
             checker.add_mesh("object", model.mesh.vertices, model.mesh.faces, np.asarray(T_W_O))
         return checker
 
+    def grasp_scene(self, obj: str, T_W_O, synergy: str):
+        """The scene a grasp's approach is planned in: the table, the object at ``T_W_O``, the hand pre-shaped for
+        ``synergy`` (it approaches open)."""
+        checker = self.collision_scene(obj, T_W_O)
+        checker.set_gripper(self.platform.gripper.posture(synergy, 0.0))
+        return checker
+
     def save(self, name: str) -> Path | None:
         """A path for an artefact, or None when the mission keeps none."""
         if self.artefacts is None:

@@ -22,6 +22,7 @@ class GraspPlan:
     lift: JointTrajectory  # closing waypoint to the end
     synergy: str
     events: list[tuple[str, str]]  # (after which segment, what): [("reach", "close <synergy>")]
+    scene: CollisionChecker | None = None  # where the approach was planned: a re-plan of it uses the same scene
 
     @property
     def duration(self) -> float:
@@ -46,7 +47,7 @@ def make_plan(
     approach = plan_approach(checker, q_now, q[0], limits, scale=scale, **plan_kw)
     reach = JointTrajectory.through(q[: c + 1], limits, scale)
     lift = JointTrajectory.through(q[c:], limits, scale)
-    return GraspPlan(approach, reach, lift, synergy, [("reach", f"close {synergy}")])
+    return GraspPlan(approach, reach, lift, synergy, [("reach", f"close {synergy}")], checker)
 
 
 def start_from(traj: JointTrajectory, q_now: np.ndarray) -> JointTrajectory:

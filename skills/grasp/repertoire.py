@@ -4,11 +4,15 @@ One ``.npz`` file per (platform, object): a JSON header (format name, version, p
 how it was made) and arrays. Per trajectory: TCP poses (world frame of the simulation, concatenated with offsets),
 synergy, closing index, quality, success, descriptor (TCP at first touch, object frame), robustness (NaN when not
 measured) and the genome and seed that produced it. Corrupt files, newer versions and files for another platform are
-rejected with a clear ``RepertoireError``.
+rejected with a clear ``RepertoireError``: the loader checks the header's fields, every array's shape, dtype kind and
+finiteness, that every pose is rigid (orthonormal rotation, det +1, last row 0 0 0 1), and, from version 2 on, a
+SHA-256 of the header and the arrays that the writer puts in the header. Version-1 files (the shipped ones predate
+the hash) pass every other check and are read without it.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import zipfile
 from dataclasses import dataclass, field
@@ -19,7 +23,9 @@ import numpy as np
 from qdgrasp.errors import QDGraspError
 
 FORMAT = "qdgrasp-repertoire"
-VERSION = 1
+VERSION = 2  # 2: the header carries "sha256"
+HASHED_FROM = 2  # the first version whose files must carry the hash
+RIGID_TOL = 1e-6  # |R^T R - I| and |det R - 1| allowed (poses come from forward kinematics in float64)
 ARRAYS = ("poses", "offsets", "synergy", "closing_index", "quality", "success", "descriptor", "robustness", "genome")
 
 
@@ -96,6 +102,7 @@ class Repertoire:
             "robustness": np.array([t.robustness for t in self.trajectories]),
             "genome": np.array([t.genome for t in self.trajectories]).reshape(len(self), -1),
         }
+        header["sha256"] = content_hash(header, arrays)
         tmp = path.with_name(path.name + ".tmp.npz")
         np.savez_compressed(tmp, header=np.array(json.dumps(header)), **arrays)
         tmp.replace(path)
@@ -113,23 +120,26 @@ class Repertoire:
             raise RepertoireError(f"{path}: no such repertoire file") from None
         except (OSError, ValueError, KeyError, zipfile.BadZipFile, json.JSONDecodeError) as exc:
             raise RepertoireError(f"{path}: not a readable repertoire file ({exc})") from None
-        if header.get("format") != FORMAT:
-            raise RepertoireError(f"{path}: not a qdgrasp repertoire (format {header.get('format')!r})")
-        if header.get("version", 0) > VERSION:
+        if not isinstance(header, dict) or header.get("format") != FORMAT:
+            found = header.get("format") if isinstance(header, dict) else header
+            raise RepertoireError(f"{path}: not a qdgrasp repertoire (format {found!r})")
+        if not isinstance(header.get("version"), int) or isinstance(header["version"], bool) or header["version"] < 1:
+            raise RepertoireError(f"{path}: header field 'version' must be an integer >= 1 (corrupt file?)")
+        if header["version"] > VERSION:
             raise RepertoireError(
                 f"{path}: written by a newer qdgrasp (format version {header['version']}; this "
                 f"one reads up to {VERSION}): upgrade qdgrasp"
             )
+        _check_header(path, header)
+        hashed = header["version"] >= HASHED_FROM or "sha256" in header
+        if hashed and header.get("sha256") != content_hash(header, arrays):
+            raise RepertoireError(f"{path}: content hash mismatch (header sha256): corrupt or edited file")
         if platform is not None and header["platform"] != platform:
             raise RepertoireError(f"{path}: repertoire is for platform '{header['platform']}', not '{platform}'")
         if obj is not None and header["object"] != obj:
             raise RepertoireError(f"{path}: repertoire is for object '{header['object']}', not '{obj}'")
-        n, off = header["count"], arrays["offsets"]
-        if len(off) != n + 1 or off[-1] != len(arrays["poses"]) or any(len(arrays[k]) != n for k in ARRAYS[2:]):
-            raise RepertoireError(f"{path}: inconsistent arrays (corrupt file?)")
-        T = np.asarray(arrays["poses"])
-        if T.shape[1:] != (4, 4) or not np.all(np.isfinite(T)):
-            raise RepertoireError(f"{path}: TCP poses are not finite 4x4 transforms (corrupt file?)")
+        _check_arrays(path, header, arrays)
+        n, off, T = header["count"], arrays["offsets"], arrays["poses"]
         syn = header["synergies"]
         trajectories = [
             Trajectory(
@@ -147,9 +157,92 @@ class Repertoire:
         meta = {
             k: v
             for k, v in header.items()
-            if k not in ("format", "version", "platform", "object", "T_W_Osim", "synergies", "count")
+            if k not in ("format", "version", "platform", "object", "T_W_Osim", "synergies", "count", "sha256")
         }
         return cls(header["platform"], header["object"], np.array(header["T_W_Osim"]), trajectories, meta)
+
+
+def content_hash(header: dict, arrays: dict[str, np.ndarray]) -> str:
+    """SHA-256 of the header (without its own "sha256") and of every array's dtype, shape and bytes."""
+    h = hashlib.sha256(json.dumps({k: v for k, v in header.items() if k != "sha256"}, sort_keys=True).encode())
+    for name in ARRAYS:
+        a = np.ascontiguousarray(arrays[name])
+        h.update(f"{name}:{a.dtype.str}:{a.shape}".encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
+
+
+def _check_header(path: Path, header) -> None:
+    def bad(what: str) -> RepertoireError:
+        return RepertoireError(f"{path}: header field {what} (corrupt file?)")
+
+    for key in ("platform", "object"):
+        if not isinstance(header.get(key), str) or not header[key]:
+            raise bad(f"'{key}' must be a name, found {header.get(key)!r}")
+    count = header.get("count")
+    if not isinstance(count, int) or isinstance(count, bool) or count < 0:
+        raise bad(f"'count' must be an integer >= 0, found {count!r}")
+    syn = header.get("synergies")
+    if not isinstance(syn, list) or not all(isinstance(x, str) for x in syn) or len(set(syn)) != len(syn):
+        raise bad(f"'synergies' must be a list of distinct names, found {syn!r}")
+    try:
+        T = np.array(header.get("T_W_Osim"), float)
+    except (TypeError, ValueError):
+        raise bad("'T_W_Osim' is not a 4x4 matrix") from None
+    if T.shape != (4, 4) or not _rigid(T[None]).all():
+        raise bad("'T_W_Osim' is not a finite rigid 4x4 transform")
+
+
+def _check_arrays(path: Path, header: dict, arrays: dict[str, np.ndarray]) -> None:
+    n, syn = header["count"], header["synergies"]
+
+    def bad(what: str) -> RepertoireError:
+        return RepertoireError(f"{path}: array {what} (corrupt file?)")
+
+    kinds = {"offsets": "iu", "synergy": "iu", "closing_index": "iu", "success": "b"}
+    for name in ARRAYS:
+        a = arrays[name]
+        if a.dtype.kind not in kinds.get(name, "f"):
+            raise bad(f"'{name}' has dtype {a.dtype}")
+    ndim = {"poses": 3, "descriptor": 2, "genome": 2}
+    for name in ARRAYS:
+        if arrays[name].ndim != ndim.get(name, 1):
+            raise bad(f"'{name}' has shape {arrays[name].shape}")
+    off, T = arrays["offsets"], arrays["poses"]
+    if T.shape[1:] != (4, 4):
+        raise bad(f"'poses' has shape {T.shape}, not (M, 4, 4)")
+    if len(off) != n + 1 or off[0] != 0 or off[-1] != len(T) or np.any(np.diff(off) < 1):
+        raise bad(f"'offsets' does not split {len(T)} poses into {n} non-empty trajectories")
+    for name in ARRAYS[2:]:
+        if len(arrays[name]) != n:
+            raise bad(f"'{name}' has {len(arrays[name])} rows for {n} trajectories")
+    if arrays["descriptor"].shape[1:] != (3,):
+        raise bad(f"'descriptor' has shape {arrays['descriptor'].shape}, not (n, 3)")
+    if n and (arrays["synergy"].min() < 0 or arrays["synergy"].max() >= len(syn)):
+        raise bad(f"'synergy' indexes outside the header's {len(syn)} synergies")
+    ci = arrays["closing_index"]
+    if n and (ci.min() < 0 or np.any(ci >= np.diff(off))):
+        raise bad("'closing_index' points outside its trajectory")
+    for name in ("poses", "quality", "descriptor", "genome"):
+        if not np.all(np.isfinite(arrays[name])):
+            raise bad(f"'{name}' holds NaN or infinite values")
+    if np.any(np.isinf(arrays["robustness"])):  # NaN: not measured
+        raise bad("'robustness' holds infinite values")
+    rigid = _rigid(T)
+    if not rigid.all():
+        k = int(np.flatnonzero(~rigid)[0])
+        i = int(np.searchsorted(off, k, side="right")) - 1
+        raise bad(f"'poses': pose {k - off[i]} of trajectory {i} is not rigid (rotation not orthonormal with det +1)")
+
+
+def _rigid(T: np.ndarray) -> np.ndarray:
+    """Per transform of ``T`` (k, 4, 4): finite, last row 0 0 0 1, rotation orthonormal with det +1."""
+    R = T[:, :3, :3]
+    with np.errstate(invalid="ignore", over="ignore"):
+        ortho = np.abs(np.einsum("kji,kjl->kil", R, R) - np.eye(3)).max(axis=(1, 2)) <= RIGID_TOL
+        det = np.abs(np.linalg.det(R) - 1.0) <= RIGID_TOL if len(T) else np.zeros(0, bool)
+    last = np.all(T[:, 3] == [0.0, 0.0, 0.0, 1.0], axis=1)
+    return np.isfinite(T).all(axis=(1, 2)) & ortho & det & last
 
 
 def find_repertoire(platform, obj: str) -> Repertoire:

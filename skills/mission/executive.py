@@ -7,8 +7,6 @@ tick, stop the robot safely on a halt, and report per task and in a summary tabl
 from __future__ import annotations
 
 import json
-import signal
-import threading
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -17,8 +15,10 @@ import numpy as np
 import py_trees
 from py_trees.common import Status
 
+from qdgrasp.errors import ConfigError, QDGraspError
 from qdgrasp.skills.mission.schema import Mission, _resolve_tree
 from qdgrasp.skills.mission.session import Session, open_session
+from qdgrasp.skills.mission.stop import MissionStopped, StopRequest
 from qdgrasp.skills.tree import TickLogger, build, load_tree
 
 TICK_PERIOD = 0.02  # s between ticks: behaviours work in threads, the tree only polls them
@@ -55,10 +55,12 @@ class MissionReport:
     run_dir: str
     seconds: float
     setup_seconds: float = 0.0
+    stopped: str = ""  # why the mission ended before its tasks did: a signal, a halt, an error ("" if it did not)
+    signal: int | None = None  # the signal that stopped it, if one did
 
     @property
     def ok(self) -> bool:
-        return all(r.ok for r in self.results)
+        return not self.stopped and all(r.ok for r in self.results)
 
     def table(self) -> str:
         rows = [("task", "tree", "status", "reason", "time", "held (sim truth)")]
@@ -72,7 +74,10 @@ class MissionReport:
 
 
 class Executive:
-    """Runs a mission: ``run()`` returns a MissionReport (and writes runs/<mission>-<time>/)."""
+    """Runs a mission: ``run()`` returns a MissionReport (and writes runs/<mission>-<time>-s<seed>[-k]/).
+
+    Every way out of ``run()`` (the end, an error, SIGINT/SIGTERM, ``halt()``) closes the session and writes
+    report.json with the reason; a stop requested before the first motion means no motion."""
 
     def __init__(
         self,
@@ -85,54 +90,72 @@ class Executive:
         runs: Path | str = "runs",
         progress=print,
         detector=None,
+        stop: StopRequest | None = None,
     ):
+        if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+            raise ConfigError(f"seed must be an integer >= 0 (got {seed!r})")
         self.mission, self.name, self.folder = mission, name, folder or Path.cwd()
         self.detector = detector  # another detection backend (qdgrasp.perception.detect.Detector)
-        self.gui, self.seed, self.progress = gui, seed, progress
-        self.run_dir = Path(runs) / f"{name}-{time.strftime('%Y%m%d-%H%M%S')}-s{seed}"
-        self._halt = threading.Event()
+        self.gui, self.seed, self.progress = gui, int(seed), progress
+        self.runs = Path(runs)
+        self.run_dir: Path | None = None  # made by run(), unique per run
+        self.stop = stop or StopRequest()  # SIGINT, SIGTERM and halt() all set it
         self.session: Session | None = None
 
     def halt(self) -> None:
         """Stop the running task (its motion is cancelled) and the mission; safe from any thread."""
-        self._halt.set()
+        self.stop.set("halted")
 
     def run(self) -> MissionReport:
         start = time.perf_counter()
-        self.run_dir.mkdir(parents=True, exist_ok=True)
-        previous = _install_sigint(self.halt)
+        self.run_dir = make_run_dir(self.runs, f"{self.name}-{time.strftime('%Y%m%d-%H%M%S')}-s{self.seed}")
+        installed = self.stop.install()
         results: list[TaskResult] = []
+        stopped, setup = "", 0.0
         try:
             self.progress(f"{self.name}: opening the {self.mission.world.kind} world for {self.mission.platform}")
-            self.session = open_session(
-                self.mission, gui=self.gui, seed=self.seed, artefacts=self.run_dir, detector=self.detector
-            )
-            setup = time.perf_counter() - start
-            for o, T in self.session.objects.items():
-                self.progress(f"  {o} at x {T[0, 3]:.3f}, y {T[1, 3]:.3f} m")
-            for i, task in enumerate(self.mission.tasks):
-                label = task.name or f"{i + 1}:{task.tree}"
-                result = self._run_task(label, task, i)
-                results.append(result)
-                why = f" ({result.reason}: {result.message})" if not result.ok else ""
-                self.progress(f"  task {label}: {result.status}{why} in {result.seconds:.1f} s")
-                if result.status == "HALTED" or (not result.ok and task.on_failure == "abort"):
-                    break
+            with open_session(
+                self.mission,
+                gui=self.gui,
+                seed=self.seed,
+                artefacts=self.run_dir,
+                detector=self.detector,
+                stop=self.stop,
+            ) as self.session:
+                setup = time.perf_counter() - start
+                for o, T in self.session.objects.items():
+                    self.progress(f"  {o} at x {T[0, 3]:.3f}, y {T[1, 3]:.3f} m")
+                for i, task in enumerate(self.mission.tasks):
+                    label = task.name or f"{i + 1}:{task.tree}"
+                    result = self._run_task(label, task, i)
+                    results.append(result)
+                    why = f" ({result.reason}: {result.message})" if not result.ok else ""
+                    self.progress(f"  task {label}: {result.status}{why} in {result.seconds:.1f} s")
+                    if result.status == "HALTED" or (not result.ok and task.on_failure == "abort"):
+                        break
+            if self.stop.is_set():
+                stopped = f"{self.stop.reason}: the mission was halted"
+        except MissionStopped as exc:
+            stopped = str(exc)
+        except BaseException as exc:
+            stopped = f"error: {exc}" if isinstance(exc, QDGraspError) else f"{type(exc).__name__}: {exc}"
+            raise
         finally:
-            if self.session is not None:
-                self.session.close()
-            signal.signal(signal.SIGINT, previous) if previous is not None else None
-        report = MissionReport(
-            self.name,
-            self.mission.platform,
-            results,
-            str(self.run_dir),
-            time.perf_counter() - start,
-            setup if self.session is not None else 0.0,
-        )
-        (self.run_dir / "report.json").write_text(
-            json.dumps({**asdict(report), "ok": report.ok}, indent=2, default=str)
-        )
+            if installed:
+                self.stop.restore()
+            report = MissionReport(
+                self.name,
+                self.mission.platform,
+                results,
+                str(self.run_dir),
+                time.perf_counter() - start,
+                setup,
+                stopped,
+                self.stop.signum,
+            )
+            (self.run_dir / "report.json").write_text(
+                json.dumps({**asdict(report), "ok": report.ok}, indent=2, default=str)
+            )
         return report
 
     def _run_task(self, label: str, task, index: int) -> TaskResult:
@@ -151,6 +174,14 @@ class Executive:
         status, ticks, tick_time = "FAILURE", 0, 0.0
         with TickLogger(log_path).attach(tree) as logger:
             while True:
+                # a stop is looked at before each tick: one requested before the first tick starts nothing
+                if self.stop.is_set() or time.perf_counter() - start > task.timeout:
+                    status = "HALTED" if self.stop.is_set() else "TIMEOUT"
+                    root.stop(Status.INVALID)  # halts the running leaves: their cancel() stops the robot
+                    driver.stop()
+                    moving_after_stop = _still_moving(driver)
+                    logger.record(tree)  # the halted states, outside any tick
+                    break
                 t_tick = time.perf_counter()
                 tree.tick()
                 tick_time += time.perf_counter() - t_tick
@@ -158,13 +189,6 @@ class Executive:
                 _stage_times(root, running, stages)
                 if root.status in (Status.SUCCESS, Status.FAILURE):
                     status = root.status.name
-                    break
-                if self._halt.is_set() or time.perf_counter() - start > task.timeout:
-                    status = "HALTED" if self._halt.is_set() else "TIMEOUT"
-                    root.stop(Status.INVALID)  # halts the running leaves: their cancel() stops the robot
-                    driver.stop()
-                    moving_after_stop = _still_moving(driver)
-                    logger.record(tree)  # the halted states, outside any tick
                     break
                 time.sleep(TICK_PERIOD)
         failure = _blackboard("/failure") if status != "SUCCESS" else None
@@ -175,6 +199,8 @@ class Executive:
             moved = float("nan")
         reason = {"TIMEOUT": "timeout", "HALTED": "halted"}.get(status, failure["code"] if failure else "")
         message = (failure or {}).get("message", "") if status == "FAILURE" else status.lower()
+        if status == "HALTED":
+            message = f"halted ({self.stop.reason})"
         truth = [self.session.object_held(o) for o in self.session.objects]
         held = None if not truth or None in truth else any(truth)
         poses = {o: self.session.object_pose(o) for o in self.session.objects}
@@ -225,8 +251,18 @@ def _blackboard(key: str):
     return storage.get(key)
 
 
-def _install_sigint(handler):
-    """Ctrl-C halts the mission (the robot stops) instead of killing it mid-motion; main thread only."""
-    if threading.current_thread() is not threading.main_thread():
-        return None
-    return signal.signal(signal.SIGINT, lambda *_: handler())
+def make_run_dir(runs: Path, base: str) -> Path:
+    """A new folder ``runs/base`` (``base-2``, ``base-3``... when taken: two missions started in the same second with
+    the same seed never share one). ConfigError when ``runs`` cannot be written."""
+    try:
+        runs.mkdir(parents=True, exist_ok=True)
+        for k in range(1, 1000):
+            path = runs / (base if k == 1 else f"{base}-{k}")
+            try:
+                path.mkdir(exist_ok=False)
+                return path
+            except FileExistsError:
+                continue
+    except OSError as exc:
+        raise ConfigError(f"runs folder {runs}: cannot create a run directory there ({exc.strerror or exc})") from None
+    raise ConfigError(f"runs folder {runs}: 999 runs named {base} already")

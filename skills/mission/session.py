@@ -17,6 +17,7 @@ from qdgrasp.skills.grasp.context import SkillContext
 from qdgrasp.skills.grasp.feasibility import FeasibilityFilter
 from qdgrasp.skills.grasp.repertoire import find_repertoire
 from qdgrasp.skills.mission.schema import Mission
+from qdgrasp.skills.mission.stop import StopRequest
 
 REACH_X, REACH_Y = 0.12, 0.15  # m around the repertoire's training pose where random poses are drawn
 MIN_FEASIBLE = 5  # repertoire trajectories that must be feasible at a random pose for it to count as reachable
@@ -24,18 +25,28 @@ MIN_FEASIBLE = 5  # repertoire trajectories that must be feasible at a random po
 
 @dataclass
 class Session:
+    """What a mission opened; a context manager: leaving it, however (an exception, a signal, a timeout), halts the
+    robot, stops the driver's streaming, closes the worlds and ends the sim-server child, in that order."""
+
     platform: Platform
-    context: SkillContext
+    context: SkillContext | None
     objects: dict[str, np.ndarray]  # name -> T_W_O placed (ground truth at start)
     world: object | None = None  # the simulated world perception sees (and, for kind sim, the robot's)
     server: object | None = None
     _closers: list = field(default_factory=list)
 
+    def __enter__(self) -> Session:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
     def close(self) -> None:
-        for close in reversed(self._closers):
+        """Close everything opened, last first; idempotent."""
+        while self._closers:
+            close = self._closers.pop()
             with contextlib.suppress(Exception):  # best effort: one failure must not keep the others open
                 close()
-        self._closers.clear()
 
     def object_pose(self, name: str) -> np.ndarray | None:
         """Simulation ground truth: the object's pose now (None without this process's simulated robot)."""
@@ -53,7 +64,9 @@ class Session:
         return bool(w.contacts(w.robot, body)) and not w.contacts(body, w.table)
 
 
-def reachable_pose(platform: Platform, obj_name: str, rng: np.random.Generator, tries: int = 60) -> np.ndarray:
+def reachable_pose(
+    platform: Platform, obj_name: str, rng: np.random.Generator, tries: int = 60, stop: StopRequest | None = None
+) -> np.ndarray:
     """A random resting pose near the repertoire's training pose at which some of its trajectories are feasible."""
     from qdgrasp.sim.grasp_episode import rest_pose
 
@@ -66,6 +79,8 @@ def reachable_pose(platform: Platform, obj_name: str, rng: np.random.Generator, 
     filt = FeasibilityFilter(platform, checker, object_body="object")
     picks = range(len(rep))
     for _ in range(tries):
+        if stop is not None:
+            stop.check(f"the search for a pose of {obj_name}")
         xy = rep.T_W_Osim[:2, 3] + rng.uniform([-REACH_X, -REACH_Y], [REACH_X, REACH_Y])
         base_yaw = np.arctan2(rep.T_W_Osim[1, 0], rep.T_W_Osim[0, 0])
         T = rest_pose(obj, xy=tuple(xy), yaw=float(base_yaw + rng.uniform(-np.pi, np.pi)), stance=stance)
@@ -79,29 +94,65 @@ def reachable_pose(platform: Platform, obj_name: str, rng: np.random.Generator, 
     raise QDGraspError(f"no reachable pose for {obj_name} found in {tries} tries around the training pose")
 
 
-def open_session(
-    mission: Mission, gui: bool = False, seed: int = 0, artefacts: Path | None = None, detector=None
-) -> Session:
-    from qdgrasp.sim.camera import SimCamera
-    from qdgrasp.sim.world import World
+def mission_endpoints(platform: Platform, world) -> Platform:
+    """The endpoints of the mission's driver, and of its sim-server: private ones for a sim-server (so that it never
+    meets another robot), with the mission's ``lcm_url``/``can_*`` on top. One platform for both sides."""
+    if world.kind == "sim-server":
+        from qdgrasp.sim.process import private_endpoints
 
+        platform = private_endpoints(platform)
+    return platform.with_endpoints(
+        lcm_url=world.lcm_url, can_channel=world.can_channel, can_interface=world.can_interface
+    )
+
+
+def open_session(
+    mission: Mission,
+    gui: bool = False,
+    seed: int = 0,
+    artefacts: Path | None = None,
+    detector=None,
+    stop: StopRequest | None = None,
+) -> Session:
+    """Open the mission's world, robot and camera; use as ``with open_session(...) as session``. A failure or a stop
+    request (``stop``, checked between the steps: MissionStopped) part-way closes what was opened before raising."""
+    stop = stop or StopRequest()
+    stop.check("session setup")
     platform = load_platform(mission.platform)
     w = mission.world
+    camera = w.camera or next(iter(platform.config.cameras), None)
+    if camera is None:
+        raise QDGraspError(f"platform '{platform.name}' has no camera: perception needs one (platform.yaml cameras)")
+    if camera not in platform.config.cameras:
+        raise QDGraspError(
+            f"mission world.camera '{camera}': platform '{platform.name}' has cameras {sorted(platform.config.cameras)}"
+        )
+    if w.kind == "robot":  # checked before anything connects: the robot would be held by a session that cannot run
+        raise QDGraspError("world kind 'robot' needs a camera driver: add a RealSense source (not configured here)")
+    session = Session(platform, None, {})
+    try:
+        _open(session, mission, gui, seed, artefacts, detector, stop, camera)
+    except BaseException:
+        session.close()
+        raise
+    return session
+
+
+def _open(session: Session, mission: Mission, gui, seed, artefacts, detector, stop: StopRequest, camera) -> None:
+    from qdgrasp.sim.camera import SimCamera
+    from qdgrasp.sim.grasp_episode import rest_pose
+    from qdgrasp.sim.world import World
+
+    platform, w, closers = session.platform, mission.world, session._closers
     rng = np.random.default_rng(seed)
     poses = {}
     for o in w.objects:
         if o.pose == "random":
-            poses[o.name] = reachable_pose(platform, o.name, rng)
+            poses[o.name] = reachable_pose(platform, o.name, rng, stop=stop)
         else:
             x, y, yaw = o.pose
-            from qdgrasp.sim.grasp_episode import rest_pose
-
             poses[o.name] = rest_pose(load_object(o.name), xy=(x, y), yaw=yaw)
-    camera = w.camera or next(iter(platform.config.cameras), None)
-    if camera is None:
-        raise QDGraspError(f"platform '{platform.name}' has no camera: perception needs one (platform.yaml cameras)")
-    closers = []
-    server = None
+    stop.check("session setup")
     if w.kind == "sim":
         from qdgrasp.sim.sim_driver import SimDriver
 
@@ -113,26 +164,30 @@ def open_session(
         poses = {name: world.object_pose(name) for name in poses}
         driver = SimDriver(platform, world=world, realtime=gui or w.realtime)
     else:
-        from qdgrasp.sim.process import SimServerProcess, private_endpoints
+        from qdgrasp.sim.process import SimServerProcess
 
-        if w.kind == "sim-server":
-            platform = private_endpoints(platform) if w.lcm_url is None else platform
-            server = SimServerProcess(platform, objects=poses).start()
-            closers.append(server.stop)
-        platform = platform.with_endpoints(lcm_url=w.lcm_url, can_channel=w.can_channel, can_interface=w.can_interface)
-        world = None
-        if w.kind == "sim-server":  # a camera on a copy of the server's scene (the robot side has no camera)
-            world = World(platform, seed=seed)
-            closers.append(world.close)
-            for name, T in poses.items():
-                world.add_object(name, T, key=name)
-        driver = platform.driver_class()(platform)
+        platform = mission_endpoints(platform, w)
+        server = SimServerProcess(platform, objects=poses)
+        closers.append(server.stop)
+        session.server = server
+        try:
+            server.start(cancelled=stop.is_set)
+        except QDGraspError:
+            stop.check("the sim-server's start")
+            raise
+        stop.check("session setup")
+        world = World(platform, seed=seed)  # a camera on a copy of the server's scene (the robot side has none)
+        closers.append(world.close)
+        for name, T in poses.items():
+            world.add_object(name, T, key=name)
+    session.platform, session.objects, session.world = platform, poses, world
+    stop.check("session setup")
+    driver = driver if w.kind == "sim" else platform.driver_class()(platform)
+    closers.append(driver.close)  # closing cancels a motion and stops the streaming
     driver.connect()
-    closers.append(driver.close)
-    if world is None:
-        raise QDGraspError("world kind 'robot' needs a camera driver: add a RealSense source (not configured here)")
+    stop.check("the driver's connection")
     context = SkillContext(platform, driver, SimCamera(world, camera), world=world, artefacts=artefacts)
-    context.live_camera = server is None  # behind a sim-server the camera renders a copy of the initial scene
+    context.live_camera = session.server is None  # behind a sim-server the camera renders a copy of the initial scene
     if detector is not None:
         context.detector = detector
-    return Session(platform, context, poses, world, server, closers)
+    session.context = context
