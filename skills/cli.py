@@ -255,13 +255,16 @@ def _run(args) -> int:
 
     stop = StopRequest()  # first: a Ctrl-C or SIGTERM from here on stops the mission, even during the imports below
     stop.install()
-    from qdgrasp.skills.mission import Executive, load_mission
+    try:
+        from qdgrasp.skills.mission import Executive, load_mission
 
-    mission, path = load_mission(args.mission)
-    executive = Executive(
-        mission, path.stem, folder=path.parent, gui=args.gui, seed=args.seed, runs=args.runs, stop=stop
-    )
-    report = executive.run()
+        mission, path = load_mission(args.mission)
+        executive = Executive(
+            mission, path.stem, folder=path.parent, gui=args.gui, seed=args.seed, runs=args.runs, stop=stop
+        )
+        report = executive.run()
+    finally:
+        stop.restore()
     print()
     print(report.table())
     verdict = "mission succeeded" if report.ok else f"mission FAILED{f' ({report.stopped})' if report.stopped else ''}"
