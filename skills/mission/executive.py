@@ -15,7 +15,7 @@ import numpy as np
 import py_trees
 from py_trees.common import Status
 
-from qdgrasp.errors import ConfigError, QDGraspError
+from qdgrasp.errors import ConfigError, DriverError, QDGraspError
 from qdgrasp.skills.mission.schema import Mission, _resolve_tree
 from qdgrasp.skills.mission.session import Session, open_session
 from qdgrasp.skills.mission.stop import MissionStopped, StopRequest
@@ -167,7 +167,10 @@ class Executive:
         log_path = self.run_dir / f"task{index + 1}_ticks.jsonl"
         start = time.perf_counter()
         driver = self.session.context.driver
-        q_start = driver.read_state().q
+        try:
+            q_start = driver.read_state().q
+        except DriverError:  # the tree still runs: its leaves fail with driver_fault, the code the retries act on
+            q_start = None
         moving_after_stop = None
         stages: dict[str, float] = {}
         running: dict[str, float] = {}
