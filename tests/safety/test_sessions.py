@@ -320,3 +320,85 @@ def test_a_stale_robot_state_is_driver_fault_whichever_leaf_reads_it(tag, tmp_pa
     assert result.status == "FAILURE"
     assert result.reason == "driver_fault", (result.reason, result.message)
     assert "old" in result.message or "lost" in result.message
+
+
+EXECUTE_TREE = """
+tree:
+  behaviour: Execute
+  inputs: {plan: "{plan}"}
+"""
+
+
+@pytest.mark.slow
+def test_executes_fallback_plans_in_the_scene_plan_used(tmp_path):
+    """Reproduction: when the arm was elsewhere, Execute re-planned the approach in a scene without the object and
+    without the synergy's pre-shape (it could sweep the hand through the object). The plan now carries Plan's scene
+    (`SkillContext.grasp_scene`), and the fallback's motion is collision-free in it."""
+    import py_trees
+    from py_trees.common import Status
+
+    from qdgrasp.objects import load_object
+    from qdgrasp.platforms.trajectory import JointTrajectory
+    from qdgrasp.sim.grasp_episode import rest_pose
+    from qdgrasp.sim.sim_driver import SimDriver
+    from qdgrasp.sim.world import World
+    from qdgrasp.skills.grasp.adapt import adapt
+    from qdgrasp.skills.grasp.behaviours import MAX_BEND
+    from qdgrasp.skills.grasp.context import SkillContext
+    from qdgrasp.skills.grasp.execution import make_plan
+    from qdgrasp.skills.grasp.feasibility import FeasibilityFilter
+    from qdgrasp.skills.tree import build, load_tree
+
+    platform = load_platform("fr3")
+    mug = load_object("mug")
+    T = rest_pose(mug, xy=tuple(POSE[:2]), yaw=POSE[2])
+    world = World(platform)
+    world.add_object("mug", T, key="mug")
+    driver = SimDriver(platform, world=world)
+    driver.connect()
+    try:
+        ctx = SkillContext(platform, driver, camera=None, world=world)
+        rep = ctx.repertoire("mug")
+        filt = FeasibilityFilter(platform, ctx.collision_scene("mug", T), object_body="object")
+        q_now = driver.read_state().q
+        verdicts = filt.filter_batch(
+            [adapt(t.tcp_poses, rep.T_W_Osim, T) for t in rep.trajectories],
+            [t.closing_index for t in rep.trajectories],
+            [t.synergy for t in rep.trajectories],
+            q_seed=q_now,
+        )
+        k = next(i for i, v in enumerate(verdicts) if v.feasible)
+        t = rep.trajectories[k]
+        plan = make_plan(ctx.grasp_scene("mug", T, t.synergy), verdicts[k], t.closing_index, t.synergy, q_now)
+        # the carried scene has the mug: the hand moved into the mug's middle collides there, not in a bare scene
+        kin = platform.kinematics()
+        T_in = kin.fk(verdicts[k].q[0])
+        T_in[:3, 3] = T[:3, :3] @ mug.mesh.centroid + T[:3, 3]
+        ik = kin.ik(T_in, verdicts[k].q[0])
+        assert ik.success
+        assert plan.scene.in_collision(ik.q) and not ctx.collision_scene().in_collision(ik.q)
+        # the arm elsewhere: Execute's fallback plans the approach; every configuration it passes is collision-free
+        lim = platform.limits
+        away = q_now.copy()
+        away[0] += 3 * MAX_BEND
+        driver.execute(JointTrajectory.linear(q_now, away, lim.velocity, lim.acceleration, 0.3))
+        path = tmp_path / "execute.yaml"
+        path.write_text(EXECUTE_TREE)
+        py_trees.blackboard.Blackboard.clear()
+        py_trees.blackboard.Blackboard.set("/plan", plan)
+        tree = py_trees.trees.BehaviourTree(build(load_tree(path), ctx))
+        tree.setup(context=ctx)
+        visited = []
+        deadline = time.monotonic() + WAIT
+        while time.monotonic() < deadline:
+            tree.tick()
+            visited.append(driver.read_state().q)
+            if tree.root.status in (Status.SUCCESS, Status.FAILURE):
+                break
+            time.sleep(0.01)
+        assert tree.root.status == Status.SUCCESS, py_trees.blackboard.Blackboard.storage.get("/failure")
+        assert len(visited) > 10
+        assert not any(plan.scene.in_collision(q) for q in visited), "the approach swept the hand through the mug"
+    finally:
+        driver.close()
+        world.close()
