@@ -5,9 +5,9 @@ how it was made) and arrays. Per trajectory: TCP poses (world frame of the simul
 synergy, closing index, quality, success, descriptor (TCP at first touch, object frame), robustness (NaN when not
 measured) and the genome and seed that produced it. Corrupt files, newer versions and files for another platform are
 rejected with a clear ``RepertoireError``: the loader checks the header's fields, every array's shape, dtype kind and
-finiteness, that every pose is rigid (orthonormal rotation, det +1, last row 0 0 0 1), and, from version 2 on, a
-SHA-256 of the header and the arrays that the writer puts in the header. Version-1 files (the shipped ones predate
-the hash) pass every other check and are read without it.
+finiteness, that every pose is rigid (``adapt.check_transforms``: orthonormal rotation, det +1, last row 0 0 0 1)
+and, from version 2 on, a SHA-256 of the header and the arrays that the writer puts in the header. Version-1 files
+(the shipped ones predate the hash) pass every other check and are read without it.
 """
 
 from __future__ import annotations
@@ -21,11 +21,11 @@ from pathlib import Path
 import numpy as np
 
 from qdgrasp.errors import QDGraspError
+from qdgrasp.skills.grasp.adapt import AdaptError, check_transforms
 
 FORMAT = "qdgrasp-repertoire"
 VERSION = 2  # 2: the header carries "sha256"
 HASHED_FROM = 2  # the first version whose files must carry the hash
-RIGID_TOL = 1e-6  # |R^T R - I| and |det R - 1| allowed (poses come from forward kinematics in float64)
 ARRAYS = ("poses", "offsets", "synergy", "closing_index", "quality", "success", "descriptor", "robustness", "genome")
 
 
@@ -189,8 +189,12 @@ def _check_header(path: Path, header) -> None:
         T = np.array(header.get("T_W_Osim"), float)
     except (TypeError, ValueError):
         raise bad("'T_W_Osim' is not a 4x4 matrix") from None
-    if T.shape != (4, 4) or not _rigid(T[None]).all():
-        raise bad("'T_W_Osim' is not a finite rigid 4x4 transform")
+    if T.shape != (4, 4):
+        raise bad(f"'T_W_Osim' is not a 4x4 transform (shape {T.shape})")
+    try:
+        check_transforms(T, "T_W_Osim")
+    except AdaptError as exc:
+        raise bad(f"'T_W_Osim' is not a rigid transform ({exc})") from None
 
 
 def _check_arrays(path: Path, header: dict, arrays: dict[str, np.ndarray]) -> None:
@@ -228,21 +232,15 @@ def _check_arrays(path: Path, header: dict, arrays: dict[str, np.ndarray]) -> No
             raise bad(f"'{name}' holds NaN or infinite values")
     if np.any(np.isinf(arrays["robustness"])):  # NaN: not measured
         raise bad("'robustness' holds infinite values")
-    rigid = _rigid(T)
-    if not rigid.all():
-        k = int(np.flatnonzero(~rigid)[0])
-        i = int(np.searchsorted(off, k, side="right")) - 1
-        raise bad(f"'poses': pose {k - off[i]} of trajectory {i} is not rigid (rotation not orthonormal with det +1)")
-
-
-def _rigid(T: np.ndarray) -> np.ndarray:
-    """Per transform of ``T`` (k, 4, 4): finite, last row 0 0 0 1, rotation orthonormal with det +1."""
-    R = T[:, :3, :3]
-    with np.errstate(invalid="ignore", over="ignore"):
-        ortho = np.abs(np.einsum("kji,kjl->kil", R, R) - np.eye(3)).max(axis=(1, 2)) <= RIGID_TOL
-        det = np.abs(np.linalg.det(R) - 1.0) <= RIGID_TOL if len(T) else np.zeros(0, bool)
-    last = np.all(T[:, 3] == [0.0, 0.0, 0.0, 1.0], axis=1)
-    return np.isfinite(T).all(axis=(1, 2)) & ortho & det & last
+    try:
+        check_transforms(T, "poses")
+    except AdaptError:
+        for i in range(n):  # name the first bad pose (the same check, pose by pose)
+            for j in range(off[i], off[i + 1]):
+                try:
+                    check_transforms(T[j], "pose")
+                except AdaptError as exc:
+                    raise bad(f"'poses': pose {j - off[i]} of trajectory {i} is not rigid ({exc})") from None
 
 
 def find_repertoire(platform, obj: str) -> Repertoire:

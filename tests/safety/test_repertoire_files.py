@@ -86,8 +86,8 @@ def test_a_corrupt_array_is_refused(tmp_path, case):
 HEADERS = {
     "count type": (lambda h: {**h, "count": "126"}, "'count' must be an integer"),
     "synergies": (lambda h: {**h, "synergies": ["close", 3]}, "'synergies' must be a list"),
-    "T_W_Osim": (lambda h: {**h, "T_W_Osim": (2 * np.eye(4)).tolist()}, "'T_W_Osim' is not a finite rigid"),
-    "T_W_Osim shape": (lambda h: {**h, "T_W_Osim": [[1, 0], [0, 1]]}, "'T_W_Osim' is not a finite rigid"),
+    "T_W_Osim": (lambda h: {**h, "T_W_Osim": (2 * np.eye(4)).tolist()}, "'T_W_Osim' is not a rigid"),
+    "T_W_Osim shape": (lambda h: {**h, "T_W_Osim": [[1, 0], [0, 1]]}, "'T_W_Osim' is not a 4x4"),
     "platform": (lambda h: {**h, "platform": None}, "'platform' must be a name"),
     "version": (lambda h: {**h, "version": "1"}, "'version' must be an integer"),
     "not an object": (lambda h: [h], "not a qdgrasp repertoire"),
