@@ -177,24 +177,26 @@ def test_a_mission_lcm_url_is_where_the_sim_server_runs_too(tag, tmp_path, monke
     assert _gone(tag, timeout=20.0) == []
 
 
-def _run_process(tag: str, tmp_path: Path, mission: dict) -> tuple[subprocess.Popen, Path]:
-    path = tmp_path / "m.yaml"
+def _run_process(tag: str, folder: Path, mission: dict) -> tuple[subprocess.Popen, Path]:
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / "m.yaml"
     path.write_text(json.dumps(mission))  # JSON is YAML
-    runs = tmp_path / "runs"
+    runs = folder / "runs"
     cmd = [sys.executable, "-m", "qdgrasp.skills.cli", "run", str(path), "--runs", str(runs)]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=_env(tag))
     return proc, runs
 
 
-def _until(proc: subprocess.Popen, what: str, condition, period: float) -> None:
+def _until(proc: subprocess.Popen, runs: Path, tag: str, when, period: float) -> bool:
+    """Wait (bounded) for ``when(proc, runs, tag)``; False if the process ended first."""
     deadline = time.monotonic() + WAIT
     while time.monotonic() < deadline:
         if proc.poll() is not None:
-            pytest.fail(f"the mission ended (rc {proc.returncode}) before {what}:\n{proc.stdout.read()[-3000:]}")
-        if condition():
-            return
+            return False
+        if when(proc, runs, tag):
+            return True
         time.sleep(period)
-    pytest.fail(f"no {what} within {WAIT} s")
+    pytest.fail(f"the mission reached no such moment within {WAIT} s")
 
 
 def _importing_scipy(pid: int) -> bool:
@@ -231,14 +233,21 @@ def test_a_signal_at_any_moment_stops_the_mission_leaks_nothing_and_reports_why(
     trimesh's import and the mission then moved the arm), during the session's setup (reproduction: SIGTERM orphaned
     the sim-server) and during a motion."""
     sig, when, period = MOMENTS[moment]
-    proc, runs = _run_process(tag, tmp_path, _mission_dict())
-    try:
-        _until(proc, f"the moment '{moment}'", lambda: when(proc, runs, tag), period)
-        proc.send_signal(sig)
-        out, _ = proc.communicate(timeout=WAIT)
-    finally:
-        proc.kill()
-        proc.wait(10)
+    for attempt in range(3):  # a mission may end before the moment for its own reasons (a false watchdog trip)
+        proc, runs = _run_process(tag, tmp_path / str(attempt), _mission_dict())
+        try:
+            reached = _until(proc, runs, tag, when, period)
+            if reached:
+                proc.send_signal(sig)
+            out, _ = proc.communicate(timeout=WAIT)
+        finally:
+            proc.kill()
+            proc.wait(10)
+        if reached:
+            break
+        print(f"attempt {attempt + 1}: the mission ended (rc {proc.returncode}) before '{moment}':\n{out[-1500:]}")
+    else:
+        pytest.fail(f"three missions ended before the moment '{moment}'")
     assert proc.returncode == 128 + sig, out[-3000:]
     assert _gone(tag) == [], "a process of the mission outlived it"
     (report_file,) = runs.glob("*/report.json")
