@@ -180,9 +180,9 @@ def _open(session: Session, mission: Mission, gui, seed, artefacts, detector, st
         closers.append(world.close)
         for name, T in poses.items():
             world.add_object(name, T, key=name)
+        driver = platform.driver_class()(platform)
     session.platform, session.objects, session.world = platform, poses, world
     stop.check("session setup")
-    driver = driver if w.kind == "sim" else platform.driver_class()(platform)
     closers.append(driver.close)  # closing cancels a motion and stops the streaming
     driver.connect()
     stop.check("the driver's connection")
