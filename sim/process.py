@@ -3,7 +3,9 @@
 Used by the tests, the benchmarks, the mission sessions and anyone who wants a simulated robot behind the real driver.
 The child never outlives its parent: it starts through this module's ``__main__``, which asks Linux for a
 parent-death signal (``prctl(PR_SET_PDEATHSIG, SIGTERM)``) before it imports anything heavy. That is done in the child
-itself rather than in a ``preexec_fn``, which is unsafe in a parent that runs threads (LCM, the drivers)."""
+itself rather than in a ``preexec_fn``, which is unsafe in a parent that runs threads (LCM, the drivers). Linux
+ties the signal to the parent *thread*: start the server from a thread that outlives its use (the main thread,
+or the thread that runs the whole mission, as the executive does)."""
 
 from __future__ import annotations
 
