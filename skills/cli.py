@@ -254,7 +254,14 @@ def _run(args) -> int:
     from qdgrasp.skills.mission import Executive, load_mission
 
     mission, path = load_mission(args.mission)
-    report = Executive(mission, path.stem, folder=path.parent, gui=args.gui, seed=args.seed, runs=args.runs).run()
+    monitors = _monitors(args)  # --groot: live views of the trees (qdgrasp.skills.monitor)
+    try:
+        report = Executive(
+            mission, path.stem, folder=path.parent, gui=args.gui, seed=args.seed, runs=args.runs, monitors=monitors
+        ).run()
+    finally:
+        for monitor in monitors:
+            monitor.close()
     print()
     print(report.table())
     print(
@@ -262,6 +269,17 @@ def _run(args) -> int:
         f"logs, frames and plots in {report.run_dir} (qdgrasp replay {report.run_dir}/task1_ticks.jsonl)"
     )
     return 0 if report.ok else 1
+
+
+def _monitors(args) -> list:
+    if args.groot is None:
+        return []
+    from qdgrasp.skills.monitor.groot2 import Groot2Publisher, parse_endpoint
+
+    host, port = parse_endpoint(args.groot)
+    publisher = Groot2Publisher(port=port, host=host)
+    print(f"Groot2: connect its monitor to {host}:{publisher.port} (and {publisher.port + 1})")
+    return [publisher]
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -371,6 +389,13 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--gui", action="store_true", help="show the simulation (real time)")
     run.add_argument("--seed", type=int, default=0, help="random object poses, sensor noise")
     run.add_argument("--runs", default="runs", help="folder for the run's logs and artefacts")
+    run.add_argument(
+        "--groot",
+        nargs="?",
+        const="1667",
+        metavar="[HOST:]PORT",
+        help="serve the running tree to Groot2's live monitor (default 127.0.0.1:1667; needs qdgrasp[monitor])",
+    )
     run.set_defaults(func=_run)
 
     from qdgrasp.skills.tree.cli import add_commands

@@ -19,6 +19,7 @@ from py_trees.common import Status
 
 from qdgrasp.skills.mission.schema import Mission, _resolve_tree
 from qdgrasp.skills.mission.session import Session, open_session
+from qdgrasp.skills.monitor.btlog import save_tree
 from qdgrasp.skills.tree import TickLogger, build, load_tree
 
 TICK_PERIOD = 0.02  # s between ticks: behaviours work in threads, the tree only polls them
@@ -85,6 +86,7 @@ class Executive:
         runs: Path | str = "runs",
         progress=print,
         detector=None,
+        monitors=(),
     ):
         self.mission, self.name, self.folder = mission, name, folder or Path.cwd()
         self.detector = detector  # another detection backend (qdgrasp.perception.detect.Detector)
@@ -92,6 +94,7 @@ class Executive:
         self.run_dir = Path(runs) / f"{name}-{time.strftime('%Y%m%d-%H%M%S')}-s{seed}"
         self._halt = threading.Event()
         self.session: Session | None = None
+        self.monitors = list(monitors)  # live views (qdgrasp.skills.monitor): attach(tree, spec), detach(tree)
 
     def halt(self) -> None:
         """Stop the running task (its motion is cancelled) and the mission; safe from any thread."""
@@ -142,6 +145,9 @@ class Executive:
         py_trees.blackboard.Blackboard.clear()
         tree.setup(context=self.session.context)
         log_path = self.run_dir / f"task{index + 1}_ticks.jsonl"
+        save_tree(spec, self.run_dir / f"task{index + 1}_tree.json")  # the uids a .btlog needs (monitor.btlog)
+        for monitor in self.monitors:
+            monitor.attach(tree, spec)
         start = time.perf_counter()
         driver = self.session.context.driver
         q_start = driver.read_state().q
@@ -167,6 +173,8 @@ class Executive:
                     logger.record(tree)  # the halted states, outside any tick
                     break
                 time.sleep(TICK_PERIOD)
+        for monitor in self.monitors:
+            monitor.detach(tree)  # the final (halted) states
         failure = _blackboard("/failure") if status != "SUCCESS" else None
         failures = list(_blackboard("/failures") or [])
         try:

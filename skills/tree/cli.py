@@ -57,6 +57,12 @@ def _export_xml(args: argparse.Namespace) -> int:
 def _replay(args: argparse.Namespace) -> int:
     from qdgrasp.skills.tree.log import replay
 
+    if args.btlog:  # Groot2's file-logger format (qdgrasp.skills.monitor.btlog)
+        from qdgrasp.skills.monitor.btlog import convert
+
+        for path, count in convert(args.log, args.btlog):
+            print(f"wrote {path} ({count} transitions): open it in Groot2's Log Replay")
+        return 0
     print(replay(args.log))
     return 0
 
@@ -82,5 +88,6 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     export.add_argument("--out", help="write to this file instead of standard output")
 
     rep = sub.add_parser("replay", help="the timeline of a tick log written by TickLogger")
-    rep.add_argument("log", help="a tick log (.jsonl)")
+    rep.add_argument("log", help="a tick log (.jsonl); with --btlog, also a run folder")
+    rep.add_argument("--btlog", metavar="OUT.btlog", help="write Groot2's file log instead of printing the timeline")
     rep.set_defaults(func=_replay)

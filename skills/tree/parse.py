@@ -72,6 +72,11 @@ _BAD = object()  # a value already reported as a problem
 # ---- problems ------------------------------------------------------------------------------------------------------
 
 
+def instance_namespace(name: str) -> str:
+    """The blackboard namespace of the subtree instance ``name`` (``pick/look`` -> ``/pick/look``)."""
+    return "/" + "/".join(re.sub(r"[^A-Za-z0-9_]", "_", part) for part in name.split("/"))
+
+
 @dataclass(frozen=True)
 class Problem:
     file: str | None
@@ -379,7 +384,7 @@ class _Loader:
                 chain = " -> ".join(d.label for d in (*s.stack, s.definition, defn))
                 self.err(s.lines, loc, f"subtree cycle: {chain}", (*loc, "subtree"))
                 continue
-            namespace = "/" + "/".join(re.sub(r"[^A-Za-z0-9_]", "_", part) for part in node.name.split("/"))
+            namespace = instance_namespace(node.name)
             body = self.instance(defn, node.params, namespace, node.name + "/", (*s.stack, s.definition))
             if body is not None:
                 node.children = [body]

@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import json
 import xml.etree.ElementTree as ET
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -185,11 +186,48 @@ def _comment(parent: ET.Element, text: str) -> None:
     parent.append(ET.Comment(" " + text.replace("--", "- -") + " "))
 
 
+@dataclass(frozen=True)
+class Uid:
+    """An element of the monitor XML: its ``_uid`` and the py_trees node whose status it shows (by name). A guard
+    is drawn as two elements: the ``ReactiveSequence`` (the guard itself) and its ``CheckBlackboard`` condition
+    (``part="condition"``), whose status follows from the guard's and its child's."""
+
+    uid: int
+    name: str
+    part: str = ""
+
+
 class _Exporter:
-    def __init__(self, tree: TreeSpec):
+    """``monitor=False``: one ``BehaviorTree`` per definition (templates). ``monitor=True``: BT.CPP's
+    ``WriteTreeToXML(tree, add_metadata=true)`` form: one ``BehaviorTree`` per subtree *instance* (``_fullpath``),
+    every element numbered ``_uid`` 1, 2, ... in depth-first order, as BT.CPP numbers the nodes it creates."""
+
+    def __init__(self, tree: TreeSpec, monitor: bool = False):
         self.tree = tree
         self.behaviours: set[str] = set()
         self.subtrees: list[str] = []
+        self.monitor = monitor
+        self.uids: list[Uid] = []
+        self.prefix = ""  # the instance path of the subtree being written, "pick/" (monitor form)
+        self.root = ET.Element("root", {"BTCPP_format": "4", "main_tree_to_execute": tree.id})
+
+    def numbered(self, element: ET.Element, node: Node, part: str = "") -> ET.Element:
+        if self.monitor:
+            self.uids.append(Uid(len(self.uids) + 1, self.prefix + node.name, part))
+            element.set("_uid", str(len(self.uids)))
+        return element
+
+    def body(self, tree_id: str, fullpath: str | None = None) -> None:
+        template = self.tree.templates[tree_id]
+        bt = ET.SubElement(self.root, "BehaviorTree", {"ID": tree_id})
+        if fullpath is not None:
+            bt.set("_fullpath", fullpath)
+        if template.description:
+            _comment(bt, template.description.splitlines()[0])
+        if template.root is not None:
+            saved, self.prefix = self.prefix, (fullpath + "/" if fullpath else "")
+            self.element(bt, template.root)
+            self.prefix = saved
 
     def element(self, parent: ET.Element, node: Node) -> None:
         attrs = {"name": node.name}
@@ -221,10 +259,11 @@ class _Exporter:
             case Inverter():
                 tag = "Inverter"
             case Guard():
-                element = ET.SubElement(parent, "ReactiveSequence", attrs)
+                element = self.numbered(ET.SubElement(parent, "ReactiveSequence", attrs), node)
                 _comment(element, "guard: the condition is re-checked every tick and halts the child when false")
                 test = {"key": _xml_value(node.condition.key), node.condition.op: _xml_value(node.condition.value)}
-                ET.SubElement(element, "Condition", {"ID": "CheckBlackboard", "name": f"{node.name}_condition", **test})
+                condition = {"ID": "CheckBlackboard", "name": f"{node.name}_condition", **test}
+                self.numbered(ET.SubElement(element, "Condition", condition), node, "condition")
                 self.behaviours.add("CheckBlackboard")
                 for child in node.children:
                     self.element(element, child)
@@ -232,42 +271,42 @@ class _Exporter:
             case Subtree():
                 attrs = {"ID": node.tree_id, "name": node.name}
                 attrs |= {k: _xml_value(v) for k, v in node.params.items()}
-                ET.SubElement(parent, "SubTree", attrs)
+                element = self.numbered(ET.SubElement(parent, "SubTree", attrs), node)
                 if node.tree_id not in self.subtrees:
                     self.subtrees.append(node.tree_id)
+                if self.monitor:  # the instance's body, numbered right after its SubTree node (as BT.CPP does)
+                    element.set("_fullpath", self.prefix + node.name)
+                    self.body(node.tree_id, self.prefix + node.name)
                 return
             case Action():
                 cls = registry.get(node.behaviour)
                 self.behaviours.add(node.behaviour)
                 attrs = {"ID": node.behaviour, "name": node.name}
                 attrs |= {k: _xml_value(v) for k, v in {**node.inputs, **node.outputs}.items()}
-                ET.SubElement(parent, cls.category, attrs)
+                self.numbered(ET.SubElement(parent, cls.category, attrs), node)
                 return
             case _:
                 raise TypeError(f"cannot export a {type(node).__name__}")
-        element = ET.SubElement(parent, tag, attrs)
+        element = self.numbered(ET.SubElement(parent, tag, attrs), node)
         for child in node.children:
             self.element(element, child)
 
     def document(self) -> ET.Element:
-        root = ET.Element("root", {"BTCPP_format": "4", "main_tree_to_execute": self.tree.id})
-        order = [self.tree.id]
-        for tree_id in order:  # grows as subtrees are found
-            template = self.tree.templates[tree_id]
-            bt = ET.SubElement(root, "BehaviorTree", {"ID": tree_id})
-            if template.description:
-                _comment(bt, template.description.splitlines()[0])
-            if template.root is not None:
-                self.element(bt, template.root)
-            order += [t for t in self.subtrees if t not in order]
-        models = ET.SubElement(root, "TreeNodesModel")
+        if self.monitor:
+            self.body(self.tree.id, "")
+        else:
+            order = [self.tree.id]
+            for tree_id in order:  # grows as subtrees are found
+                self.body(tree_id)
+                order += [t for t in self.subtrees if t not in order]
+        models = ET.SubElement(self.root, "TreeNodesModel")
         for name in sorted(self.behaviours):
             cls = registry.get(name)
             model = ET.SubElement(models, cls.category, {"ID": name})
             for direction, ports in (("input_port", cls.inputs), ("output_port", cls.outputs)):
                 for port, spec in ports.items():
                     _port(model, direction, port, spec)
-        for tree_id in order[1:]:
+        for tree_id in self.subtrees:
             model = ET.SubElement(models, "SubTree", {"ID": tree_id})
             for decl in self.tree.templates[tree_id].params.values():
                 attrs = {"name": decl.name, "type": decl.type}
@@ -276,7 +315,7 @@ class _Exporter:
                 if decl.doc:
                     attrs["description"] = decl.doc
                 ET.SubElement(model, "inout_port" if decl.type == "key" else "input_port", attrs)
-        return root
+        return self.root
 
 
 def _port(model: ET.Element, direction: str, name: str, spec: Port) -> None:
@@ -288,8 +327,22 @@ def _port(model: ET.Element, direction: str, name: str, spec: Port) -> None:
         element.text = spec.doc
 
 
-def export_xml(tree: TreeSpec) -> str:
-    """BehaviorTree.CPP v4 XML of the tree and every subtree it uses, with a TreeNodesModel, for Groot2."""
-    root = _Exporter(tree).document()
+def _text(root: ET.Element) -> str:
     ET.indent(root, space="  ")
     return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
+
+
+def export_xml(tree: TreeSpec) -> str:
+    """BehaviorTree.CPP v4 XML of the tree and every subtree it uses, with a TreeNodesModel, for Groot2."""
+    return _text(_Exporter(tree).document())
+
+
+def monitor_xml(tree: TreeSpec) -> tuple[str, list[Uid]]:
+    """The XML a BT.CPP ``Groot2Publisher`` serves (and a ``.btlog`` holds): the instance tree, subtrees expanded,
+    every element with a ``_uid``; and what each uid shows. Uids are 1..n depth first over the expanded tree (a
+    subtree's body right after its ``SubTree`` node), the order in which BT.CPP creates and numbers nodes."""
+    exporter = _Exporter(tree, monitor=True)
+    root = exporter.document()
+    if len(exporter.uids) > 0xFFFF:
+        raise ValueError(f"{tree.file}: {len(exporter.uids)} nodes; BT.CPP's uids are 16 bits")
+    return _text(root), exporter.uids
