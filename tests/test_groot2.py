@@ -9,6 +9,7 @@ import socket
 import struct
 import sys
 import textwrap
+import threading
 import time
 import xml.etree.ElementTree as ET
 from collections import Counter
@@ -253,12 +254,17 @@ def test_clients_that_vanish_or_misbehave_do_not_wedge_the_server(served):
     m = mute.socket(zmq.REQ)
     m.connect(f"tcp://127.0.0.1:{publisher.port}")
     m.send(header)
-    # a DEALER that floods requests without an envelope and never reads (more than the send high-water mark)
+    # DEALERs that flood tree requests and never read the replies, far past the send high-water mark (the replies
+    # must be dropped, not waited on), one with a REQ's envelope, one without
     flood = mute.socket(zmq.DEALER)
-    flood.setsockopt(zmq.SNDHWM, 0)
-    flood.connect(f"tcp://127.0.0.1:{publisher.port}")
+    bare = mute.socket(zmq.DEALER)
+    for dealer in (flood, bare):
+        dealer.setsockopt(zmq.SNDHWM, 0)
+        dealer.setsockopt(zmq.RCVHWM, 1)
+        dealer.connect(f"tcp://127.0.0.1:{publisher.port}")
     for _ in range(3000):
-        flood.send(header)
+        flood.send_multipart([b"", header])
+        bare.send(header)
     # a TCP peer that sends garbage
     raw = socket.create_connection(("127.0.0.1", publisher.port), timeout=2)
     raw.sendall(b"GET / HTTP/1.0\r\n\r\n" * 10)
@@ -366,7 +372,10 @@ def _standins(xml: str) -> dict:
         decorator = tag in ("RetryUntilSuccessful", "Timeout", "Inverter")
         parent = base or (py_trees.decorators.Decorator if decorator else py_trees.behaviour.Behaviour)
         registry[tag] = type(
-            tag, (PortsMixin, parent), {"INPUT_PORTS": ports, "OUTPUT_PORTS": {}, "__init__": init, "update": _succeed}
+            tag,
+            (PortsMixin, parent),
+            {"INPUT_PORTS": ports, "OUTPUT_PORTS": {}, "__init__": init, "update": _succeed},
+            register=False,
         )
     return registry
 
@@ -437,3 +446,66 @@ def test_replay_cli_writes_btlog(tmp_path, spec, capsys):
     (tmp_path / "bad.btlog").write_bytes(b"BTCPP4-FileLogger2\x01\xff\xff\x00\x00")
     with pytest.raises(ConfigError, match="truncated"):
         btlog.read_btlog(tmp_path / "bad.btlog")
+
+
+def test_run_groot_option(capsys):
+    from qdgrasp.skills.cli import _monitors, build_parser
+
+    assert build_parser().parse_args(["run", "demo"]).groot is None
+    assert build_parser().parse_args(["run", "demo", "--groot"]).groot == "1667"
+    args = build_parser().parse_args(["run", "demo", "--groot", "127.0.0.1:0"])
+    (publisher,) = _monitors(args)
+    try:
+        assert f"127.0.0.1:{publisher.port}" in capsys.readouterr().out
+        client = Client(publisher.port)
+        assert client.raw(struct.pack("<BBI", 2, ord("S"), 1))[0] == b"error"  # no tree until a task starts
+        client.close()
+    finally:
+        publisher.close()
+
+
+@pytest.mark.slow
+def test_a_mission_is_served_live_and_converts_to_a_btlog(tmp_path):
+    """The demo mission (real grasp tree, simulation) with the publisher as the executive's monitor and a client
+    polling as Groot2 does; then its run folder as a .btlog."""
+    from qdgrasp.skills.mission import Executive, load_mission
+
+    mission, path = load_mission("demo")
+    seen: dict[str, set[int]] = {}
+    stop = threading.Event()
+
+    def poll(port: int) -> None:
+        client, uuid, names = Client(port), None, {}
+        try:
+            while not stop.is_set():
+                reply = client.raw(struct.pack("<BBI", 2, ord("S"), 1))
+                if reply[0] != b"error":
+                    if reply[0][6:] != uuid:  # a new tree: fetch its XML, as Groot2 does
+                        uuid, (xml,) = client.request("T")
+                        names = names_by_uid(xml.decode())
+                        continue
+                    for uid, status in statuses(reply[1]).items():
+                        seen.setdefault(names[uid], set()).add(status)
+                time.sleep(0.05)
+        finally:
+            client.close()
+
+    with Groot2Publisher(port=0) as publisher:
+        poller = threading.Thread(target=poll, args=(publisher.port,), daemon=True)
+        poller.start()
+        ex = Executive(
+            mission, path.stem, folder=path.parent, runs=tmp_path, progress=lambda *_: None, monitors=[publisher]
+        )
+        report = ex.run()
+        time.sleep(0.2)  # one more poll of the final states
+        stop.set()
+        poller.join(timeout=5)
+    assert report.ok, report.table()
+    assert SUCCESS in seen["grasp"] and RUNNING in seen["grasp"]
+    assert {RUNNING, SUCCESS} & seen["perceive/Detect"] and SUCCESS in seen["VerifyGrasp"]
+    written = btlog.convert(Path(report.run_dir), tmp_path / "demo.btlog")
+    assert [p.name for p, _ in written] == ["demo.btlog"]
+    xml, _, moves = btlog.read_btlog(tmp_path / "demo.btlog")
+    names = names_by_uid(xml)
+    root = next(u for u, name in names.items() if name == "grasp")
+    assert [status for _, uid, status in moves if uid == root][-1] == SUCCESS

@@ -9,11 +9,13 @@ is the two parts ``["error", message]``. Types: ``T`` the tree XML (``render.mon
 ``B`` the blackboards named in part 2 (``name1;name2``: the main tree's ID or a subtree instance's path) as msgpack
 of ``{name: {key: value}}``, ``r``/``t`` transition recording, ``D``/``A``/``X`` hooks (there are none). Hooks and
 breakpoints (``I``, ``R``, ``U``) are not supported and get an error, as does anything unknown; any request is a
-heartbeat. A new tree (``attach``) gets a new UUID, which tells Groot2 to fetch the tree again.
+heartbeat. A new tree (``attach``) gets a new UUID, so Groot2 can tell it is another tree. One deviation: BT.CPP
+ignores the protocol byte; here a protocol other than 2 gets an error (its layout may differ).
 
-The server socket is a ROUTER, not BT.CPP's REP: it speaks to Groot2's REQ socket exactly as REP does, but has no
-receive/send lockstep, so no client (one that vanishes mid-request, one that never reads its replies, a DEALER
-without an envelope) can leave it stuck waiting to send; a reply to a peer that is gone is dropped.
+The server socket is a ROUTER, not BT.CPP's REP; Groot2's REQ socket cannot tell them apart. libzmq drops a reply
+to a peer that is gone or does not read (it never blocks a REP or ROUTER send), so what can wedge a REP server is
+the application: a receive not followed by exactly one send leaves REP refusing every later receive. Every path
+here replies (errors included), and a ROUTER has no such state at all, so not even a failed send can stop it.
 
 Ticks are never blocked: a post-tick handler turns the tree's statuses into the status reply's bytes (one list pass)
 and the server thread only reads the latest bytes; blackboard values are copied and made JSON-safe in the server
@@ -261,7 +263,7 @@ class Groot2Publisher:
                 storage = dict(py_trees.blackboard.Blackboard.storage)  # one C-level copy: ticks may write meanwhile
                 names = [n for n in request[1].decode(errors="replace").split(";") if n in view.blackboards]
                 dump = {name: view.blackboard(name, storage) for name in names}
-                return [header, self._msgpack.packb(dump, use_bin_type=True)]
+                return [header, self._msgpack.packb(dump or None, use_bin_type=True)]  # BT.CPP: nil when none match
             case "r":
                 if len(request) != 2:
                     return _error("must be 2 parts message")

@@ -1,0 +1,158 @@
+"""Cost of Groot2 live monitoring: the time a tree tick takes at 50 Hz with the publisher attached and a client in
+another process polling it at 20 Hz (statuses every poll, the blackboards every 4th), against the same tree and
+tick log without the publisher, in the same run. Phases alternate (baseline, monitored, baseline, ...) so that load
+from elsewhere on the machine falls on both alike.
+
+The tree: ``--copies`` instances of a subtree of builtin behaviours (Waits of one tick, blackboard writes, a guard),
+under a parallel, restarted when it ends: its statuses change every tick or two, the publisher's worst case.
+
+    python bench/monitor.py [--seconds 10] [--phases 4] [--copies 6]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import textwrap
+import time
+from pathlib import Path
+
+import py_trees
+
+from qdgrasp.skills.monitor.groot2 import Groot2Publisher
+from qdgrasp.skills.tree import TickLogger, build, load_tree
+
+PERIOD = 0.02  # 50 Hz, the executive's tick period
+
+CLIENT = """
+import random, struct, sys, time, zmq
+port, seconds, hz, names = int(sys.argv[1]), float(sys.argv[2]), float(sys.argv[3]), sys.argv[4].encode()
+socket = zmq.Context().socket(zmq.REQ)
+socket.setsockopt(zmq.RCVTIMEO, 2000)
+socket.setsockopt(zmq.LINGER, 0)
+socket.connect(f"tcp://127.0.0.1:{port}")
+end, n, replies = time.monotonic() + seconds, 0, 0
+while time.monotonic() < end:
+    start = time.monotonic()
+    socket.send_multipart([struct.pack("<BBI", 2, ord("S"), random.getrandbits(32))])
+    replies += len(socket.recv_multipart()) == 2
+    if n % 4 == 0:
+        socket.send_multipart([struct.pack("<BBI", 2, ord("B"), random.getrandbits(32)), names])
+        replies += len(socket.recv_multipart()) == 2
+    n += 1
+    time.sleep(max(0.0, 1 / hz - (time.monotonic() - start)))
+print(replies)
+"""
+
+
+def tree_file(folder: Path, copies: int) -> Path:
+    instances = "\n".join(
+        f"""          - subtree: work
+            name: w{i}
+            params: {{tag: {i}}}"""
+        for i in range(copies)
+    )
+    text = f"""
+    subtrees:
+      work:
+        params:
+          tag: {{type: int, default: 0}}
+        tree:
+          sequence:
+            memory: true
+            children:
+              - behaviour: SetBlackboard
+                inputs: {{value: "${{tag}}"}}
+                outputs: {{key: "{{value}}"}}
+              - behaviour: Wait
+                inputs: {{seconds: 0.02}}
+              - guard:
+                  condition: {{key: "{{value}}", exists: true}}
+                  child: {{behaviour: Wait, inputs: {{seconds: 0.02}}}}
+              - behaviour: Log
+                inputs: {{message: "{{value}}", level: debug}}
+    tree:
+      parallel:
+        name: bench
+        policy: success_on_all
+        children:
+{instances}
+    """
+    path = folder / "bench.yaml"
+    path.write_text(textwrap.dedent(text))
+    return path
+
+
+def phase(spec, folder: Path, seconds: float, monitored: bool) -> tuple[list[float], int]:
+    """Tick times (s) of one phase and the replies the client got (0 without the publisher)."""
+    py_trees.blackboard.Blackboard.clear()
+    tree = py_trees.trees.BehaviourTree(build(spec))
+    tree.setup()
+    publisher = client = None
+    if monitored:
+        publisher = Groot2Publisher(tree, spec, port=0)
+        names = ";".join([spec.id, *(f"w{i}" for i in range(len(spec.root.children)))])
+        client = subprocess.Popen(
+            [sys.executable, "-c", CLIENT, str(publisher.port), str(seconds), "20", names],
+            stdout=subprocess.PIPE,
+            text=True,
+        )
+        time.sleep(0.3)  # let the client connect before measuring
+    times = []
+    with TickLogger(folder / "ticks.jsonl").attach(tree):
+        end = time.perf_counter() + seconds - (0.3 if monitored else 0.0)
+        while time.perf_counter() < end:
+            start = time.perf_counter()
+            tree.tick()
+            times.append(time.perf_counter() - start)
+            time.sleep(max(0.0, PERIOD - (time.perf_counter() - start)))
+    replies = 0
+    if client is not None:
+        out, _ = client.communicate(timeout=seconds + 10)
+        replies = int(out.strip() or 0)
+        publisher.close()
+    return times, replies
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seconds", type=float, default=10.0, help="per phase")
+    parser.add_argument("--phases", type=int, default=4, help="pairs of (baseline, monitored) phases")
+    parser.add_argument("--copies", type=int, default=6, help="subtree instances (7 nodes each with the guard)")
+    args = parser.parse_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp)
+        spec = load_tree(tree_file(folder, args.copies))
+        nodes = sum(1 for _ in spec.walk())
+        base, mon, replies = [], [], 0
+        for i in range(args.phases):
+            b, _ = phase(spec, folder, args.seconds, monitored=False)
+            m, r = phase(spec, folder, args.seconds, monitored=True)
+            base += b
+            mon += m
+            replies += r
+            print(
+                f"phase {i + 1}: baseline {1e3 * statistics.mean(b):.3f} ms, monitored {1e3 * statistics.mean(m):.3f}"
+                f" ms per tick ({r} replies)",
+                flush=True,
+            )
+
+    def stats(ts: list[float]) -> str:
+        q = statistics.quantiles(ts, n=100)
+        return f"mean {1e3 * statistics.mean(ts):.3f} ms, median {1e3 * q[49]:.3f}, p99 {1e3 * q[98]:.3f}"
+
+    print(f"tree: {nodes} nodes; {len(base)} + {len(mon)} ticks at 50 Hz; load {os.getloadavg()[0]:.1f}")
+    print(f"baseline : {stats(base)}")
+    print(f"monitored: {stats(mon)}  ({replies} replies to the 20 Hz client)")
+    print(
+        f"added per tick: {1e3 * (statistics.mean(mon) - statistics.mean(base)):+.3f} ms (mean), "
+        f"{1e3 * (statistics.median(mon) - statistics.median(base)):+.3f} ms (median); goal <= 1 ms"
+    )
+
+
+if __name__ == "__main__":
+    main()
