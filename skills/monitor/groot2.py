@@ -34,13 +34,11 @@ from collections import deque
 from typing import Any
 
 import py_trees
-from py_trees.common import Status
 
 from qdgrasp.errors import QDGraspError
-from qdgrasp.skills.monitor.status import CODES, StatusTracker
+from qdgrasp.skills.monitor.status import TreeStatuses
 from qdgrasp.skills.tree.log import json_safe
 from qdgrasp.skills.tree.parse import instance_namespace
-from qdgrasp.skills.tree.render import monitor_xml
 from qdgrasp.skills.tree.spec import Subtree, TreeSpec
 
 PROTOCOL = 2
@@ -49,7 +47,6 @@ REQUEST = struct.Struct("<BBI")  # protocol, request type, unique id
 HEARTBEAT_S = 5.0  # BT.CPP's default max heartbeat delay: a client is "connected" this long after its last request
 MAX_TRANSITIONS = 1000  # BT.CPP keeps the last 1000 recorded transitions
 _POLL_MS = 100  # how often the server thread checks whether it should stop
-_CODE = {Status(name): code for name, code in CODES.items()}
 
 
 def _zmq():
@@ -75,37 +72,15 @@ def parse_endpoint(text: str | int | None) -> tuple[str, int]:
     return host or "127.0.0.1", number
 
 
-class _Names(py_trees.visitors.VisitorBase):
-    """The names of the nodes a tick visits (a guard whose condition fails does not visit its child)."""
-
-    def __init__(self) -> None:
-        super().__init__(full=False)
-        self.names: set[str] = set()
-
-    def initialise(self) -> None:
-        self.names = set()
-
-    def run(self, behaviour: py_trees.behaviour.Behaviour) -> None:
-        self.names.add(behaviour.name)
-
-
 class _View:
     """One attached tree: what the server sends about it. The tick thread writes, the server thread reads."""
 
     def __init__(self, tree: py_trees.trees.BehaviourTree, spec: TreeSpec):
-        xml, uids = monitor_xml(spec)
-        self.xml = xml.encode()
-        self.uuid = uuid.uuid4().bytes
-        by_name = {node.name: node for node in tree.root.iterate()}
-        missing = sorted({u.name for u in uids if not u.part} - set(by_name))
-        extra = sorted(set(by_name) - {u.name for u in uids})
-        if missing or extra:
-            raise QDGraspError(f"{spec.file}: the tree does not match its spec (missing {missing}, extra {extra})")
+        self.statuses = TreeStatuses(tree, spec)
         self.tree = tree
-        self.nodes = [None if u.part else by_name[u.name] for u in uids]
-        self.tracker = StatusTracker(uids)
-        self.buffer = self.tracker.groot2_buffer()
-        self.visitor = _Names()
+        self.xml = self.statuses.xml.encode()
+        self.uuid = uuid.uuid4().bytes
+        self.buffer = self.statuses.tracker.groot2_buffer()
         # blackboard name (BT.CPP: the main tree's ID, a subtree's instance path) -> its namespace
         self.blackboards = {spec.id: "/"} | {
             node.name: instance_namespace(node.name) for node in spec.walk() if isinstance(node, Subtree)
@@ -183,9 +158,9 @@ class Groot2Publisher:
     # ---- the tick side ---------------------------------------------------------------------------------------------
 
     def attach(self, tree: py_trees.trees.BehaviourTree, spec: TreeSpec) -> None:
-        """Serve this tree from now on (a new UUID: Groot2 reloads it); its ticks update the statuses."""
+        """Serve this tree from now on (a new UUID); its ticks update the statuses."""
         view = _View(tree, spec)
-        tree.add_visitor(view.visitor)
+        view.statuses.attach()
         tree.add_post_tick_handler(self._ticked)
         self._view = view
 
@@ -194,21 +169,19 @@ class Groot2Publisher:
         view = self._view
         if view is None or view.tree is not tree:
             return
-        view.visitor.initialise()  # nothing visited: only the states the halt left
-        self._ticked(tree)
-        if view.visitor in tree.visitors:
-            tree.visitors.remove(view.visitor)
+        self._changed(view, view.statuses.detach())
         if self._ticked in tree.post_tick_handlers:
             tree.post_tick_handlers.remove(self._ticked)
 
     def _ticked(self, tree: py_trees.trees.BehaviourTree) -> None:
         view = self._view
-        if view is None or view.tree is not tree:
-            return
-        changes = view.tracker.step([None if n is None else _CODE[n.status] for n in view.nodes], view.visitor.names)
+        if view is not None and view.tree is tree:
+            self._changed(view, view.statuses.step())
+
+    def _changed(self, view: _View, changes: list[tuple[int, int]]) -> None:
         if not changes:
             return
-        view.buffer = view.tracker.groot2_buffer()
+        view.buffer = view.statuses.tracker.groot2_buffer()
         if self._recording is not None:
             stamp = round(1e6 * (time.time() - self._recording_start))
             with self._lock:

@@ -12,7 +12,12 @@ from __future__ import annotations
 import struct
 from collections.abc import Container, Sequence
 
-from qdgrasp.skills.tree.render import Uid
+import py_trees
+from py_trees.common import Status
+
+from qdgrasp.errors import QDGraspError
+from qdgrasp.skills.tree.render import Uid, monitor_xml
+from qdgrasp.skills.tree.spec import TreeSpec
 
 IDLE, RUNNING, SUCCESS, FAILURE = 0, 1, 2, 3
 CODES = {"INVALID": IDLE, "RUNNING": RUNNING, "SUCCESS": SUCCESS, "FAILURE": FAILURE}
@@ -58,3 +63,50 @@ class StatusTracker:
         for i, code in enumerate(self.status):
             values += (i + 1, code if code != IDLE or not self.last_active[i] else 10 + self.last_active[i])
         return self._format.pack(*values)
+
+
+_CODE = {Status(name): code for name, code in CODES.items()}
+
+
+class _Visited(py_trees.visitors.VisitorBase):
+    """The names of the nodes a tick visits (a guard whose condition fails does not visit its child)."""
+
+    def __init__(self) -> None:
+        super().__init__(full=False)
+        self.names: set[str] = set()
+
+    def initialise(self) -> None:
+        self.names = set()
+
+    def run(self, behaviour: py_trees.behaviour.Behaviour) -> None:
+        self.names.add(behaviour.name)
+
+
+class TreeStatuses:
+    """A StatusTracker fed by a live py_trees tree built from ``spec``: ``attach()`` adds the visitor it needs,
+    ``step()`` (after each tick) returns the transitions, ``detach()`` takes the final (halted) states."""
+
+    def __init__(self, tree: py_trees.trees.BehaviourTree, spec: TreeSpec):
+        self.xml, self.uids = monitor_xml(spec)
+        by_name = {node.name: node for node in tree.root.iterate()}
+        missing = sorted({u.name for u in self.uids if not u.part} - set(by_name))
+        extra = sorted(set(by_name) - {u.name for u in self.uids})
+        if missing or extra:
+            raise QDGraspError(f"{spec.file}: the tree does not match its spec (missing {missing}, extra {extra})")
+        self.tree = tree
+        self.nodes = [None if u.part else by_name[u.name] for u in self.uids]
+        self.tracker = StatusTracker(self.uids)
+        self.visitor = _Visited()
+
+    def attach(self) -> None:
+        self.tree.add_visitor(self.visitor)
+
+    def step(self) -> list[tuple[int, int]]:
+        return self.tracker.step([None if n is None else _CODE[n.status] for n in self.nodes], self.visitor.names)
+
+    def detach(self) -> list[tuple[int, int]]:
+        self.visitor.initialise()  # nothing visited: only the states a halt left
+        changes = self.step()
+        if self.visitor in self.tree.visitors:
+            self.tree.visitors.remove(self.visitor)
+        return changes
