@@ -254,7 +254,7 @@ def _run(args) -> int:
     from qdgrasp.skills.mission import Executive, load_mission
 
     mission, path = load_mission(args.mission)
-    monitors = _monitors(args)  # --groot: live views of the trees (qdgrasp.skills.monitor)
+    monitors = _monitors(args)  # --groot, --rerun: live views of the trees (qdgrasp.skills.monitor)
     try:
         report = Executive(
             mission, path.stem, folder=path.parent, gui=args.gui, seed=args.seed, runs=args.runs, monitors=monitors
@@ -272,14 +272,18 @@ def _run(args) -> int:
 
 
 def _monitors(args) -> list:
-    if args.groot is None:
-        return []
-    from qdgrasp.skills.monitor.groot2 import Groot2Publisher, parse_endpoint
+    monitors = []
+    if args.rerun:
+        from qdgrasp.skills.monitor.rrd import RerunRecorder
 
-    host, port = parse_endpoint(args.groot)
-    publisher = Groot2Publisher(port=port, host=host)
-    print(f"Groot2: connect its monitor to {host}:{publisher.port} (and {publisher.port + 1})")
-    return [publisher]
+        monitors.append(RerunRecorder(args.rerun))
+    if args.groot is not None:
+        from qdgrasp.skills.monitor.groot2 import Groot2Publisher, parse_endpoint
+
+        host, port = parse_endpoint(args.groot)
+        monitors.append(Groot2Publisher(port=port, host=host))
+        print(f"Groot2: connect its monitor to {host}:{monitors[-1].port} (and {monitors[-1].port + 1})")
+    return monitors
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -396,6 +400,7 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="[HOST:]PORT",
         help="serve the running tree to Groot2's live monitor (default 127.0.0.1:1667; needs qdgrasp[monitor])",
     )
+    run.add_argument("--rerun", metavar="OUT.rrd", help="record the run for the Rerun viewer (needs qdgrasp[rerun])")
     run.set_defaults(func=_run)
 
     from qdgrasp.skills.tree.cli import add_commands

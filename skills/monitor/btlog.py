@@ -15,6 +15,7 @@ from __future__ import annotations
 import json
 import os
 import struct
+from collections.abc import Iterator
 from pathlib import Path
 
 from qdgrasp.errors import ConfigError
@@ -50,12 +51,10 @@ def load_tree(path: str | os.PathLike) -> tuple[str, list[Uid]]:
         raise ConfigError(f"not a tree record: {exc}", file=str(path)) from None
 
 
-def transitions(records: list[dict], uids: list[Uid]) -> list[tuple[int, int, int]]:
-    """(microseconds since the first tick, uid, status) for every status change the tick records show."""
+def steps(records: list[dict], uids: list[Uid]) -> Iterator[tuple[dict, list[tuple[int, int]]]]:
+    """Per tick record, the status transitions ``(uid, status)`` it shows (states carried between records)."""
     tracker = StatusTracker(uids)
     state: dict[str, str] = {}
-    start = records[0].get("time", 0.0) if records else 0.0
-    out = []
     for record in records:
         visited = set()
         for node in record["nodes"]:
@@ -63,8 +62,16 @@ def transitions(records: list[dict], uids: list[Uid]) -> list[tuple[int, int, in
             if node.get("visited", True):
                 visited.add(node["name"])
         codes = [None if u.part else CODES.get(state.get(u.name, "INVALID"), 0) for u in uids]
+        yield record, tracker.step(codes, visited)
+
+
+def transitions(records: list[dict], uids: list[Uid]) -> list[tuple[int, int, int]]:
+    """(microseconds since the first tick, uid, status) for every status change the tick records show."""
+    start = records[0].get("time", 0.0) if records else 0.0
+    out = []
+    for record, changes in steps(records, uids):
         usec = max(0, round(1e6 * (record.get("time", start) - start)))
-        out += [(usec, uid, status) for uid, status in tracker.step(codes, visited)]
+        out += [(usec, uid, status) for uid, status in changes]
     return out
 
 
@@ -74,9 +81,7 @@ def write_btlog(log_path: str | os.PathLike, out: str | os.PathLike, tree_path: 
     log_path, out = Path(log_path), Path(out)
     if out.suffix != ".btlog":
         raise ConfigError("Groot2 opens file logs by their extension: name the output *.btlog", file=str(out))
-    if tree_path is None:
-        tree_path = log_path.with_name(log_path.name.replace("_ticks.jsonl", "_tree.json"))
-    xml, uids = load_tree(tree_path)
+    xml, uids = load_tree(tree_path or tree_record(log_path))
     records = read_log(log_path)
     moves = transitions(records, uids)
     first = round(1e6 * records[0].get("time", 0.0)) if records else 0
@@ -111,13 +116,27 @@ def read_btlog(path: str | os.PathLike) -> tuple[str, int, list[tuple[int, int, 
     return xml, first, records
 
 
+def task_logs(run: str | os.PathLike) -> list[Path]:
+    """The tick logs of a run folder in task order, or ``[run]`` for one log."""
+    run = Path(run)
+    if not run.is_dir():
+        return [run]
+    logs = sorted(run.glob("task*_ticks.jsonl"), key=lambda p: int(p.name[4:].split("_")[0]))
+    if not logs:
+        raise ConfigError("no tick logs (task*_ticks.jsonl) in this run folder", file=str(run))
+    return logs
+
+
+def tree_record(log: Path) -> Path:
+    """``taskN_tree.json`` beside ``taskN_ticks.jsonl``."""
+    return log.with_name(log.name.replace("_ticks.jsonl", "_tree.json"))
+
+
 def convert(run: str | os.PathLike, out: str | os.PathLike) -> list[tuple[Path, int]]:
     """``qdgrasp replay RUN --btlog OUT``: RUN a tick log or a run folder (one .btlog per task: ``OUT``, or
     ``OUT_taskN.btlog`` when there are several). Returns (file, transitions) per file written."""
-    run, out = Path(run), Path(out)
-    logs = sorted(run.glob("task*_ticks.jsonl"), key=lambda p: int(p.name[4:].split("_")[0])) if run.is_dir() else [run]
-    if not logs:
-        raise ConfigError("no tick logs (task*_ticks.jsonl) in this run folder", file=str(run))
+    out = Path(out)
+    logs = task_logs(run)
     written = []
     for log in logs:
         target = out if len(logs) == 1 else out.with_name(f"{out.stem}_{log.name.split('_')[0]}{out.suffix}")

@@ -62,6 +62,11 @@ def _replay(args: argparse.Namespace) -> int:
 
         for path, count in convert(args.log, args.btlog):
             print(f"wrote {path} ({count} transitions): open it in Groot2's Log Replay")
+    if args.rerun:  # a Rerun recording (qdgrasp.skills.monitor.rrd)
+        from qdgrasp.skills.monitor.rrd import replay_to_rrd
+
+        print(f"wrote {args.rerun} ({replay_to_rrd(args.log, args.rerun)} ticks): rerun {args.rerun}")
+    if args.btlog or args.rerun:
         return 0
     print(replay(args.log))
     return 0
@@ -88,6 +93,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     export.add_argument("--out", help="write to this file instead of standard output")
 
     rep = sub.add_parser("replay", help="the timeline of a tick log written by TickLogger")
-    rep.add_argument("log", help="a tick log (.jsonl); with --btlog, also a run folder")
+    rep.add_argument("log", help="a tick log (.jsonl); with --btlog or --rerun, also a run folder")
     rep.add_argument("--btlog", metavar="OUT.btlog", help="write Groot2's file log instead of printing the timeline")
+    rep.add_argument("--rerun", metavar="OUT.rrd", help="write a Rerun recording instead of printing the timeline")
     rep.set_defaults(func=_replay)
