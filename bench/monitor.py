@@ -6,7 +6,12 @@ from elsewhere on the machine falls on both alike.
 The tree: ``--copies`` instances of a subtree of builtin behaviours (Waits of one tick, blackboard writes, a guard),
 under a parallel, restarted when it ends: its statuses change every tick or two, the publisher's worst case.
 
+``--missions N``: instead, N pairs of the demo mission (simulation, the real grasp tree), without monitors and with
+both (the Groot2 publisher polled at 20 Hz by a client process, and the Rerun recorder), comparing the executive's
+mean tick time (TaskResult.tick_ms).
+
     python bench/monitor.py [--seconds 10] [--phases 4] [--copies 6]
+    python bench/monitor.py --missions 3
 """
 
 from __future__ import annotations
@@ -118,12 +123,55 @@ def phase(spec, folder: Path, seconds: float, monitored: bool) -> tuple[list[flo
     return times, replies
 
 
+def missions(pairs: int) -> None:
+    from qdgrasp.skills.mission import Executive, load_mission
+    from qdgrasp.skills.monitor.rrd import RerunRecorder
+
+    mission, path = load_mission("demo")
+    base, mon = [], []
+    with tempfile.TemporaryDirectory() as tmp:
+        for i in range(pairs):
+            for monitored in (False, True):
+                monitors, client = [], None
+                if monitored:
+                    monitors = [Groot2Publisher(port=0), RerunRecorder(Path(tmp) / f"demo{i}.rrd")]
+                    client = subprocess.Popen(
+                        [sys.executable, "-c", CLIENT, str(monitors[0].port), "600", "20", "demo;perceive"],
+                        stdout=subprocess.DEVNULL,
+                    )
+                try:
+                    ex = Executive(
+                        mission, path.stem, folder=path.parent, runs=tmp, progress=lambda *_: None, monitors=monitors
+                    )
+                    report = ex.run()
+                finally:
+                    if client is not None:
+                        client.kill()
+                        client.wait()
+                    for m in monitors:
+                        m.close()
+                (mon if monitored else base).append(report.results[0].tick_ms)
+                print(
+                    f"pair {i + 1} {'monitored' if monitored else 'baseline '}: {report.results[0].tick_ms:.3f} ms "
+                    f"per tick over {report.results[0].ticks} ticks, {report.results[0].status}",
+                    flush=True,
+                )
+    print(
+        f"demo mission, mean tick: baseline {statistics.mean(base):.3f} ms, with Groot2 + Rerun "
+        f"{statistics.mean(mon):.3f} ms, added {statistics.mean(mon) - statistics.mean(base):+.3f} ms; "
+        f"load {os.getloadavg()[0]:.1f}"
+    )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=10.0, help="per phase")
     parser.add_argument("--phases", type=int, default=4, help="pairs of (baseline, monitored) phases")
     parser.add_argument("--copies", type=int, default=6, help="subtree instances (7 nodes each with the guard)")
+    parser.add_argument("--missions", type=int, default=0, help="pairs of demo missions instead (see above)")
     args = parser.parse_args()
+    if args.missions:
+        return missions(args.missions)
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         spec = load_tree(tree_file(folder, args.copies))
