@@ -40,14 +40,24 @@ socket = zmq.Context().socket(zmq.REQ)
 socket.setsockopt(zmq.RCVTIMEO, 2000)
 socket.setsockopt(zmq.LINGER, 0)
 socket.connect(f"tcp://127.0.0.1:{port}")
+def ask(*parts):
+    global socket
+    try:
+        socket.send_multipart(list(parts))
+        return len(socket.recv_multipart()) == 2
+    except zmq.Again:  # no reply in 2 s: a new socket, as Groot2 does
+        socket.close()
+        socket = zmq.Context.instance().socket(zmq.REQ)
+        socket.setsockopt(zmq.RCVTIMEO, 2000)
+        socket.setsockopt(zmq.LINGER, 0)
+        socket.connect(f"tcp://127.0.0.1:{port}")
+        return False
 end, n, replies = time.monotonic() + seconds, 0, 0
 while time.monotonic() < end:
     start = time.monotonic()
-    socket.send_multipart([struct.pack("<BBI", 2, ord("S"), random.getrandbits(32))])
-    replies += len(socket.recv_multipart()) == 2
+    replies += ask(struct.pack("<BBI", 2, ord("S"), random.getrandbits(32)))
     if n % 4 == 0:
-        socket.send_multipart([struct.pack("<BBI", 2, ord("B"), random.getrandbits(32)), names])
-        replies += len(socket.recv_multipart()) == 2
+        replies += ask(struct.pack("<BBI", 2, ord("B"), random.getrandbits(32)), names)
     n += 1
     time.sleep(max(0.0, 1 / hz - (time.monotonic() - start)))
 print(replies)
@@ -123,7 +133,34 @@ def phase(spec, folder: Path, seconds: float, monitored: bool) -> tuple[list[flo
     return times, replies
 
 
-def missions(pairs: int) -> None:
+class Timed:
+    """A monitor's own cost in the tick thread: its post-tick handler, timed (the rest is GIL contention)."""
+
+    def __init__(self, inner):
+        self.inner, self.times = inner, []
+
+    def attach(self, tree, spec) -> None:
+        self.inner.attach(tree, spec)
+        handler = tree.post_tick_handlers[-1]
+
+        def timed(t):
+            start = time.perf_counter()
+            handler(t)
+            self.times.append(time.perf_counter() - start)
+
+        tree.post_tick_handlers[-1] = timed
+        self._pair = (handler, timed)
+
+    def detach(self, tree) -> None:
+        handler, timed = self._pair
+        tree.post_tick_handlers[tree.post_tick_handlers.index(timed)] = handler
+        self.inner.detach(tree)
+
+    def close(self) -> None:
+        self.inner.close()
+
+
+def missions(pairs: int, only: str = "both") -> None:
     from qdgrasp.skills.mission import Executive, load_mission
     from qdgrasp.skills.monitor.rrd import RerunRecorder
 
@@ -131,14 +168,17 @@ def missions(pairs: int) -> None:
     base, mon = [], []
     with tempfile.TemporaryDirectory() as tmp:
         for i in range(pairs):
-            for monitored in (False, True):
+            for monitored in (False, True) if i % 2 == 0 else (True, False):  # alternate: no order bias
                 monitors, client = [], None
                 if monitored:
-                    monitors = [Groot2Publisher(port=0), RerunRecorder(Path(tmp) / f"demo{i}.rrd")]
-                    client = subprocess.Popen(
-                        [sys.executable, "-c", CLIENT, str(monitors[0].port), "600", "20", "demo;perceive"],
-                        stdout=subprocess.DEVNULL,
-                    )
+                    if only in ("both", "rerun"):
+                        monitors.append(Timed(RerunRecorder(Path(tmp) / f"demo{i}.rrd")))
+                    if only in ("both", "groot"):
+                        monitors.append(Timed(Groot2Publisher(port=0)))
+                        client = subprocess.Popen(
+                            [sys.executable, "-c", CLIENT, str(monitors[-1].inner.port), "600", "20", "grasp;perceive"],
+                            stdout=subprocess.DEVNULL,
+                        )
                 try:
                     ex = Executive(
                         mission, path.stem, folder=path.parent, runs=tmp, progress=lambda *_: None, monitors=monitors
@@ -151,13 +191,19 @@ def missions(pairs: int) -> None:
                     for m in monitors:
                         m.close()
                 (mon if monitored else base).append(report.results[0].tick_ms)
+                for m in monitors:
+                    q = statistics.quantiles(m.times, n=100)
+                    print(
+                        f"  {type(m.inner).__name__} handler: mean {1e3 * statistics.mean(m.times):.3f} ms, median "
+                        f"{1e3 * q[49]:.3f}, p99 {1e3 * q[98]:.3f} over {len(m.times)} ticks"
+                    )
                 print(
                     f"pair {i + 1} {'monitored' if monitored else 'baseline '}: {report.results[0].tick_ms:.3f} ms "
                     f"per tick over {report.results[0].ticks} ticks, {report.results[0].status}",
                     flush=True,
                 )
     print(
-        f"demo mission, mean tick: baseline {statistics.mean(base):.3f} ms, with Groot2 + Rerun "
+        f"demo mission, mean tick: baseline {statistics.mean(base):.3f} ms, with {only} "
         f"{statistics.mean(mon):.3f} ms, added {statistics.mean(mon) - statistics.mean(base):+.3f} ms; "
         f"load {os.getloadavg()[0]:.1f}"
     )
@@ -169,9 +215,10 @@ def main() -> None:
     parser.add_argument("--phases", type=int, default=4, help="pairs of (baseline, monitored) phases")
     parser.add_argument("--copies", type=int, default=6, help="subtree instances (7 nodes each with the guard)")
     parser.add_argument("--missions", type=int, default=0, help="pairs of demo missions instead (see above)")
+    parser.add_argument("--only", choices=("both", "groot", "rerun"), default="both", help="monitors (--missions)")
     args = parser.parse_args()
     if args.missions:
-        return missions(args.missions)
+        return missions(args.missions, args.only)
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         spec = load_tree(tree_file(folder, args.copies))

@@ -95,6 +95,7 @@ def tick_to_end(spec, folder: Path, monitor=None) -> int:
 def test_live_recording_has_every_node_on_one_timeline(tmp_path, spec):
     with RerunRecorder(tmp_path / "live.rrd") as recorder:
         ticks = tick_to_end(spec, tmp_path, recorder)
+    assert recorder.errors == []
     found = contents(tmp_path / "live.rrd")
     nodes = {"/tree/" + n.name for n in spec.walk()} | {"/tree/gate_condition"}
     assert nodes <= set(found)
@@ -122,11 +123,12 @@ def test_replay_from_a_run_folder(tmp_path, spec):
 
 
 @pytest.mark.slow
-def test_a_mission_recording_has_camera_robot_and_world(tmp_path):
+def test_a_mission_recording_has_camera_robot_and_world(tmp_path, caplog):
     from qdgrasp.skills.cli import main
 
     out = tmp_path / "demo.rrd"
     assert main(["run", "demo", "--runs", str(tmp_path / "runs"), "--rerun", str(out)]) == 0
+    assert not [r.getMessage() for r in caplog.records if r.name == "qdgrasp.monitor"]  # nothing failed to log
     found = contents(out)
     expected = {
         "/world/camera",

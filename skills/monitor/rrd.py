@@ -20,14 +20,17 @@ entity                          what                                            
 ``blackboard/<key>``            other 4x4 poses and numbers of the tick log                    no         yes
 ==============================  =============================================================  =========  =======
 
-The recorder reads the blackboard after each tick and logs an object only when the key holds a new one, so a tick
-costs a status pass, one joint-state read and a few log calls; images go out only when a new frame arrives.
+The recorder reads the blackboard after each tick and logs an object only when the key holds a new one; the
+logging itself runs in a worker thread (see ``RerunRecorder``).
 """
 
 from __future__ import annotations
 
 import json
+import logging
 import os
+import queue
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -42,8 +45,10 @@ from qdgrasp.skills.monitor.status import TreeStatuses
 from qdgrasp.skills.tree.log import read_log
 from qdgrasp.skills.tree.spec import TreeSpec
 
+_log = logging.getLogger("qdgrasp.monitor")
 APPLICATION = "qdgrasp"
 PATH_EVERY = 10  # ticks between updates of the (growing) TCP path
+BATCH = 25  # ticks of joint states and TCP poses sent in one call (Rerun's per-call cost is the GIL's, not ours)
 
 
 def _rerun():
@@ -79,7 +84,13 @@ def _is_pose(value: Any) -> bool:
 class RerunRecorder:
     """Record every task of a run to one ``.rrd``: ``RerunRecorder(path)``, then ``attach(tree, spec)`` per tree
     (the executive does it), ``close()`` at the end. The robot, camera and world come from the tree's leaves'
-    context (``SkillContext``); a tree without one records its statuses only."""
+    context (``SkillContext``); a tree without one records its statuses only.
+
+    The tick thread only collects (the status changes, one joint-state read, references to the blackboard objects
+    that are new); a worker thread does the forward kinematics and the logging. Rerun's calls release and retake
+    the GIL, and each retake can wait a whole switch interval behind the behaviours' threads: in the tick thread
+    that cost milliseconds per tick (bench/monitor.py --missions).
+    """
 
     def __init__(self, path: str | os.PathLike):
         self.rr = _rerun()
@@ -89,36 +100,43 @@ class RerunRecorder:
         self.rec = self.rr.RecordingStream(APPLICATION)
         self.rec.save(str(self.path))
         self.tick = 0
+        self.errors: list[str] = []  # what the worker could not log (the run goes on)
         self._statuses: TreeStatuses | None = None
-        self._seen: dict[str, int] = {}  # blackboard key -> id() of the object last logged
-        self._context = None
-        self._kinematics = None
+        self._seen: dict[str, int] = {}  # blackboard key -> id() of the object last handed to the worker
+        self._robot: tuple[Any, Any] = (None, None)  # (context, kinematics) of the attached tree
         self._path: list[np.ndarray] = []
+        self._rows: list[tuple] = []  # (tick, time, q, T_W_TCP) not yet logged
+        self._queue: queue.SimpleQueue = queue.SimpleQueue()
+        self._worker = threading.Thread(target=self._work, name="rerun-recorder", daemon=True)
+        self._worker.start()
 
     def attach(self, tree: py_trees.trees.BehaviourTree, spec: TreeSpec) -> None:
         self._statuses = TreeStatuses(tree, spec)
         self._statuses.attach()
         self._seen = {}
-        self._context = next((n.context for n in tree.root.iterate() if getattr(n, "context", None)), None)
-        platform = getattr(self._context, "platform", None)
-        self._kinematics = platform.kinematics() if platform is not None else None
+        context = next((n.context for n in tree.root.iterate() if getattr(n, "context", None)), None)
+        platform = getattr(context, "platform", None)
+        self._robot = (context, platform.kinematics() if platform is not None else None)
         tree.add_post_tick_handler(self._ticked)
-        self._stamp()
-        self._log_statuses([(u, 0) for u in range(1, len(self._statuses.uids) + 1)])  # every node starts idle
+        self._collect([(u, 0) for u in range(1, len(self._statuses.uids) + 1)], world=False)  # every node idle
 
     def detach(self, tree: py_trees.trees.BehaviourTree) -> None:
         if self._statuses is None or self._statuses.tree is not tree:
             return
-        self._stamp()
-        self._log_statuses(self._statuses.detach())
-        self._world()
+        self._collect(self._statuses.detach(), world=True)
         if self._ticked in tree.post_tick_handlers:
             tree.post_tick_handlers.remove(self._ticked)
         self._statuses = None
 
     def close(self) -> None:
+        """Log what is queued, then end the file."""
+        if self._worker.is_alive():
+            self._queue.put(None)
+            self._worker.join()
         self.rec.flush()
         self.rec.disconnect()
+        if self.errors:
+            _log.warning("%s: %d items not recorded, the first: %s", self.path, len(self.errors), self.errors[0])
 
     def __enter__(self) -> RerunRecorder:
         return self
@@ -126,86 +144,111 @@ class RerunRecorder:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
-    # ---- per tick --------------------------------------------------------------------------------------------------
-
-    def _stamp(self) -> None:
-        self.tick += 1
-        self.rec.set_time("tick", sequence=self.tick)
-        self.rec.set_time("time", timestamp=time.time())
+    # ---- the tick thread: collect ----------------------------------------------------------------------------------
 
     def _ticked(self, tree: py_trees.trees.BehaviourTree) -> None:
-        if self._statuses is None or self._statuses.tree is not tree:
-            return
-        self._stamp()
-        self._log_statuses(self._statuses.step())
-        self._robot()
-        self._blackboard()
-        if self.tick % PATH_EVERY == 0:
-            self._world()
+        if self._statuses is not None and self._statuses.tree is tree:
+            self._collect(self._statuses.step(), world=self.tick % PATH_EVERY == 0)
 
-    def _log_statuses(self, changes: list[tuple[int, int]]) -> None:
-        uids = self._statuses.uids
+    def _collect(self, changes: list[tuple[int, int]], world: bool) -> None:
+        self.tick += 1
+        context = self._robot[0]
+        q = None
+        driver = getattr(context, "driver", None)
+        if driver is not None:
+            try:
+                q = np.array(driver.read_state().q, float)
+            except Exception:  # a dead driver: the task's failure says why; the recording stops showing joints
+                q = None
+        new = []
+        for key, value in list(py_trees.blackboard.Blackboard.storage.items()):
+            if self._seen.get(key) != id(value):
+                self._seen[key] = id(value)
+                new.append((key, value))
+        truth = {}
+        scene = getattr(context, "world", None)
+        if world and scene is not None and getattr(context, "live_camera", False):  # else a copy, not the truth
+            truth = {name: scene.object_pose(name) for name in list(getattr(scene, "objects", {}))}
+        self._queue.put((self.tick, time.time(), self._statuses.uids, changes, q, new, world, truth, self._robot))
+
+    # ---- the worker: log -------------------------------------------------------------------------------------------
+
+    def _work(self) -> None:
+        while (item := self._queue.get()) is not None:
+            try:
+                self._log(*item)
+            except Exception as exc:  # one bad object must not end the recording
+                self.errors.append(f"tick {item[0]}: {type(exc).__name__}: {exc}")
+        try:
+            self._flush_rows()
+        except Exception as exc:
+            self.errors.append(f"the last joint states: {type(exc).__name__}: {exc}")
+
+    def _log(self, tick, stamp, uids, changes, q, new, world, truth, robot) -> None:
+        rr, rec = self.rr, self.rec
+        kinematics = robot[1]
+        rec.set_time("tick", sequence=tick)
+        rec.set_time("time", timestamp=stamp)
         for uid, status in changes:
             u = uids[uid - 1]
-            self.rec.log(_entity(self.rr, "tree", u.name + ("_condition" if u.part else "")), self.rr.Scalars(status))
+            rec.log(_entity(rr, "tree", u.name + ("_condition" if u.part else "")), rr.Scalars(status))
+        if q is not None:
+            self._rows.append((tick, stamp, q, kinematics.fk(q) if kinematics is not None else None))
+        for key, value in new:
+            self._object(key, value, kinematics)
+        if world or len(self._rows) >= BATCH:
+            self._flush_rows()
+        if world and len(self._path) > 1:
+            rec.log("world/tcp_path", rr.LineStrips3D([np.array(self._path)]))
+        for name, T in truth.items():  # read in the tick thread: the world may be closed by now
+            rec.log(_entity(rr, "world/truth", name), *_pose(rr, T))
 
-    def _robot(self) -> None:
-        driver = getattr(self._context, "driver", None)
-        if driver is None:
+    def _flush_rows(self) -> None:
+        """The joint states and TCP poses since the last flush, as columns: one call per entity, not per tick."""
+        rr, rows = self.rr, self._rows
+        if not rows:
             return
-        try:
-            q = np.asarray(driver.read_state().q, float)
-        except Exception:  # a dead driver: the task's failure says why; the recording just stops showing joints
-            return
-        self.rec.log("robot/joints", self.rr.Scalars(q))
-        if self._kinematics is not None:
-            T = self._kinematics.fk(q)
-            self.rec.log("world/tcp", *_pose(self.rr, T, 0.05))
-            self._path.append(T[:3, 3].copy())
+        self._rows = []
+        times = [
+            rr.TimeColumn("tick", sequence=[r[0] for r in rows]),
+            rr.TimeColumn("time", timestamp=[r[1] for r in rows]),
+        ]
+        q = np.array([r[2] for r in rows])
+        joints = rr.Scalars.columns(scalars=q.reshape(-1)).partition([q.shape[1]] * len(q))
+        self.rec.send_columns("robot/joints", times, joints)
+        if all(r[3] is not None for r in rows):
+            T = np.array([r[3] for r in rows])
+            tcp = rr.Transform3D.columns(translation=T[:, :3, 3], mat3x3=T[:, :3, :3])
+            self.rec.send_columns("world/tcp", times, tcp)
+            if not self._path:
+                self.rec.log("world/tcp", rr.TransformAxes3D(0.05), static=True)
+            self._path += list(T[:, :3, 3])
 
-    def _world(self) -> None:
-        if len(self._path) > 1:
-            self.rec.log("world/tcp_path", self.rr.LineStrips3D([np.array(self._path)]))
-        context = self._context
-        world = getattr(context, "world", None)
-        if world is None or not getattr(context, "live_camera", False):
-            return  # behind a sim-server the world here is a copy: not the truth
-        for name in list(getattr(world, "objects", {})):
-            pose = world.object_pose(name)
-            self.rec.log(_entity(self.rr, "world/truth", name), *_pose(self.rr, pose))
-
-    def _blackboard(self) -> None:
+    def _object(self, key: str, value: Any, kinematics) -> None:
         from qdgrasp.perception.camera import Frame
         from qdgrasp.perception.detect import Detection
         from qdgrasp.perception.pose import PoseEstimate
         from qdgrasp.skills.grasp.execution import GraspPlan
 
-        for key, value in list(py_trees.blackboard.Blackboard.storage.items()):
-            if self._seen.get(key) == id(value):
-                continue
-            self._seen[key] = id(value)
-            if isinstance(value, Frame):
-                self._frame(value)
-            elif isinstance(value, Detection):
-                points = np.asarray(value.best.points, float)
-                self.rec.log("world/detection", self.rr.Points3D(points, colors=[255, 160, 0], radii=0.002))
-            elif isinstance(value, PoseEstimate):
-                self._hypotheses(value.poses)
-            elif key.endswith("hypotheses") and isinstance(value, np.ndarray) and value.ndim == 3:
-                self._hypotheses(value)
-            elif isinstance(value, GraspPlan) and self._kinematics is not None:
-                q = np.concatenate([segment.q for segment in (value.approach, value.reach, value.lift)])
-                tcp = self._kinematics.fk(q)[:, :3, 3]
-                self.rec.log("world/plan", self.rr.LineStrips3D([tcp], colors=[0, 200, 255]))
-
-    def _frame(self, frame) -> None:
-        h, w = frame.depth.shape
-        pinhole = self.rr.Pinhole(image_from_camera=np.asarray(frame.K, float), width=w, height=h)
-        self.rec.log("world/camera", _transform(self.rr, frame.T_W_C), pinhole)
-        if frame.rgb is not None:
-            self.rec.log("world/camera/rgb", self.rr.Image(np.asarray(frame.rgb)))
-        depth = np.nan_to_num(np.asarray(frame.depth, np.float32), nan=0.0)
-        self.rec.log("world/camera/depth", self.rr.DepthImage(depth, meter=1.0))
+        rr, rec = self.rr, self.rec
+        if isinstance(value, Frame):
+            h, w = value.depth.shape
+            pinhole = rr.Pinhole(image_from_camera=np.asarray(value.K, float), width=w, height=h)
+            rec.log("world/camera", _transform(rr, value.T_W_C), pinhole)
+            if value.rgb is not None:
+                rec.log("world/camera/rgb", rr.Image(np.asarray(value.rgb)))
+            depth = np.nan_to_num(np.asarray(value.depth, np.float32), nan=0.0)
+            rec.log("world/camera/depth", rr.DepthImage(depth, meter=1.0))
+        elif isinstance(value, Detection):
+            points = np.asarray(value.best.points, float)
+            rec.log("world/detection", rr.Points3D(points, colors=[255, 160, 0], radii=0.002))
+        elif isinstance(value, PoseEstimate):
+            self._hypotheses(value.poses)
+        elif key.endswith("hypotheses") and isinstance(value, np.ndarray) and value.ndim == 3:
+            self._hypotheses(value)
+        elif isinstance(value, GraspPlan) and kinematics is not None:
+            q = np.concatenate([segment.q for segment in (value.approach, value.reach, value.lift)])
+            rec.log("world/plan", rr.LineStrips3D([kinematics.fk(q)[:, :3, 3]], colors=[0, 200, 255]))
 
     def _hypotheses(self, poses: np.ndarray) -> None:
         for i, T in enumerate(np.asarray(poses, float)):
