@@ -478,12 +478,17 @@ def test_a_mission_is_served_live_and_converts_to_a_btlog(tmp_path):
         client, uuid, names = Client(port), None, {}
         try:
             while not stop.is_set():
-                reply = client.raw(struct.pack("<BBI", 2, ord("S"), 1))
-                if reply[0] != b"error":
-                    if reply[0][6:] != uuid:  # a new tree: fetch its XML, as Groot2 does
+                try:
+                    reply = client.raw(struct.pack("<BBI", 2, ord("S"), 1))
+                    if reply[0] != b"error" and reply[0][6:] != uuid:  # a new tree: fetch its XML, as Groot2 does
                         uuid, (xml,) = client.request("T")
                         names = names_by_uid(xml.decode())
                         continue
+                except zmq.Again:  # no reply in 3 s (a long computation holding the GIL): a new socket, as Groot2
+                    client.close()
+                    client = Client(port)
+                    continue
+                if reply[0] != b"error":
                     for uid, status in statuses(reply[1]).items():
                         seen.setdefault(names[uid], set()).add(status)
                 time.sleep(0.05)

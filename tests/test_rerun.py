@@ -146,7 +146,7 @@ def test_a_mission_recording_has_camera_robot_and_world(tmp_path, caplog):
     }
     assert expected <= set(found), sorted(expected - set(found))
     first, last = found["/robot/joints"]["tick"]
-    assert last - first > 50 and found["/tree/grasp"]["tick"][1] >= last
+    assert last - first > 50 and first <= found["/tree/grasp"]["tick"][1] <= last  # one timeline
     assert statuses(out, "/tree/grasp")[-1] == 2
     run = next((tmp_path / "runs").iterdir())
     assert main(["replay", str(run), "--rerun", str(tmp_path / "again.rrd")]) == 0
