@@ -41,18 +41,22 @@ socket.setsockopt(zmq.RCVTIMEO, 2000)
 socket.setsockopt(zmq.LINGER, 0)
 socket.connect(f"tcp://127.0.0.1:{port}")
 def ask(*parts):
-    global socket
+    global socket, worst, timeouts
+    start = time.monotonic()
     try:
         socket.send_multipart(list(parts))
-        return len(socket.recv_multipart()) == 2
+        ok = len(socket.recv_multipart()) == 2
+        worst = max(worst, time.monotonic() - start)
+        return ok
     except zmq.Again:  # no reply in 2 s: a new socket, as Groot2 does
+        timeouts += 1
         socket.close()
         socket = zmq.Context.instance().socket(zmq.REQ)
         socket.setsockopt(zmq.RCVTIMEO, 2000)
         socket.setsockopt(zmq.LINGER, 0)
         socket.connect(f"tcp://127.0.0.1:{port}")
         return False
-end, n, replies = time.monotonic() + seconds, 0, 0
+end, n, replies, worst, timeouts = time.monotonic() + seconds, 0, 0, 0.0, 0
 while time.monotonic() < end:
     start = time.monotonic()
     replies += ask(struct.pack("<BBI", 2, ord("S"), random.getrandbits(32)))
@@ -60,7 +64,9 @@ while time.monotonic() < end:
         replies += ask(struct.pack("<BBI", 2, ord("B"), random.getrandbits(32)), names)
     n += 1
     time.sleep(max(0.0, 1 / hz - (time.monotonic() - start)))
-print(replies)
+    if seconds > 100:  # the mission mode: report as we go, the bench kills this client
+        print(replies, worst, timeouts, flush=True)
+print(replies, worst, timeouts)
 """
 
 
@@ -128,7 +134,7 @@ def phase(spec, folder: Path, seconds: float, monitored: bool) -> tuple[list[flo
     replies = 0
     if client is not None:
         out, _ = client.communicate(timeout=seconds + 10)
-        replies = int(out.strip() or 0)
+        replies = int(out.split()[0]) if out.strip() else 0
         publisher.close()
     return times, replies
 
@@ -177,7 +183,8 @@ def missions(pairs: int, only: str = "both") -> None:
                         monitors.append(Timed(Groot2Publisher(port=0)))
                         client = subprocess.Popen(
                             [sys.executable, "-c", CLIENT, str(monitors[-1].inner.port), "600", "20", "grasp;perceive"],
-                            stdout=subprocess.DEVNULL,
+                            stdout=subprocess.PIPE,
+                            text=True,
                         )
                 try:
                     ex = Executive(
@@ -187,7 +194,9 @@ def missions(pairs: int, only: str = "both") -> None:
                 finally:
                     if client is not None:
                         client.kill()
-                        client.wait()
+                        lines = client.communicate()[0].split("\n")
+                        last = [line for line in lines if line.strip()][-1].split()
+                        print(f"  client: {last[0]} replies, slowest {1e3 * float(last[1]):.0f} ms, {last[2]} timeouts")
                     for m in monitors:
                         m.close()
                 (mon if monitored else base).append(report.results[0].tick_ms)
