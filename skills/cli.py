@@ -255,15 +255,26 @@ def _run(args) -> int:
 
     stop = StopRequest()  # first: a Ctrl-C or SIGTERM from here on stops the mission, even during the imports below
     stop.install()
+    monitors = []
     try:
         from qdgrasp.skills.mission import Executive, load_mission
 
         mission, path = load_mission(args.mission)
+        monitors = _monitors(args)  # --groot, --rerun: live views of the trees (qdgrasp.skills.monitor)
         executive = Executive(
-            mission, path.stem, folder=path.parent, gui=args.gui, seed=args.seed, runs=args.runs, stop=stop
+            mission,
+            path.stem,
+            folder=path.parent,
+            gui=args.gui,
+            seed=args.seed,
+            runs=args.runs,
+            stop=stop,
+            monitors=monitors,
         )
         report = executive.run()
     finally:
+        for monitor in monitors:
+            monitor.close()
         stop.restore()
     print()
     print(report.table())
@@ -275,6 +286,21 @@ def _run(args) -> int:
     if report.signal:
         return 128 + report.signal  # the shell's convention for a process ended by a signal
     return 0 if report.ok else 1
+
+
+def _monitors(args) -> list:
+    monitors = []
+    if args.rerun:
+        from qdgrasp.skills.monitor.rrd import RerunRecorder
+
+        monitors.append(RerunRecorder(args.rerun))
+    if args.groot is not None:
+        from qdgrasp.skills.monitor.groot2 import Groot2Publisher, parse_endpoint
+
+        host, port = parse_endpoint(args.groot)
+        monitors.append(Groot2Publisher(port=port, host=host))
+        print(f"Groot2: connect its monitor to {host}:{monitors[-1].port} (and {monitors[-1].port + 1})")
+    return monitors
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -384,6 +410,14 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--gui", action="store_true", help="show the simulation (real time)")
     run.add_argument("--seed", type=int, default=0, help="random object poses, sensor noise")
     run.add_argument("--runs", default="runs", help="folder for the run's logs and artefacts")
+    run.add_argument(
+        "--groot",
+        nargs="?",
+        const="1667",
+        metavar="[HOST:]PORT",
+        help="serve the running tree to Groot2's live monitor (default 127.0.0.1:1667; needs qdgrasp[monitor])",
+    )
+    run.add_argument("--rerun", metavar="OUT.rrd", help="record the run for the Rerun viewer (needs qdgrasp[rerun])")
     run.set_defaults(func=_run)
 
     from qdgrasp.skills.tree.cli import add_commands

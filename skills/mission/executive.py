@@ -19,6 +19,7 @@ from qdgrasp.errors import ConfigError, DriverError, QDGraspError
 from qdgrasp.skills.mission.schema import Mission, _resolve_tree
 from qdgrasp.skills.mission.session import Session, open_session
 from qdgrasp.skills.mission.stop import MissionStopped, StopRequest
+from qdgrasp.skills.monitor.btlog import save_tree
 from qdgrasp.skills.tree import TickLogger, build, load_tree
 
 TICK_PERIOD = 0.02  # s between ticks: behaviours work in threads, the tree only polls them
@@ -91,6 +92,7 @@ class Executive:
         progress=print,
         detector=None,
         stop: StopRequest | None = None,
+        monitors=(),
     ):
         if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
             raise ConfigError(f"seed must be an integer >= 0 (got {seed!r})")
@@ -101,6 +103,7 @@ class Executive:
         self.run_dir: Path | None = None  # made by run(), unique per run
         self.stop = stop or StopRequest()  # SIGINT, SIGTERM and halt() all set it
         self.session: Session | None = None
+        self.monitors = list(monitors)  # live views (qdgrasp.skills.monitor): attach(tree, spec), detach(tree)
 
     def halt(self) -> None:
         """Stop the running task (its motion is cancelled) and the mission; safe from any thread."""
@@ -165,6 +168,9 @@ class Executive:
         py_trees.blackboard.Blackboard.clear()
         tree.setup(context=self.session.context)
         log_path = self.run_dir / f"task{index + 1}_ticks.jsonl"
+        save_tree(spec, self.run_dir / f"task{index + 1}_tree.json")  # the uids a .btlog needs (monitor.btlog)
+        for monitor in self.monitors:
+            monitor.attach(tree, spec)
         start = time.perf_counter()
         driver = self.session.context.driver
         try:
@@ -194,6 +200,8 @@ class Executive:
                     status = root.status.name
                     break
                 time.sleep(TICK_PERIOD)
+        for monitor in self.monitors:
+            monitor.detach(tree)  # the final (halted) states
         failure = _blackboard("/failure") if status != "SUCCESS" else None
         failures = list(_blackboard("/failures") or [])
         try:
