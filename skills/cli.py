@@ -1,4 +1,8 @@
-"""The ``qdgrasp`` command line."""
+"""The ``qdgrasp`` command line.
+
+Each command imports what it needs inside its function: ``--help`` and the tree commands do not pay for torch,
+OMPL or pybullet (tests/test_cli.py checks it).
+"""
 
 from __future__ import annotations
 
@@ -7,8 +11,6 @@ import json
 import os
 import sys
 from pathlib import Path
-
-import numpy as np
 
 from qdgrasp.errors import QDGraspError
 
@@ -165,6 +167,8 @@ def _train(args) -> int:
 
 
 def _repertoire_show(args) -> int:
+    import numpy as np
+
     from qdgrasp.skills.grasp.repertoire import Repertoire
 
     rep = Repertoire.load(args.file)

@@ -7,6 +7,7 @@ import os
 import shutil
 import subprocess
 import sys
+import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import pytest
@@ -93,3 +94,42 @@ def test_schema_export(tmp_path):
     schema = json.loads(out.read_text())
     assert schema["additionalProperties"] is False
     assert {"robot", "arm", "gripper", "driver"} <= set(schema["required"])
+
+
+HEAVY = ("torch", "pybullet", "ompl", "toppra", "matplotlib")
+LIGHT_COMMANDS = {
+    "help": ["--help"],
+    "tree validate": ["tree", "validate", "pick_and_place", "--param", "object=mug", "--param", "place=[0.5,0.2]"],
+    "tree render": ["tree", "render", "grasp", "--param", "object=mug", "--format", "dot"],
+    "tree export-xml": ["tree", "export-xml", "grasp", "--param", "object=mug"],
+}
+
+
+@pytest.mark.parametrize("command", LIGHT_COMMANDS)
+def test_light_commands_import_no_heavy_library(command):
+    """`--help` and the tree commands stay fast: they check the behaviours' ports without importing what the
+    behaviours compute with."""
+    code = (
+        "import json, sys\n"
+        "from qdgrasp.skills.cli import main\n"
+        "try:\n"
+        f"    rc = main({LIGHT_COMMANDS[command]!r})\n"
+        "except SystemExit as exc:\n"
+        "    rc = exc.code\n"
+        f"print(json.dumps([rc, sorted(m for m in {HEAVY!r} if m in sys.modules),"
+        " 'qdgrasp.skills.grasp.behaviours' in sys.modules]))\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    rc, heavy, behaviours = json.loads(proc.stdout.splitlines()[-1])
+    assert rc == 0, proc.stderr
+    assert heavy == []
+    assert behaviours == (command != "help")  # the tree's behaviours were looked up, their ports checked
+
+
+def test_export_xml_gives_the_main_tree_its_parameters():
+    xml = run("tree", "export-xml", "grasp", "--param", "object=mug", "--param", "attempts=7").stdout
+
+    model = ET.fromstring(xml).find("TreeNodesModel/SubTree[@ID='grasp']")
+    ports = {p.get("name"): p.get("default") for p in model}
+    assert ports["object"] == "mug" and ports["attempts"] == "7"
+    assert ports["looks"] == "3"  # the declared default where no --param was given

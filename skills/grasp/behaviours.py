@@ -10,27 +10,27 @@ a reason code the trees' retries act on, and stops the robot when halted. Codes:
 from __future__ import annotations
 
 import threading
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 from py_trees.common import Status
 
 from qdgrasp.errors import DriverError, NotFoundError, PerceptionError
-from qdgrasp.objects import load_object
-from qdgrasp.perception.detect import Detection
-from qdgrasp.perception.locate import estimate
-from qdgrasp.perception.names import AmbiguousNameError, resolve_name
-from qdgrasp.perception.pose import PoseEstimate
-from qdgrasp.perception.track import Tracker
-from qdgrasp.platforms.trajectory import JointTrajectory, TrajectoryError
 from qdgrasp.skills.grasp.adapt import AdaptError, adapt, check_object_pose, nearest_symmetric
-from qdgrasp.skills.grasp.context import SkillContext
-from qdgrasp.skills.grasp.execution import GraspPlan, make_plan, start_from
-from qdgrasp.skills.grasp.feasibility import FeasibilityFilter, Verdict
-from qdgrasp.skills.grasp.plan import PlanningError, plan_approach
 from qdgrasp.skills.grasp.repertoire import Repertoire, RepertoireError
 from qdgrasp.skills.grasp.select import SelectionError, rank
 from qdgrasp.skills.tree import Failure, Leaf, Port, register
+
+if TYPE_CHECKING:  # the leaves import what they compute with when they run: loading a tree stays light (no torch)
+    from qdgrasp.perception.pose import PoseEstimate
+    from qdgrasp.platforms.trajectory import JointTrajectory
+    from qdgrasp.skills.grasp.context import SkillContext
+    from qdgrasp.skills.grasp.execution import GraspPlan
+    from qdgrasp.skills.grasp.feasibility import Verdict
+
+DETECTION = "qdgrasp.perception.detect:Detection"
+POSE_ESTIMATE = "qdgrasp.perception.pose:PoseEstimate"
+GRASP_PLAN = "qdgrasp.skills.grasp.execution:GraspPlan"
 
 HOME_TOLERANCE = 0.02  # rad: already home
 SEEN = 0.35  # depth agreement from which the camera's verdict on a grasp counts
@@ -41,6 +41,8 @@ class SkillLeaf(Leaf):
     """A leaf whose ``work(progress, cancelled)`` runs in a worker and returns its outputs as a dict."""
 
     def initialise(self) -> None:
+        from qdgrasp.skills.grasp.context import SkillContext
+
         if not isinstance(self.context, SkillContext):
             raise Failure("no_context", f"{self.kind()} needs a SkillContext (run it from the mission executive)")
         self.start_work(self._run)
@@ -68,11 +70,16 @@ class MotionLeaf(SkillLeaf):
     """A leaf that moves the robot: a halt stops the motion; a driver error fails it with ``driver_fault``."""
 
     def cancel(self) -> None:
+        from qdgrasp.skills.grasp.context import SkillContext
+
         if isinstance(self.context, SkillContext):
             self.ctx.driver.stop()
 
     def run_motion(self, traj: JointTrajectory, what: str, progress, cancelled: threading.Event) -> None:
         """Execute ``traj`` (bent to start where the arm is, when contact moved it a little), polling for a halt."""
+        from qdgrasp.platforms.trajectory import TrajectoryError
+        from qdgrasp.skills.grasp.execution import start_from
+
         progress(f"{what}: {traj.duration:.1f} s")
         q = self.ctx.driver.read_state().q
         deviation = float(np.abs(q - traj.q[0]).max())
@@ -107,9 +114,11 @@ class Detect(SkillLeaf):
     """Find the named object in a fresh camera frame (name resolution, segmentation, ranking of the regions)."""
 
     inputs: ClassVar = {"object": Port(str, required=True, doc="object name, alias or phrase ('the red mug')")}
-    outputs: ClassVar = {"detection": Port(Detection, required=True), "frame": Port()}
+    outputs: ClassVar = {"detection": Port(DETECTION, required=True), "frame": Port()}
 
     def work(self, progress, cancelled):
+        from qdgrasp.perception.names import AmbiguousNameError
+
         with self.ctx.lock:
             frame = self.ctx.camera.read()
         try:
@@ -128,10 +137,12 @@ class Detect(SkillLeaf):
 class EstimatePose(SkillLeaf):
     """Ranked 6-DoF pose hypotheses of the detected object (depth agreement against its mesh)."""
 
-    inputs: ClassVar = {"detection": Port(Detection, required=True), "frame": Port(required=True)}
-    outputs: ClassVar = {"estimate": Port(PoseEstimate, required=True)}
+    inputs: ClassVar = {"detection": Port(DETECTION, required=True), "frame": Port(required=True)}
+    outputs: ClassVar = {"estimate": Port(POSE_ESTIMATE, required=True)}
 
     def work(self, progress, cancelled):
+        from qdgrasp.perception.locate import estimate
+
         try:
             est = estimate(self.read("frame"), self.read("detection"))
         except PerceptionError as exc:
@@ -148,13 +159,15 @@ class Track(SkillLeaf):
     alternatives carried along with it."""
 
     inputs: ClassVar = {
-        "estimate": Port(PoseEstimate, required=True),
+        "estimate": Port(POSE_ESTIMATE, required=True),
         "frames": Port(int, default=5, doc="frames the track must hold"),
         "ambiguity": Port(float, default=0.06, doc="alternatives within this agreement of the best are kept"),
     }
     outputs: ClassVar = {"pose": Port(np.ndarray, required=True), "hypotheses": Port(np.ndarray)}
 
     def work(self, progress, cancelled):
+        from qdgrasp.perception.track import Tracker
+
         est: PoseEstimate = self.read("estimate")
         tracker = Tracker(est.object, est.best.T_W_O, est.stats.get("table"))
         state = None
@@ -182,6 +195,8 @@ class SelectRepertoire(SkillLeaf):
     outputs: ClassVar = {"repertoire": Port(Repertoire, required=True)}
 
     def work(self, progress, cancelled):
+        from qdgrasp.perception.names import resolve_name
+
         try:
             rep = self.ctx.repertoire(resolve_name(self.read("object")))
         except (RepertoireError, NotFoundError, PerceptionError) as exc:
@@ -203,6 +218,8 @@ class Adapt(SkillLeaf):
     outputs: ClassVar = {"adapted": Port(dict, required=True)}
 
     def work(self, progress, cancelled):
+        from qdgrasp.objects import load_object
+
         rep: Repertoire = self.read("repertoire")
         poses = self.read("hypotheses")
         poses = np.asarray(self.read("pose"))[None] if poses is None else np.asarray(poses)
@@ -232,6 +249,8 @@ class Filter(SkillLeaf):
     outputs: ClassVar = {"candidates": Port(list, required=True)}
 
     def work(self, progress, cancelled):
+        from qdgrasp.skills.grasp.feasibility import FeasibilityFilter
+
         rep: Repertoire = self.read("repertoire")
         adapted = self.read("adapted")
         checker = self.ctx.collision_scene(rep.object, adapted["poses"][0])
@@ -275,9 +294,12 @@ class Plan(SkillLeaf):
         "candidates": Port(list, required=True),
         "pose": Port(np.ndarray, doc="the object's pose: the approach keeps clear of it"),
     }
-    outputs: ClassVar = {"plan": Port(GraspPlan, required=True), "choice": Port(int)}
+    outputs: ClassVar = {"plan": Port(GRASP_PLAN, required=True), "choice": Port(int)}
 
     def work(self, progress, cancelled):
+        from qdgrasp.skills.grasp.execution import make_plan
+        from qdgrasp.skills.grasp.plan import PlanningError
+
         rep: Repertoire = self.read("repertoire")
         cands = self.read("candidates")
         while cands and cands[0].get("tried"):
@@ -305,9 +327,11 @@ class Plan(SkillLeaf):
 class Execute(MotionLeaf):
     """Open the gripper to the synergy's pre-shape, approach, and reach through the waypoints to the closing one."""
 
-    inputs: ClassVar = {"plan": Port(GraspPlan, required=True)}
+    inputs: ClassVar = {"plan": Port(GRASP_PLAN, required=True)}
 
     def work(self, progress, cancelled):
+        from qdgrasp.skills.grasp.plan import PlanningError, plan_approach
+
         plan: GraspPlan = self.read("plan")
         with self.ctx.lock:
             self.gripper(plan.synergy, 0.0, 0.3)
@@ -327,7 +351,7 @@ class CloseGripper(MotionLeaf):
     """Close the plan's synergy (or the one named)."""
 
     inputs: ClassVar = {
-        "plan": Port(GraspPlan),
+        "plan": Port(GRASP_PLAN),
         "synergy": Port(str),
         "duration": Port(float, default=0.8),
     }
@@ -344,7 +368,7 @@ class CloseGripper(MotionLeaf):
 class Lift(MotionLeaf):
     """The repertoire trajectory's last segment: lift the object off the table."""
 
-    inputs: ClassVar = {"plan": Port(GraspPlan, required=True)}
+    inputs: ClassVar = {"plan": Port(GRASP_PLAN, required=True)}
 
     def work(self, progress, cancelled):
         with self.ctx.lock:
@@ -359,7 +383,7 @@ class VerifyGrasp(SkillLeaf):
     fingers, a slip with the fingers still blocked); the fingers decide otherwise (the hand hides the object)."""
 
     inputs: ClassVar = {
-        "plan": Port(GraspPlan, required=True),
+        "plan": Port(GRASP_PLAN, required=True),
         "pose": Port(np.ndarray, doc="the object's pose when it was grasped (enables the camera's check)"),
         "object": Port(str),
         "margin": Port(float, default=0.02, doc="share of the finger range"),
@@ -391,6 +415,9 @@ class VerifyGrasp(SkillLeaf):
 
     def _seen(self, plan: GraspPlan, q_now: np.ndarray) -> tuple[float, float]:
         """Depth agreement of the object moved with the hand, and left where it was."""
+        from qdgrasp.perception.names import resolve_name
+        from qdgrasp.perception.track import Tracker
+
         kin = self.ctx.platform.kinematics()
         T_was = np.asarray(self.read("pose"))
         T_moved = kin.fk(q_now) @ np.linalg.inv(kin.fk(plan.reach.q[-1])) @ T_was
@@ -407,6 +434,8 @@ class ReturnHome(MotionLeaf):
     inputs: ClassVar = {"configuration": Port(str, default="home"), "open": Port(bool, default=True)}
 
     def work(self, progress, cancelled):
+        from qdgrasp.skills.grasp.plan import PlanningError, plan_approach
+
         p = self.ctx.platform
         goal = p.configuration(self.read("configuration"))
         with self.ctx.lock:
@@ -429,13 +458,16 @@ class MoveObject(MotionLeaf):
     onto the table and release it: the TCP keeps the grasp's offset to the object."""
 
     inputs: ClassVar = {
-        "plan": Port(GraspPlan, required=True),
+        "plan": Port(GRASP_PLAN, required=True),
         "pose": Port(np.ndarray, required=True, doc="object pose when it was grasped"),
         "place": Port(list, required=True, doc="[x, y] or [x, y, yaw]"),
         "clearance": Port(float, default=0.1, doc="height of the carry above the placed pose, m"),
     }
 
     def work(self, progress, cancelled):
+        from qdgrasp.platforms.trajectory import JointTrajectory
+        from qdgrasp.skills.grasp.plan import PlanningError, plan_approach
+
         p, plan = self.ctx.platform, self.read("plan")
         kin = p.kinematics()
         T_grasp_tcp = kin.fk(plan.reach.q[-1])  # the TCP when the fingers closed

@@ -7,8 +7,10 @@ to a literal (inputs only; checked against the port's type when the tree is load
 
 from __future__ import annotations
 
+import importlib
 import re
 from dataclasses import dataclass
+from functools import cache
 from typing import Any
 
 import numpy as np
@@ -57,7 +59,9 @@ def as_binding(value: Any, namespace: str = "/") -> Any:
 class Port:
     """One typed input or output of a behaviour.
 
-    ``type`` is a type, a tuple of types or ``typing.Any``. ``required``: an input must be bound and, when bound to a
+    ``type`` is a type, a tuple of types, ``typing.Any``, or a type named ``"package.module:Class"``: imported when a
+    value is first checked, so validating, drawing and exporting a tree need not import what its behaviours compute
+    with (torch, OMPL, pybullet). ``required``: an input must be bound and, when bound to a
     key, present on the blackboard at tick time (else the behaviour fails with ``missing_input``); an output must be
     bound. ``default`` is what an unbound input reads.
     """
@@ -78,12 +82,14 @@ class Port:
         """The accepted types, or None for any."""
         if self.type is Any:
             return None
-        return self.type if isinstance(self.type, tuple) else (self.type,)
+        return tuple(_resolve(t) for t in (self.type if isinstance(self.type, tuple) else (self.type,)))
 
     @property
     def type_name(self) -> str:
-        types = self.types
-        return "any" if types is None else " | ".join(getattr(t, "__name__", str(t)) for t in types)
+        if self.type is Any:
+            return "any"
+        types = self.type if isinstance(self.type, tuple) else (self.type,)
+        return " | ".join(t.rpartition(":")[2] if isinstance(t, str) else getattr(t, "__name__", str(t)) for t in types)
 
     def coerce(self, value: Any) -> Any:
         """``value`` as this port's type, or TypeError saying what was expected and found.
@@ -102,6 +108,15 @@ class Port:
             if converted is not None:
                 return converted
         raise TypeError(f"expected {self.type_name}; found {describe(value)}")
+
+
+@cache
+def _resolve(t: type | str) -> type:
+    """A type, or the class a ``"package.module:Class"`` string names."""
+    if not isinstance(t, str):
+        return t
+    module, _, name = t.partition(":")
+    return getattr(importlib.import_module(module), name)
 
 
 def _is_instance(value: Any, t: type) -> bool:

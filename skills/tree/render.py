@@ -267,12 +267,14 @@ class _Exporter:
             for direction, ports in (("input_port", cls.inputs), ("output_port", cls.outputs)):
                 for port, spec in ports.items():
                     _port(model, direction, port, spec)
-        for tree_id in order[1:]:
+        for tree_id in order:  # the main tree too: its parameters' defaults are the values it was loaded with
+            given = self.tree.params if tree_id == self.tree.id else {}
             model = ET.SubElement(models, "SubTree", {"ID": tree_id})
             for decl in self.tree.templates[tree_id].params.values():
                 attrs = {"name": decl.name, "type": decl.type}
-                if decl.default is not None:
-                    attrs["default"] = _xml_value(decl.default)
+                default = given.get(decl.name, decl.default)
+                if default is not None:
+                    attrs["default"] = _xml_value(default)
                 if decl.doc:
                     attrs["description"] = decl.doc
                 ET.SubElement(model, "inout_port" if decl.type == "key" else "input_port", attrs)
