@@ -1,6 +1,6 @@
 """End-to-end grasp missions in simulation: success rate (confirmed by the simulation), time per grasp, time per
 stage and the tree's tick overhead, per platform, over random reachable poses; beside the paper's ~0.61 success on
-real robots (facts §2), which is the reference: no simulated run of the paper's system exists to run here.
+real robots, which is the reference: no simulated run of the paper's system exists to run here.
 
     python bench/grasp.py --runs 50 --out docs/bench/grasp.json
 """

@@ -1,4 +1,4 @@
-"""Pose error metrics (facts §6): ADD, ADD-S, and rotation/translation errors modulo the object's symmetry."""
+"""Pose error metrics (BOP benchmark): ADD, ADD-S, and rotation/translation errors modulo the object's symmetry."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""RealSense D4xx-like depth noise (facts §6), applied to ideal depth by the simulated cameras and the benchmarks."""
+"""RealSense D4xx-like depth noise, applied to ideal depth by the simulated cameras and the benchmarks."""
 
 from __future__ import annotations
 

@@ -3,8 +3,8 @@
 Hypotheses cover the rotations densely (a near-uniform SO(3) grid plus every box face resting on the table at fine
 yaw steps); each is placed on the observed points, refined in bulk by point-to-plane ICP, and scored by rendered
 depth/mask agreement. The best few are refined exactly and rescored; distinct poses (modulo the object's symmetry)
-come back ranked, so the grasp skill can pick grasps valid under every plausible one (the failures facts §6 names:
-a hidden mug handle, box faces, explain the visible depth equally well).
+come back ranked, so the grasp skill can pick grasps valid under every plausible one (the failures of published CPU
+baselines: a hidden mug handle, box faces, explain the visible depth equally well).
 """
 
 from __future__ import annotations

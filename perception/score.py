@@ -1,6 +1,6 @@
 """Rendered-depth agreement: splat the model at each hypothesis into a coarse grid over the object's image region
 and compare with the observed depth and mask. The same score ranks pose hypotheses and tells the tracker when it
-has lost the object (facts §6: a model-agnostic failure detector).
+has lost the object (a model-agnostic failure detector).
 
 Per grid cell: *match* (the model is visible there, inside the object's mask, at the observed depth), *conflict*
 (the model is visible where the camera sees something else: free space in front of it, or another surface at its

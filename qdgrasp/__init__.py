@@ -1,6 +1,6 @@
 """qdgrasp: plug-and-play, vision-based grasping with Quality-Diversity repertoires.
 
-The repository keeps the top-level layout of DESIGN.md (platforms/, skills/, perception/, sim/, objects/); installed,
+The repository keeps one top-level folder per layer (platforms/, skills/, perception/, sim/, objects/); installed,
 those folders are the sub-packages ``qdgrasp.platforms``, ``qdgrasp.skills``, ... This package itself holds only what
 every layer shares: the version and the exception hierarchy.
 """

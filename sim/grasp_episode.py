@@ -3,8 +3,8 @@ deployment checks replay.
 
 The arm starts at the approach configuration (deployment plans the way there), moves to the prehension pose, closes
 the gripper at the first gripper-object contact (the arm held still while it closes), lifts, then holds still for
-``hold`` seconds. Success (facts §3): the object is off the table and still in the hand at the end; it was touching
-the table when the closing began (not knocked into the air); the robot never touched the table.
+``hold`` seconds. Success (Huber et al. 2023): the object is off the table and still in the hand at the end; it was
+touching the table when the closing began (not knocked into the air); the robot never touched the table.
 Everything deployment needs is recorded: the TCP poses, the synergy and the index where the closing began.
 """
 

@@ -351,7 +351,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     bench = sub.add_parser("bench", help="the paper's experiments")
     bsub = bench.add_subparsers(dest="experiment", required=True)
-    ad = bsub.add_parser("adapt", help="adaptation heatmaps (facts §2) and the execution check")
+    ad = bsub.add_parser("adapt", help="the paper's adaptation heatmaps and an execution check")
     ad.add_argument("--platform", default="fr3")
     ad.add_argument("--objects", default="mug,power_drill,pudding_box")
     ad.add_argument("--out", default="runs/bench_adapt")
@@ -361,7 +361,7 @@ def build_parser() -> argparse.ArgumentParser:
     ad.add_argument("--execute", type=int, default=20, help="feasible adapted grasps executed in simulation")
     ad.add_argument("--seed", type=int, default=0)
     ad.set_defaults(func=_bench_adapt)
-    pe = bsub.add_parser("perception", help="pose estimation and tracking on synthetic RGB-D scenes (facts §6)")
+    pe = bsub.add_parser("perception", help="pose estimation and tracking on synthetic RGB-D scenes")
     pe.add_argument("--scenes", type=int, default=200)
     pe.add_argument("--out", default="runs/bench_perception")
     pe.add_argument("--platform", default="fr3", help="whose camera model (intrinsics) the scenes use")

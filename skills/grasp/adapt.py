@@ -2,7 +2,7 @@
 
 ``T_W_Er = T_W_C . T_C_O . inv(T_W_Osim) . T_W_Es`` for every waypoint: the grasp expressed in the object frame is
 preserved. For symmetric objects the perceived pose is first replaced by its symmetry-equivalent pose nearest to the
-one the repertoire was trained at (facts §6), so a can seen upside-down is grasped as trained.
+one the repertoire was trained at, so a can seen upside-down is grasped as trained.
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """``qdgrasp bench perception``: pose accuracy (ADD / ADD-S), top-1 / top-K success, runtime and tracking drift on
 synthetic scenes, beside baselines run on the same scenes: a principal-axes + ICP estimator (what one writes
-without a library), and Open3D's FPFH + RANSAC + ICP where Open3D is installed (facts §6).
+without a library), and Open3D's FPFH + RANSAC + ICP where Open3D is installed.
 """
 
 from __future__ import annotations

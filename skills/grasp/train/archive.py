@@ -1,4 +1,4 @@
-"""A MAP-Elites grid archive with the ME-scs insertion and selection rules (Huber et al. 2023, facts §3).
+"""A MAP-Elites grid archive with the ME-scs insertion and selection rules (Huber et al. 2023).
 
 Insertion into a descriptor cell: empty -> insert; child successful and elite not -> replace; child failed and elite
 successful -> keep; both failed -> replace with probability 0.5; both successful -> keep the fitter.

@@ -1,7 +1,7 @@
 """The genome: three Cartesian via-points in the object frame, plus a synergy gene for multi-synergy hands.
 
 Two encodings, all genes in [-1, 1], the synergy gene last and only where the gripper has several synergies:
-``GenomeSpace`` ("compact", the default) and ``EulerGenomeSpace`` ("published", Huber et al. 2023, facts §3).
+``GenomeSpace`` ("compact", the default) and ``EulerGenomeSpace`` ("published", Huber et al. 2023).
 Both place the descriptor grid on the object's bounding box grown by ``margin`` (object-relative bounds).
 
 Compact layout (13 genes):

@@ -1,7 +1,7 @@
 """The QD search loop: ME-scs (success-greedy MAP-Elites), ME-rand and random sampling under the same budget.
 
 Population N per generation, Gaussian mutation (sigma 0.5) on 30% of the genes, clipped to [-1, 1], no crossover;
-re-initialisation after ``reinit_after`` generations without any success (facts §3). Checkpoints every
+re-initialisation after ``reinit_after`` generations without any success (Huber et al. 2023). Checkpoints every
 ``checkpoint_every`` evaluations; ``resume=True`` continues from the checkpoint exactly where it stopped.
 """
 
