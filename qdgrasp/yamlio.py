@@ -82,22 +82,26 @@ def load_yaml(path: Path) -> tuple[Any, LineMap]:
 
 
 def validate(model: type[M], data: Any, lines: LineMap, context: dict | None = None) -> M:
-    """Validate ``data`` against ``model``; report the first problem with its location, then any others."""
+    """Validate ``data`` against ``model``; the error is located at the first problem and lists every other one,
+    each with its own line and field (a typo in one key must not hide a missing one)."""
     try:
         return model.model_validate(data, context=context)
     except ValidationError as exc:
-        errors = exc.errors(include_url=False)
-        first = errors[0]
-        loc = tuple(p for p in first["loc"] if not (isinstance(p, str) and p.startswith("function-")))
-        found = first.get("input")
-        message = f"expected: {first['msg'][0].lower()}{first['msg'][1:]}; found: {_show(found)}"
-        if first["type"] == "missing":
-            message = "required field is missing"
-        elif first["type"] == "extra_forbidden":
-            message = f"unknown field (not in the schema); found: {_show(found)}"
-        if len(errors) > 1:
-            message += f" (and {len(errors) - 1} more problem(s))"
+        (loc, message), *others = [_problem(e) for e in exc.errors(include_url=False)]
+        if others:
+            message += f"\n({len(others)} more problem(s))\n" + "\n".join(f"  {lines.error(*o)}" for o in others)
         raise lines.error(loc, message) from None
+
+
+def _problem(error: dict) -> tuple[Loc, str]:
+    """Where a pydantic error is, and what it says in our words."""
+    loc = tuple(p for p in error["loc"] if not (isinstance(p, str) and p.startswith("function-")))
+    found = error.get("input")
+    if error["type"] == "missing":
+        return loc, "required field is missing"
+    if error["type"] == "extra_forbidden":
+        return loc, f"unknown field (not in the schema); found: {_show(found)}"
+    return loc, f"expected: {error['msg'][0].lower()}{error['msg'][1:]}; found: {_show(found)}"
 
 
 def _show(value: Any) -> str:

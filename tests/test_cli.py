@@ -88,6 +88,19 @@ def test_invalid_platform_fails_validation(tmp_path):
     assert "fr3: valid" in proc.stdout
 
 
+def test_misspelled_key_shows_every_problem(tmp_path):
+    """A typo in a key is two problems (the key unknown, the field missing): both are shown, with their lines."""
+    env = {**os.environ, "QDGRASP_PLATFORM_PATH": str(tmp_path)}
+    run("platform", "new", "typo", env=env)
+    cfg = tmp_path / "typo" / "platform.yaml"
+    text = cfg.read_text()
+    assert "\ndriver:" in text
+    cfg.write_text(text.replace("\ndriver:", "\ndrivr:"))
+    line = text[: text.index("\ndriver:")].count("\n") + 2
+    out = run("platform", "validate", "typo", env=env, check=False).stdout
+    assert "field 'driver': required field is missing" in out
+    assert f"platform.yaml:{line}: field 'drivr': unknown field" in out
+
 def test_schema_export(tmp_path):
     out = tmp_path / "schema.json"
     run("platform", "schema", "--out", str(out))
