@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import os
 import shutil
@@ -101,6 +102,7 @@ def test_misspelled_key_shows_every_problem(tmp_path):
     assert "field 'driver': required field is missing" in out
     assert f"platform.yaml:{line}: field 'drivr': unknown field" in out
 
+
 def test_schema_export(tmp_path):
     out = tmp_path / "schema.json"
     run("platform", "schema", "--out", str(out))
@@ -146,3 +148,39 @@ def test_export_xml_gives_the_main_tree_its_parameters():
     ports = {p.get("name"): p.get("default") for p in model}
     assert ports["object"] == "mug" and ports["attempts"] == "7"
     assert ports["looks"] == "3"  # the declared default where no --param was given
+
+
+def test_replay_takes_a_run_folder_or_the_latest_run(tmp_path):
+    """`qdgrasp replay runs` keeps working once there are several runs: the latest one, every task's log."""
+
+    def tick_log(path: Path, value: int) -> None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        record = {"tick": 1, "time": 0.0, "root": "SUCCESS", "nodes": [], "blackboard": {"/x": value}}
+        path.write_text(json.dumps(record) + "\n")
+
+    runs = tmp_path / "runs"
+    tick_log(runs / "demo-20261216-100000-s0" / "task1_ticks.jsonl", 1)
+    tick_log(runs / "demo-20261216-110000-s1" / "task1_ticks.jsonl", 2)
+    tick_log(runs / "demo-20261216-110000-s1" / "task10_ticks.jsonl", 10)
+    tick_log(runs / "demo-20261216-110000-s1" / "task2_ticks.jsonl", 3)
+    old = runs / "demo-20261216-100000-s0"
+    os.utime(old, (1e9, 1e9))  # the older run, whatever the file system's clock says
+    out = run("replay", str(runs)).stdout
+    assert "/x = 1\n" not in out
+    assert out.index("/x = 2") < out.index("/x = 3") < out.index("/x = 10")  # task1, task2, task10
+    assert "== " in out and "task2_ticks.jsonl" in out
+    assert "/x = 1\n" in run("replay", str(old)).stdout
+    proc = run("replay", str(tmp_path / "nowhere"), check=False)
+    assert proc.returncode == 2 and "no such tick log or run folder" in proc.stderr
+
+
+def test_ros2_node_without_rclpy_says_what_to_do():
+    """`python -m qdgrasp.skills.ros2.node` outside a ROS 2 shell: one line saying what is missing, no traceback."""
+    if importlib.util.find_spec("rclpy") is not None:
+        pytest.skip("rclpy is installed here (a ROS 2 shell)")
+    proc = subprocess.run(
+        [sys.executable, "-m", "qdgrasp.skills.ros2.node"], capture_output=True, text=True, timeout=120
+    )
+    assert proc.returncode == 2
+    assert "Traceback" not in proc.stderr
+    assert proc.stderr.startswith("error: the ROS 2 adapter needs ROS 2 Jazzy's rclpy")

@@ -15,6 +15,7 @@ Nothing in qdgrasp imports this module: ROS stays an adapter at the edge.
 from __future__ import annotations
 
 import json
+import sys
 import threading
 from dataclasses import asdict
 
@@ -98,8 +99,13 @@ def make_node():
     return rclpy, ExecutiveNode
 
 
-def main() -> None:
-    rclpy, ExecutiveNode = make_node()
+def main() -> int:
+    """Spin the node until Ctrl-C; without ROS 2 a one-line error (exit status 2), not a traceback."""
+    try:
+        rclpy, ExecutiveNode = make_node()
+    except QDGraspError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     rclpy.init()
     node = ExecutiveNode()
     try:
@@ -110,7 +116,8 @@ def main() -> None:
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from qdgrasp.errors import ConfigError
+from qdgrasp.errors import ConfigError, NotFoundError
 
 
 def _params(items: list[str]) -> dict[str, str]:
@@ -57,8 +57,34 @@ def _export_xml(args: argparse.Namespace) -> int:
 def _replay(args: argparse.Namespace) -> int:
     from qdgrasp.skills.tree.log import replay
 
-    print(replay(args.log))
+    logs = tick_logs(Path(args.log))
+    for log in logs:
+        if len(logs) > 1 or log != Path(args.log):
+            print(f"== {log}")
+        print(replay(log))
     return 0
+
+
+def tick_logs(path: Path) -> list[Path]:
+    """The tick logs ``path`` means: a log file itself; a run folder's logs, task by task; in a folder of runs
+    (``runs``), the latest run's."""
+    if path.is_file():
+        return [path]
+    if not path.is_dir():
+        raise NotFoundError(f"{path}: no such tick log or run folder")
+    logs = sorted(path.glob("*_ticks.jsonl"), key=_task_order)
+    if logs:
+        return logs
+    runs = [d for d in path.iterdir() if d.is_dir() and any(d.glob("*_ticks.jsonl"))]
+    if not runs:
+        raise NotFoundError(f"{path}: no tick logs (*_ticks.jsonl) in it or in its subfolders")
+    return tick_logs(max(runs, key=lambda d: d.stat().st_mtime))
+
+
+def _task_order(log: Path) -> tuple[int, str]:
+    """task2 before task10."""
+    digits = "".join(c for c in log.name.split("_")[0] if c.isdigit())
+    return (int(digits) if digits else 0, log.name)
 
 
 def add_commands(sub: argparse._SubParsersAction) -> None:
@@ -81,6 +107,11 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     export = command("export-xml", "BehaviorTree.CPP v4 XML (for Groot2)", _export_xml)
     export.add_argument("--out", help="write to this file instead of standard output")
 
-    rep = sub.add_parser("replay", help="the timeline of a tick log written by TickLogger")
-    rep.add_argument("log", help="a tick log (.jsonl)")
+    rep = sub.add_parser("replay", help="the timeline of a run: its tick logs, written by TickLogger")
+    rep.add_argument(
+        "log",
+        nargs="?",
+        default="runs",
+        help="a tick log (.jsonl), a run's folder, or a folder of runs: its latest (default: runs)",
+    )
     rep.set_defaults(func=_replay)
