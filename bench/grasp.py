@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import json
 import platform as host
+import tempfile
 import time
 from pathlib import Path
 
@@ -77,8 +78,11 @@ def main() -> None:
     ap.add_argument("--platforms", default="fr3,ur5_sih")
     ap.add_argument("--object", default="mug")
     ap.add_argument("--runs", type=int, default=50)
-    ap.add_argument("--out", default="docs/bench/grasp.json")
+    ap.add_argument("--out", default="runs/bench_grasp.json", help="results file (published: docs/bench/grasp.json)")
+    ap.add_argument("--missions", help="folder for the missions' run folders (default: a new temporary one)")
     args = ap.parse_args()
+    missions = Path(args.missions or tempfile.mkdtemp(prefix="qdgrasp-bench-grasp-"))
+    print(f"missions' logs and artefacts in {missions}", flush=True)
     out = {
         "machine": f"{host.node()} ({host.processor() or host.machine()}), {host.python_version()}",
         "date": time.strftime("%Y-%m-%d"),
@@ -86,7 +90,7 @@ def main() -> None:
         "results": [],
     }
     for p in args.platforms.split(","):
-        res = run(p, args.object, args.runs, Path("/tmp/qdgrasp-bench-grasp"))
+        res = run(p, args.object, args.runs, missions)
         out["results"].append(res)
         print(
             f"{p}: success {res['success']:.0%} over {args.runs} poses (paper, real robots: {PAPER_SUCCESS:.0%}); "
@@ -94,6 +98,7 @@ def main() -> None:
         )
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(out, indent=2))
+    print(f"wrote {args.out}")
 
 
 if __name__ == "__main__":

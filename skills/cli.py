@@ -131,13 +131,31 @@ def _sim_server(args) -> int:
     return 0
 
 
+def _shipped(path: Path) -> str | None:
+    """The platform whose folder holds ``path`` (a shipped file: repertoires, descriptions), else None."""
+    from qdgrasp.platforms import discover
+
+    resolved = path.resolve()
+    return next((name for name, folder in discover().items() if resolved.is_relative_to(folder)), None)
+
+
+def _writable(path: Path, force: bool) -> Path:
+    """``path``, unless writing it would overwrite a file a platform ships and ``--force`` was not given."""
+    owner = _shipped(path) if path.exists() else None
+    if owner and not force:
+        raise QDGraspError(f"{path} ships with platform '{owner}': pass --force to overwrite it, or --out another file")
+    return path
+
+
 def _train(args) -> int:
     from qdgrasp.platforms import load_platform
     from qdgrasp.skills.grasp.train.build import build_repertoire
     from qdgrasp.skills.grasp.train.search import TrainConfig, print_progress, train
 
     platform = load_platform(args.platform)
-    out = Path(args.out) if args.out else platform.folder / "repertoires" / f"{args.object}.npz"
+    out = Path(args.out) if args.out else Path("runs") / "repertoires" / platform.name / f"{args.object}.npz"
+    _writable(out, args.force)  # before hours of search, not after
+    out.parent.mkdir(parents=True, exist_ok=True)
     cfg = TrainConfig(
         args.platform,
         args.object,
@@ -157,12 +175,15 @@ def _train(args) -> int:
     print(file=sys.stderr)
     rep, stats = build_repertoire(result, args.robustness, progress=print_progress)
     print(file=sys.stderr)
-    rep.save(out)
+    rep.save(_writable(out, args.force))
     Path(cfg.checkpoint).unlink(missing_ok=True)
     print(
         f"{out}: {stats['kept']} verified trajectories ({stats['dropped']} dropped on replay) from "
         f"{result.evaluations} evaluations in {result.history[-1][3]:.0f} s"
     )
+    shipped = platform.folder / "repertoires" / f"{args.object}.npz"
+    if out.resolve() != shipped.resolve():
+        print(f"missions use {shipped}: copy it there, or train with --out {shipped} (--force replaces one)")
     return 0
 
 
@@ -211,8 +232,10 @@ def _repertoire_plot(args) -> int:
     from qdgrasp.skills.grasp.plot import plot_repertoire
     from qdgrasp.skills.grasp.repertoire import Repertoire
 
-    out = args.out or str(Path(args.file).with_suffix(".png"))
-    print(f"wrote {plot_repertoire(Repertoire.load(args.file), out)}")
+    rep = Repertoire.load(args.file)
+    out = Path(args.out) if args.out else Path("runs") / "repertoires" / f"{rep.platform}_{rep.object}.png"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    print(f"wrote {plot_repertoire(rep, str(_writable(out, args.force)))}")
     return 0
 
 
@@ -330,7 +353,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     tr.add_argument("--target-cells", type=int, help="stop early once this many successful cells are filled")
     tr.add_argument("--robustness", type=int, default=0, help="noisy replays per kept trajectory (0: skip)")
-    tr.add_argument("--out", help="repertoire file (default: platforms/NAME/repertoires/OBJECT.npz)")
+    tr.add_argument("--out", help="repertoire file (default: runs/repertoires/PLATFORM/OBJECT.npz)")
+    tr.add_argument("--force", action="store_true", help="overwrite a repertoire a platform ships")
     tr.add_argument("--checkpoint", help="checkpoint file (default: next to --out)")
     tr.add_argument("--resume", action="store_true", help="continue from the checkpoint")
     tr.set_defaults(func=_train)
@@ -346,7 +370,8 @@ def build_parser() -> argparse.ArgumentParser:
     verify.set_defaults(func=_repertoire_verify)
     plot = rsub.add_parser("plot", help="archive heatmaps and a 3-D view of the grasps (PNG)")
     plot.add_argument("file")
-    plot.add_argument("--out")
+    plot.add_argument("--out", help="PNG file (default: runs/repertoires/PLATFORM_OBJECT.png)")
+    plot.add_argument("--force", action="store_true", help="overwrite a file a platform ships")
     plot.set_defaults(func=_repertoire_plot)
 
     bench = sub.add_parser("bench", help="the paper's experiments")

@@ -184,3 +184,18 @@ def test_ros2_node_without_rclpy_says_what_to_do():
     assert proc.returncode == 2
     assert "Traceback" not in proc.stderr
     assert proc.stderr.startswith("error: the ROS 2 adapter needs ROS 2 Jazzy's rclpy")
+
+
+def test_nothing_overwrites_a_shipped_repertoire(tmp_path):
+    """Outputs go to runs/ (or --out); a file a platform ships is replaced only with --force."""
+    shipped = load_platform("fr3").folder / "repertoires" / "mug.npz"
+    before = shipped.read_bytes()
+    proc = run("train", "--platform", "fr3", "--object", "mug", "--out", str(shipped), check=False)
+    assert proc.returncode == 2 and "ships with platform 'fr3': pass --force" in proc.stderr
+    proc = subprocess.run(
+        [*QDGRASP, "repertoire", "plot", str(shipped)], capture_output=True, text=True, cwd=tmp_path, timeout=300
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert (tmp_path / "runs" / "repertoires" / "fr3_mug.png").stat().st_size > 0
+    assert not shipped.with_suffix(".png").exists()
+    assert shipped.read_bytes() == before
