@@ -36,6 +36,13 @@ class LineMap:
     def error(self, loc: Sequence[str | int], message: str) -> ConfigError:
         return ConfigError(message, file=self.file, line=self.line(loc), field=dotted(loc))
 
+    def problems(self, problems: Sequence[tuple[Sequence[str | int], str]]) -> ConfigError:
+        """One error for several ``(loc, message)`` problems: located at the first, listing every other one."""
+        (loc, message), *others = problems
+        if others:
+            message += f"\n({len(others)} more problem(s))\n" + "\n".join(f"  {self.error(*o)}" for o in others)
+        return self.error(loc, message)
+
 
 def dotted(loc: Sequence[str | int]) -> str:
     out = ""
@@ -87,10 +94,7 @@ def validate(model: type[M], data: Any, lines: LineMap, context: dict | None = N
     try:
         return model.model_validate(data, context=context)
     except ValidationError as exc:
-        (loc, message), *others = [_problem(e) for e in exc.errors(include_url=False)]
-        if others:
-            message += f"\n({len(others)} more problem(s))\n" + "\n".join(f"  {lines.error(*o)}" for o in others)
-        raise lines.error(loc, message) from None
+        raise lines.problems([_problem(e) for e in exc.errors(include_url=False)]) from None
 
 
 def _problem(error: dict) -> tuple[Loc, str]:

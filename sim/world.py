@@ -13,6 +13,7 @@ from scipy.spatial.transform import Rotation
 from qdgrasp.errors import NotFoundError
 from qdgrasp.platforms.platform import Platform
 from qdgrasp.sim.camera import Frame, render
+from qdgrasp.sim.display import require_display
 
 TIME_STEP = 1.0 / 240.0
 
@@ -41,6 +42,8 @@ class World:
         self_collision: bool = False,
     ):
         self.platform = platform
+        if gui:
+            require_display()
         self.client = pb.connect(pb.GUI if gui else pb.DIRECT)
         self.rng = np.random.default_rng(seed)
         self.time = 0.0

@@ -278,9 +278,10 @@ def _bench_perception(args) -> int:
 
 
 def _run(args) -> int:
-    from qdgrasp.skills.mission import Executive, load_mission
+    from qdgrasp.skills.mission import Executive, check_mission, load_mission
 
     mission, path = load_mission(args.mission)
+    check_mission(mission, path)  # names (objects, camera, repertoires) before the simulation opens
     report = Executive(mission, path.stem, folder=path.parent, gui=args.gui, seed=args.seed, runs=args.runs).run()
     print()
     print(report.table())

@@ -199,3 +199,50 @@ def test_nothing_overwrites_a_shipped_repertoire(tmp_path):
     assert (tmp_path / "runs" / "repertoires" / "fr3_mug.png").stat().st_size > 0
     assert not shipped.with_suffix(".png").exists()
     assert shipped.read_bytes() == before
+
+
+TYPOS = """\
+platform: fr3
+world:
+  kind: sim
+  camera: front45
+  objects:
+    - {name: mugg, pose: random}
+    - {name: bowl, pose: random}
+tasks:
+  - tree: grasp
+    params: {object: mugg}
+"""
+
+
+def test_mission_typos_are_found_at_once_before_the_simulation_opens(tmp_path):
+    mission = tmp_path / "typos.yaml"
+    mission.write_text(TYPOS)
+    proc = run("run", str(mission), "--runs", str(tmp_path / "runs"), check=False)
+    assert proc.returncode == 2
+    err = proc.stderr
+    assert f"{mission}:4: field 'world.camera': platform 'fr3' has no camera 'front45'; did you mean 'front_45'?" in err
+    assert f"{mission}:6: field 'world.objects[0].name': unknown object 'mugg'; did you mean 'mug'?" in err
+    assert f"{mission}:10: field 'tasks[0].params.object': 'mugg' is mug, which is not in the world" in err
+    assert "opening the sim world" not in proc.stdout + err and "pybullet" not in proc.stdout + err
+
+
+def test_the_executive_checks_names_too(tmp_path):
+    """A Mission built in Python, not read from a file, is checked the same way before its world opens."""
+    from qdgrasp.errors import ConfigError
+    from qdgrasp.skills.mission import Executive, Mission
+
+    mission = Mission.model_validate(
+        {"platform": "fr3", "world": {"camera": "side"}, "tasks": [{"tree": "grasp", "params": {"object": "mug"}}]}
+    )
+    with pytest.raises(ConfigError, match=r"field 'world\.camera': platform 'fr3' has no camera 'side'"):
+        Executive(mission, runs=tmp_path, progress=lambda *_: None).run()
+
+
+@pytest.mark.parametrize("display", [None, ":97"])
+def test_gui_without_a_display_fails_with_a_message(display):
+    """No X server: a clear error and exit status 2, not pybullet ending the process (or a mission hanging)."""
+    env = {k: v for k, v in os.environ.items() if k != "DISPLAY"} | ({"DISPLAY": display} if display else {})
+    proc = run("sim-server", "--platform", "fr3", "--gui", "--duration", "1", env=env, check=False)
+    assert proc.returncode == 2
+    assert "error: --gui" in proc.stderr and "leave out --gui" in proc.stderr

@@ -160,6 +160,6 @@ def find_repertoire(platform, obj: str) -> Repertoire:
         have = sorted(p.stem for p in folder.glob("*.npz")) if folder.is_dir() else []
         raise RepertoireError(
             f"platform '{platform.name}' has no repertoire for '{obj}' (it has: {', '.join(have) or 'none'}); "
-            f"train one with: qdgrasp train --platform {platform.name} --object {obj}"
+            f"train one with: qdgrasp train --platform {platform.name} --object {obj} --out {path}"
         )
     return Repertoire.load(path, platform=platform.name, obj=obj)

@@ -17,6 +17,7 @@ import numpy as np
 import py_trees
 from py_trees.common import Status
 
+from qdgrasp.skills.mission.check import check_mission
 from qdgrasp.skills.mission.schema import Mission, _resolve_tree
 from qdgrasp.skills.mission.session import Session, open_session
 from qdgrasp.skills.tree import TickLogger, build, load_tree
@@ -103,6 +104,7 @@ class Executive:
         previous = _install_sigint(self.halt)
         results: list[TaskResult] = []
         try:
+            check_mission(self.mission)  # every unknown name at once, before the world opens
             self.progress(f"{self.name}: opening the {self.mission.world.kind} world for {self.mission.platform}")
             self.session = open_session(
                 self.mission, gui=self.gui, seed=self.seed, artefacts=self.run_dir, detector=self.detector

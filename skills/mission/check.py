@@ -1,0 +1,105 @@
+"""The names a mission uses, checked before any simulation opens: objects against the catalogue, the camera against
+the platform, random poses against the platform's repertoires. Every problem at once, each with its line and a
+"did you mean" where a name is close to one that exists: a typo costs a second, not a simulation start per typo."""
+
+from __future__ import annotations
+
+import difflib
+from collections.abc import Iterable
+from pathlib import Path
+
+from qdgrasp.errors import NotFoundError, PerceptionError
+from qdgrasp.yamlio import LineMap, load_yaml
+
+Problem = tuple[tuple[str | int, ...], str]
+
+
+def check_mission(mission, path: Path | None = None) -> None:
+    """Raise one ConfigError listing every unknown object, camera or missing repertoire of ``mission``
+    (a ``Mission``; ``path``, its file, locates the problems by line)."""
+    from qdgrasp.platforms import load_platform
+
+    platform = load_platform(mission.platform)
+    problems = [*_objects(mission, platform), *_camera(mission, platform), *_task_objects(mission)]
+    if problems:
+        lines = load_yaml(path)[1] if path is not None else LineMap("mission", {})
+        raise lines.problems(sorted(problems, key=lambda p: lines.line(p[0]) or 0))
+
+
+def did_you_mean(name: str, known: Iterable[str]) -> str:
+    """`` did you mean 'mug'?`` for a close match, else ''."""
+    close = difflib.get_close_matches(name, list(known), n=3, cutoff=0.6)
+    return f" did you mean {' or '.join(repr(c) for c in close)}?" if close else ""
+
+
+def _objects(mission, platform) -> list[Problem]:
+    from qdgrasp.objects.catalogue import discover
+
+    catalogue = discover()
+    problems = []
+    for i, placed in enumerate(mission.world.objects):
+        loc = ("world", "objects", i, "name")
+        if placed.name not in catalogue:
+            problems.append((loc, _unknown_object(placed.name, catalogue)))
+        elif placed.pose == "random" and not (platform.folder / "repertoires" / f"{placed.name}.npz").exists():
+            problems.append(
+                (
+                    (*loc[:-1], "pose"),
+                    f"a random pose is one {platform.name}'s repertoire for '{placed.name}' reaches, and it has none; "
+                    f"give the pose as [x, y, yaw], or train one: qdgrasp train --platform {platform.name} "
+                    f"--object {placed.name} --out {platform.folder / 'repertoires' / (placed.name + '.npz')}",
+                )
+            )
+    return problems
+
+
+def _unknown_object(name: str, catalogue: dict[str, Path]) -> str:
+    from qdgrasp.objects.catalogue import lookup_key, name_index
+
+    index = name_index(catalogue)
+    if lookup_key(name) in index:  # an alias or YCB id: the world needs the catalogue name
+        return f"'{name}' is another name of '{index[lookup_key(name)]}': the world names objects by catalogue name"
+    hint = did_you_mean(name, catalogue) or did_you_mean(lookup_key(name), index)
+    return f"unknown object '{name}';{hint} catalogue: {', '.join(sorted(catalogue))}"
+
+
+def _camera(mission, platform) -> list[Problem]:
+    cameras = platform.config.cameras
+    camera = mission.world.camera
+    if camera is None:
+        return [] if cameras else [(("world",), f"platform '{platform.name}' has no camera: perception needs one")]
+    if camera in cameras:
+        return []
+    hint = did_you_mean(camera, cameras)
+    return [
+        (
+            ("world", "camera"),
+            f"platform '{platform.name}' has no camera '{camera}';{hint} its cameras: {', '.join(cameras) or 'none'}",
+        )
+    ]
+
+
+def _task_objects(mission) -> list[Problem]:
+    """A task's ``object`` parameter must name a catalogue object, and one the world holds when it lists any."""
+    from qdgrasp.objects.catalogue import discover
+    from qdgrasp.perception.names import resolve_name
+
+    placed = {o.name for o in mission.world.objects}
+    problems = []
+    for i, task in enumerate(mission.tasks):
+        text = task.params.get("object")
+        if not isinstance(text, str):
+            continue
+        loc = ("tasks", i, "params", "object")
+        try:
+            name = resolve_name(text)
+        except NotFoundError:
+            hint = did_you_mean(text, discover())
+            problems.append((loc, f"no catalogue object is called '{text}';{hint} catalogue: {', '.join(discover())}"))
+            continue
+        except PerceptionError as exc:  # ambiguous: the message lists the candidates
+            problems.append((loc, str(exc)))
+            continue
+        if placed and name not in placed:
+            problems.append((loc, f"'{text}' is {name}, which is not in the world ({', '.join(sorted(placed))})"))
+    return problems
