@@ -18,6 +18,7 @@ import py_trees
 from py_trees.common import Status
 
 from qdgrasp.skills.mission.check import check_mission
+from qdgrasp.skills.mission.deadline import Deadline
 from qdgrasp.skills.mission.schema import Mission, _resolve_tree
 from qdgrasp.skills.mission.session import Session, open_session
 from qdgrasp.skills.tree import TickLogger, build, load_tree
@@ -145,6 +146,7 @@ class Executive:
         tree.setup(context=self.session.context)
         log_path = self.run_dir / f"task{index + 1}_ticks.jsonl"
         start = time.perf_counter()
+        deadline = Deadline(task.timeout)  # idle-machine seconds, stretched while the machine is busy
         driver = self.session.context.driver
         q_start = driver.read_state().q
         moving_after_stop = None
@@ -161,7 +163,7 @@ class Executive:
                 if root.status in (Status.SUCCESS, Status.FAILURE):
                     status = root.status.name
                     break
-                if self._halt.is_set() or time.perf_counter() - start > task.timeout:
+                if self._halt.is_set() or deadline.expired():
                     status = "HALTED" if self._halt.is_set() else "TIMEOUT"
                     root.stop(Status.INVALID)  # halts the running leaves: their cancel() stops the robot
                     driver.stop()
