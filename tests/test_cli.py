@@ -246,3 +246,14 @@ def test_gui_without_a_display_fails_with_a_message(display):
     proc = run("sim-server", "--platform", "fr3", "--gui", "--duration", "1", env=env, check=False)
     assert proc.returncode == 2
     assert "error: --gui" in proc.stderr and "leave out --gui" in proc.stderr
+
+
+def test_replay_lines_stay_readable(tmp_path):
+    """A blackboard value of thousands of characters (candidate lists) is cut on the timeline, with its size."""
+    log = tmp_path / "task1_ticks.jsonl"
+    big = [{"index": i, "verdict": "feasible", "q": [0.1] * 7} for i in range(200)]
+    log.write_text(json.dumps({"tick": 1, "time": 0.0, "root": "RUNNING", "nodes": [], "blackboard": {"/c": big}}))
+    out = run("replay", str(log)).stdout
+    line = next(x for x in out.splitlines() if x.strip().startswith("/c ="))
+    assert len(line) <= 200 and "(200 items, " in line
+    assert json.loads(log.read_text())["blackboard"]["/c"] == big  # the log itself keeps everything

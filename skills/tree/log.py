@@ -184,7 +184,7 @@ def replay(log_path: str | os.PathLike) -> str:
                 f"    {node['name']:<{width}}  {node['kind']:<{kind_width}}  {state[0]:<8}{feedback}{halted}".rstrip()
             )
         for key, value in record.get("blackboard", {}).items():
-            lines.append(f"    {key} = {json.dumps(value)}")
+            lines.append(f"    {key} = {summarise(value)}")
         for key in record.get("removed", []):
             lines.append(f"    {key} removed")
         if not lines:
@@ -196,3 +196,16 @@ def replay(log_path: str | os.PathLike) -> str:
         out.extend(lines)
     flush_quiet()
     return "\n".join(out)
+
+
+REPLAY_WIDTH = 160  # characters of a blackboard value on a replay line; the log keeps it whole
+
+
+def summarise(value: Any, width: int = REPLAY_WIDTH) -> str:
+    """A value as JSON, cut to ``width`` characters with what was left out: a candidate list or a repertoire
+    summary must not make a timeline line of 17,000 characters."""
+    text = json.dumps(value)
+    if len(text) <= width:
+        return text
+    size = f"{len(value)} items, " if isinstance(value, list | dict) else ""
+    return f"{text[: width - 30]}... ({size}{len(text):,} characters)"
