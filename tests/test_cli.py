@@ -257,3 +257,15 @@ def test_replay_lines_stay_readable(tmp_path):
     line = next(x for x in out.splitlines() if x.strip().startswith("/c ="))
     assert len(line) <= 200 and "(200 items, " in line
     assert json.loads(log.read_text())["blackboard"]["/c"] == big  # the log itself keeps everything
+
+
+def test_the_report_table_shows_what_was_retried():
+    """A task that needed a second grasp says so, even when it succeeded; the failure that ended one is not repeated."""
+    from qdgrasp.skills.mission.executive import MissionReport, TaskResult
+
+    ok = TaskResult("1:grasp", "grasp", "SUCCESS", "", "", 36.7, 900, held=True, failures=[{"code": "grasp_failed"}])
+    failed = TaskResult("2:grasp", "grasp", "FAILURE", "no_plan", "", 3.0, 90, failures=[{"code": "no_plan"}] * 3)
+    lines = MissionReport("m", "fr3", [ok, failed], "runs/m", 40.0).table().splitlines()
+    assert lines[0].split() == ["task", "tree", "status", "reason", "retried", "time", "held", "(sim", "truth)"]
+    assert lines[2].split() == ["1:grasp", "grasp", "SUCCESS", "-", "grasp_failed", "36.7", "s", "yes"]
+    assert lines[3].split() == ["2:grasp", "grasp", "FAILURE", "no_plan", "no_plan", "x2", "3.0", "s", "-"]

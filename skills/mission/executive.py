@@ -19,6 +19,7 @@ from py_trees.common import Status
 
 from qdgrasp.skills.mission.check import check_mission
 from qdgrasp.skills.mission.deadline import Deadline
+from qdgrasp.skills.mission.report import table as report_table
 from qdgrasp.skills.mission.schema import Mission, _resolve_tree
 from qdgrasp.skills.mission.session import Session, open_session
 from qdgrasp.skills.tree import TickLogger, build, load_tree
@@ -63,14 +64,7 @@ class MissionReport:
         return all(r.ok for r in self.results)
 
     def table(self) -> str:
-        rows = [("task", "tree", "status", "reason", "time", "held (sim truth)")]
-        for r in self.results:
-            held = "-" if r.held is None else ("yes" if r.held else "no")
-            rows.append((r.task, r.tree, r.status, r.reason or "-", f"{r.seconds:.1f} s", held))
-        widths = [max(len(str(row[i])) for row in rows) for i in range(len(rows[0]))]
-        lines = ["  ".join(str(c).ljust(w) for c, w in zip(row, widths, strict=True)) for row in rows]
-        lines.insert(1, "  ".join("-" * w for w in widths))
-        return "\n".join(lines)
+        return report_table(self.results)
 
 
 class Executive:
