@@ -81,7 +81,8 @@ def plot_history(runs: dict[str, list], out: str | Path, title: str) -> Path:
 
 
 def draw_estimate(frame, est, out: str | Path) -> Path:
-    """The camera frame with the object's region tinted and the best pose's model points and axes drawn."""
+    """The camera frame with the object's region tinted, the best pose's model points translucent (the object and
+    its handle stay visible), the other hypotheses faint, the best pose's axes, and a caption on a dark band."""
     import cv2
 
     from qdgrasp.perception.camera import project
@@ -91,34 +92,59 @@ def draw_estimate(frame, est, out: str | Path) -> Path:
     mask = est.segment.mask
     img[mask] = (0.5 * img[mask] + [0, 90, 0]).astype(np.uint8)
     g = model_geometry(est.object)
+    points = g.points[g.sparse]
+
+    def overlay(T: np.ndarray, colour, alpha: float) -> None:
+        layer = img.copy()
+        uv, z = project(points @ T[:3, :3].T + T[:3, 3], frame.K, frame.T_W_C)
+        for u, v in uv[z > 0].astype(int):
+            cv2.circle(layer, (int(u), int(v)), 1, colour, -1)
+        img[:] = cv2.addWeighted(layer, alpha, img, 1 - alpha, 0)
+
+    for h in est.hypotheses[1:]:
+        overlay(h.T_W_O, (120, 160, 255), 0.25)
     T = est.best.T_W_O
-    uv, z = project(g.points[g.sparse] @ T[:3, :3].T + T[:3, 3], frame.K, frame.T_W_C)
-    for u, v in uv[z > 0].astype(int):
-        cv2.circle(img, (int(u), int(v)), 1, (255, 220, 0), -1)
+    overlay(T, (255, 220, 0), 0.55)
     origin = T[:3, 3]
     axes = origin + 0.05 * T[:3, :3].T
     (o,), _ = project(origin[None], frame.K, frame.T_W_C)
     ends, _ = project(axes, frame.K, frame.T_W_C)
     for e, colour in zip(ends, [(255, 0, 0), (0, 255, 0), (0, 0, 255)], strict=True):
         cv2.line(img, tuple(int(c) for c in o), tuple(int(c) for c in e), colour, 2)
-    text = f"{est.object}: agreement {est.best.score:.2f}, {len(est.hypotheses)} hypotheses"
-    cv2.putText(img, text, (8, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (255, 255, 255), 1)
+    text = f"{est.object}: agreement {est.best.score:.2f}, {len(est.hypotheses)} hypotheses (others faint)"
+    scale, width = 0.5, img.shape[1] - 16
+    while scale > 0.25 and cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, scale, 1)[0][0] > width:
+        scale -= 0.05  # shrink to fit the frame's width
+    (_, h), base = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, scale, 1)
+    img[: h + base + 10] = (0.35 * img[: h + base + 10]).astype(np.uint8)  # a dark band: white text reads on it
+    cv2.putText(img, text, (8, h + 5), cv2.FONT_HERSHEY_SIMPLEX, scale, (255, 255, 255), 1, cv2.LINE_AA)
     cv2.imwrite(str(out), img[..., ::-1])
     return Path(out)
 
 
 def plot_plan(plan, platform, out: str | Path) -> Path:
-    """Joint positions of a grasp plan over time (approach, reach, lift), with the limits."""
-    fig, ax = plt.subplots(figsize=(9, 4))
+    """Joint positions of a grasp plan over time (approach, reach, lift): one colour per joint across the segments,
+    a legend, and each joint's limits as dashed lines of its colour."""
+    fig, ax = plt.subplots(figsize=(10, 4.5))
+    colours = plt.get_cmap("tab10").colors
+    lim = platform.limits
     t0 = 0.0
-    for seg, name in ((plan.approach, "approach"), (plan.reach, "reach"), (plan.lift, "lift")):
-        ax.plot(t0 + seg.t, seg.q, lw=1.2)
-        ax.axvline(t0, color="0.7", lw=0.8)
+    for k, (seg, name) in enumerate(((plan.approach, "approach"), (plan.reach, "reach"), (plan.lift, "lift"))):
+        for j, joint in enumerate(platform.arm_joints):
+            ax.plot(t0 + seg.t, seg.q[:, j], lw=1.4, color=colours[j % 10], label=joint if k == 0 else None)
+        ax.axvline(t0, color="0.6", lw=0.8)
         ax.text(t0 + 0.02, 0.98, name, transform=ax.get_xaxis_transform(), va="top", fontsize=8)
         t0 += seg.duration
+    for j in range(len(platform.arm_joints)):
+        for bound in (lim.lower[j], lim.upper[j]):
+            ax.axhline(bound, color=colours[j % 10], lw=0.7, ls="--", alpha=0.5)
+    q = np.concatenate([plan.approach.q, plan.reach.q, plan.lift.q])
+    span = q.max() - q.min()
+    ax.set_ylim(q.min() - 0.3 * span - 0.1, q.max() + 0.3 * span + 0.1)  # the motion, and the limits near it
     ax.set_xlabel("time (s)")
-    ax.set_ylabel("joint position (rad)")
+    ax.set_ylabel("joint position (rad); dashed: limits")
     ax.set_title(f"{platform.name}: grasp with synergy '{plan.synergy}' ({plan.duration:.1f} s)")
+    ax.legend(loc="center left", bbox_to_anchor=(1.01, 0.5), fontsize=8, frameon=False)
     fig.tight_layout()
     fig.savefig(out, dpi=100)
     plt.close(fig)
