@@ -24,9 +24,9 @@ def test_requests_parse_path_and_seed():
 
 
 @pytest.mark.skipif(importlib.util.find_spec("rclpy") is not None, reason="ROS 2 is installed here")
-def test_without_rclpy_the_node_names_what_is_missing():
-    with pytest.raises(QDGraspError, match="ROS 2 Jazzy"):
-        node.main()
+def test_without_rclpy_the_node_names_what_is_missing(capsys):
+    assert node.main() == 2
+    assert "ROS 2 Jazzy" in capsys.readouterr().err
 
 
 def test_nothing_else_imports_the_adapter():
