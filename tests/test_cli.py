@@ -11,6 +11,7 @@ import sys
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from qdgrasp.platforms import load_platform
@@ -269,3 +270,18 @@ def test_the_report_table_shows_what_was_retried():
     assert lines[0].split() == ["task", "tree", "status", "reason", "retried", "time", "held", "(sim", "truth)"]
     assert lines[2].split() == ["1:grasp", "grasp", "SUCCESS", "-", "grasp_failed", "36.7", "s", "yes"]
     assert lines[3].split() == ["2:grasp", "grasp", "FAILURE", "no_plan", "no_plan", "x2", "3.0", "s", "-"]
+
+
+def test_pick_and_place_reports_how_far_from_the_target_the_object_was_set_down():
+    from qdgrasp.skills.mission.executive import MissionReport, TaskResult
+    from qdgrasp.skills.mission.report import placement_error
+
+    T = np.eye(4)
+    T[:3, 3] = [0.53, 0.24, 0.0]
+    final = {"mug": T.tolist()}
+    error = placement_error({"object": "mug", "place": [0.5, 0.2]}, final)
+    assert error == pytest.approx(0.05)
+    assert placement_error({"object": "mug"}, final) is None  # a grasp task places nothing
+    assert placement_error({"object": "mug", "place": [0.5, 0.2]}, {}) is None  # nothing to measure (a real robot)
+    placed = TaskResult("1:pick_and_place", "pick_and_place", "SUCCESS", "", "", 50.0, 2000, placement_error=error)
+    assert "5.0 cm from the target" in MissionReport("m", "fr3", [placed], "runs/m", 55.0).table()

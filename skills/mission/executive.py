@@ -19,6 +19,7 @@ from py_trees.common import Status
 
 from qdgrasp.skills.mission.check import check_mission
 from qdgrasp.skills.mission.deadline import Deadline
+from qdgrasp.skills.mission.report import placement_error
 from qdgrasp.skills.mission.report import table as report_table
 from qdgrasp.skills.mission.schema import Mission, _resolve_tree
 from qdgrasp.skills.mission.session import Session, open_session
@@ -44,6 +45,7 @@ class TaskResult:
     tick_ms: float = 0.0  # mean time of one tree tick (the tree's own overhead: the work runs in threads)
     final_poses: dict[str, list] = field(default_factory=dict)  # simulation ground truth: objects' T_W_O at the end
     log: str = ""
+    placement_error: float | None = None  # m: the placed object's distance from its target (sim truth)
 
     @property
     def ok(self) -> bool:
@@ -193,6 +195,7 @@ class Executive:
             1e3 * tick_time / max(ticks, 1),
             final,
             str(log_path),
+            placement_error(task.params, final),
         )
 
 
