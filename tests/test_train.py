@@ -215,14 +215,19 @@ def test_mutation_touches_about_30_percent_of_genes_and_stays_in_bounds():
 # -- search ---------------------------------------------------------------------------------------------------------
 @pytest.mark.slow
 def test_short_me_scs_run_finds_successes_and_resumes(tmp_path):
+    # the soup can: ME-scs finds its first successes within 50 evaluations (19 cells at 300 for seed 1), where the
+    # mug needed thousands; what is checked is the search and its resume, not how hard an object is
     ck = tmp_path / "run.ckpt"
-    cfg = TrainConfig("fr3", "mug", budget=2000, workers=2, seed=1, checkpoint=str(ck), checkpoint_every=500)
+    cfg = TrainConfig(
+        "fr3", "tomato_soup_can", budget=300, population=50, workers=2, seed=1, checkpoint=str(ck), checkpoint_every=100
+    )
     result = train(cfg)
     assert result.archive.n_success >= 1
-    assert result.evaluations == 2000
+    assert result.evaluations == 300
     # resume: a finished run resumed with a larger budget continues from the checkpoint, not from scratch
-    more = train(TrainConfig(**{**cfg.__dict__, "budget": 2200}), resume=True)
-    assert more.evaluations == 2200 and more.archive.n_success >= result.archive.n_success
+    more = train(TrainConfig(**{**cfg.__dict__, "budget": 400}), resume=True)
+    assert more.evaluations == 400 and more.archive.n_success >= result.archive.n_success
+    assert more.history[: len(result.history)] == result.history
 
 
 @pytest.mark.slow
