@@ -95,7 +95,8 @@ def test_pick_and_place_sets_the_mug_down_upright_at_the_place(tmp_path):
     assert result.ok, (result.reason, result.message)
     T = np.array(result.final_poses["mug"])
     # the grasp-time offset is assumed to hold while carrying: a mug held by its handle swings a few cm
-    assert np.linalg.norm(T[:2, 3] - place[:2]) < 0.08, f"set down at {T[:2, 3]}, asked {place[:2]}"
+    assert result.placement_error == pytest.approx(np.linalg.norm(T[:2, 3] - place[:2]))  # what the report shows
+    assert result.placement_error < 0.08, f"set down at {T[:2, 3]}, asked {place[:2]}"
     assert T[2, 2] > 0.95, "upright"
     assert result.held is False, "released"
 
