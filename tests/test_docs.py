@@ -8,8 +8,8 @@ How each block is checked, by its language:
   ``# needs: ...`` needs what it says (a robot, minutes): those run their imports only, and may leave undefined
   no other names than the given ones (ruff's F821).
 - ``yaml``: a tree (``tree:``) or a mission (``tasks:``) is loaded with the project's loaders, an object config
-  (``mass_kg:``) validated against its schema. A first line ``# trees/name.yaml`` names the file; a page's trees are
-  written together, so one may use another as a subtree.
+  (``mass_kg:``) and platform.yaml (or some of its sections) validated against their schemas. A first line
+  ``# trees/name.yaml`` names the file; a page's trees are written together, so one may use another as a subtree.
 - ``bash``: every ``qdgrasp`` command is parsed by the real argument parser (``SystemExit`` means a wrong command
   or flag), and every repository path it names exists, or is a file the page writes, or an output (``runs/``,
   ``--out``). The tree commands of a page that writes trees run for real on them.
@@ -154,6 +154,7 @@ YAML = [b for b in ALL if b.lang == "yaml"]
 @pytest.mark.parametrize("block", YAML, ids=ids(YAML))
 def test_yaml_blocks_validate(block, tmp_path):
     from qdgrasp.objects.schema import ObjectConfig
+    from qdgrasp.platforms.config import PlatformConfig
     from qdgrasp.skills.mission import load_mission
     from qdgrasp.skills.tree import load_tree
     from qdgrasp.yamlio import load_yaml, validate
@@ -171,8 +172,24 @@ def test_yaml_blocks_validate(block, tmp_path):
         load_mission(path)
     elif "mass_kg" in data:
         validate(ObjectConfig, *load_yaml(path))
+    elif set(data) & set(PlatformConfig.model_fields):  # platform.yaml, whole or a few of its sections
+        _validate_platform_sections(data, *load_yaml(path))
     else:
-        pytest.fail(f"{block}: neither a tree, a mission nor an object config")
+        pytest.fail(f"{block}: neither a tree, a mission, an object config nor platform.yaml")
+
+
+def _validate_platform_sections(data: dict, _, lines) -> None:
+    """Each section of a platform.yaml (whole or a snippet) against its part of the schema; the checks across
+    sections (joints named in the description, the driver's file) need the platform's folder."""
+    from pydantic import TypeAdapter
+
+    from qdgrasp.platforms.config import PlatformConfig
+
+    fields = PlatformConfig.model_fields
+    unknown = set(data) - set(fields)
+    assert not unknown, f"{lines.file}: not platform.yaml sections: {sorted(unknown)}"
+    for key, value in data.items():
+        TypeAdapter(fields[key].annotation).validate_python(value)
 
 
 # ---- bash -----------------------------------------------------------------------------------------------------------
