@@ -176,6 +176,13 @@ class LineMap:
     def error(self, loc: Sequence[str | int], message: str) -> ConfigError:
         return ConfigError(message, file=self.file, line=self.line(loc), field=dotted(loc))
 
+    def problems(self, problems: Sequence[tuple[Sequence[str | int], str]]) -> ConfigError:
+        """One error for several ``(loc, message)`` problems: located at the first, listing every other one."""
+        (loc, message), *others = problems
+        if others:
+            message += f"\n({len(others)} more problem(s))\n" + "\n".join(f"  {self.error(*o)}" for o in others)
+        return self.error(loc, message)
+
 
 def dotted(loc: Sequence[str | int]) -> str:
     out = ""
@@ -314,24 +321,27 @@ def load_yaml(path: Path) -> tuple[Any, LineMap]:
 
 
 def validate(model: type[M], data: Any, lines: LineMap, context: dict | None = None) -> M:
-    """Validate ``data`` against ``model``; report the first problem with its location, then any others."""
+    """Validate ``data`` against ``model``; the error is located at the first problem and lists every other one,
+    each with its own line and field (a typo in one key must not hide a missing one)."""
     try:
         return model.model_validate(data, context=context)
     except ValidationError as exc:
         errors = exc.errors(include_url=False)
         locs = [_data_loc(data, e["loc"], e["type"] == "missing") for e in errors]
-        # the branches of a union fail together: report the one that got deepest into the value
+        # the branches of a union fail together: lead with the one that got deepest into the value
         k = max((i for i, loc in enumerate(locs) if loc[: len(locs[0])] == locs[0]), key=lambda i: len(locs[i]))
-        first, loc = errors[k], locs[k]
-        found = first.get("input")
-        message = f"expected: {first['msg'][0].lower()}{first['msg'][1:]}; found: {_show(found)}"
-        if first["type"] == "missing":
-            message = "required field is missing"
-        elif first["type"] == "extra_forbidden":
-            message = f"unknown field (not in the schema); found: {_show(found)}"
-        if len(errors) > 1:
-            message += f" (and {len(errors) - 1} more problem(s))"
-        raise lines.error(loc, message) from None
+        problems = [(locs[i], _problem(errors[i])) for i in [k, *(i for i in range(len(errors)) if i != k)]]
+        raise lines.problems(list(dict.fromkeys(problems))) from None
+
+
+def _problem(error: dict) -> str:
+    """What a pydantic error says, in our words."""
+    found = error.get("input")
+    if error["type"] == "missing":
+        return "required field is missing"
+    if error["type"] == "extra_forbidden":
+        return f"unknown field (not in the schema); found: {_show(found)}"
+    return f"expected: {error['msg'][0].lower()}{error['msg'][1:]}; found: {_show(found)}"
 
 
 def _data_loc(data: Any, loc: Sequence[str | int], missing: bool) -> Loc:

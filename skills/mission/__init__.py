@@ -12,6 +12,7 @@ _NAMES = {
     "MissionReport": "executive",
     "TaskResult": "executive",
     "Mission": "schema",
+    "check_mission": "check",
     "load_mission": "schema",
 }
 __all__ = sorted(_NAMES)

@@ -16,6 +16,10 @@ import py_trees
 from py_trees.common import Status
 
 from qdgrasp.errors import ConfigError, DriverError, QDGraspError
+from qdgrasp.skills.mission.check import check_mission
+from qdgrasp.skills.mission.deadline import Deadline
+from qdgrasp.skills.mission.report import placement_error
+from qdgrasp.skills.mission.report import table as report_table
 from qdgrasp.skills.mission.schema import Mission, _resolve_tree
 from qdgrasp.skills.mission.session import Session, open_session
 from qdgrasp.skills.mission.stop import MissionStopped, StopRequest
@@ -42,6 +46,7 @@ class TaskResult:
     tick_ms: float = 0.0  # mean time of one tree tick (the tree's own overhead: the work runs in threads)
     final_poses: dict[str, list] = field(default_factory=dict)  # simulation ground truth: objects' T_W_O at the end
     log: str = ""
+    placement_error: float | None = None  # m: the placed object's distance from its target (sim truth)
 
     @property
     def ok(self) -> bool:
@@ -64,14 +69,7 @@ class MissionReport:
         return not self.stopped and all(r.ok for r in self.results)
 
     def table(self) -> str:
-        rows = [("task", "tree", "status", "reason", "time", "held (sim truth)")]
-        for r in self.results:
-            held = "-" if r.held is None else ("yes" if r.held else "no")
-            rows.append((r.task, r.tree, r.status, r.reason or "-", f"{r.seconds:.1f} s", held))
-        widths = [max(len(str(row[i])) for row in rows) for i in range(len(rows[0]))]
-        lines = ["  ".join(str(c).ljust(w) for c, w in zip(row, widths, strict=True)) for row in rows]
-        lines.insert(1, "  ".join("-" * w for w in widths))
-        return "\n".join(lines)
+        return report_table(self.results)
 
 
 class Executive:
@@ -116,6 +114,7 @@ class Executive:
         results: list[TaskResult] = []
         stopped, setup = "", 0.0
         try:
+            check_mission(self.mission)  # every unknown name at once, before the world opens
             self.progress(f"{self.name}: opening the {self.mission.world.kind} world for {self.mission.platform}")
             with open_session(
                 self.mission,
@@ -172,6 +171,7 @@ class Executive:
         for monitor in self.monitors:
             monitor.attach(tree, spec)
         start = time.perf_counter()
+        deadline = Deadline(task.timeout)  # idle-machine seconds, stretched while the machine is busy
         driver = self.session.context.driver
         try:
             q_start = driver.read_state().q
@@ -184,7 +184,7 @@ class Executive:
         with TickLogger(log_path).attach(tree) as logger:
             while True:
                 # a stop is looked at before each tick: one requested before the first tick starts nothing
-                if self.stop.is_set() or time.perf_counter() - start > task.timeout:
+                if self.stop.is_set() or deadline.expired():
                     status = "HALTED" if self.stop.is_set() else "TIMEOUT"
                     root.stop(Status.INVALID)  # halts the running leaves: their cancel() stops the robot
                     driver.stop()
@@ -232,6 +232,7 @@ class Executive:
             1e3 * tick_time / max(ticks, 1),
             final,
             str(log_path),
+            placement_error(task.params, final),
         )
 
 

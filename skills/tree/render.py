@@ -292,10 +292,10 @@ class _Exporter:
             self.element(element, child)
 
     def document(self) -> ET.Element:
+        order = [self.tree.id]
         if self.monitor:
             self.body(self.tree.id, "")
         else:
-            order = [self.tree.id]
             for tree_id in order:  # grows as subtrees are found
                 self.body(tree_id)
                 order += [t for t in self.subtrees if t not in order]
@@ -306,12 +306,14 @@ class _Exporter:
             for direction, ports in (("input_port", cls.inputs), ("output_port", cls.outputs)):
                 for port, spec in ports.items():
                     _port(model, direction, port, spec)
-        for tree_id in self.subtrees:
+        for tree_id in [*order, *(t for t in self.subtrees if t not in order)]:  # the main tree too: its
+            given = self.tree.params if tree_id == self.tree.id else {}  # parameters' defaults, as it was loaded
             model = ET.SubElement(models, "SubTree", {"ID": tree_id})
             for decl in self.tree.templates[tree_id].params.values():
                 attrs = {"name": decl.name, "type": decl.type}
-                if decl.default is not None:
-                    attrs["default"] = _xml_value(decl.default)
+                default = given.get(decl.name, decl.default)
+                if default is not None:
+                    attrs["default"] = _xml_value(default)
                 if decl.doc:
                     attrs["description"] = decl.doc
                 ET.SubElement(model, "inout_port" if decl.type == "key" else "input_port", attrs)
