@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from qdgrasp.errors import DriverError, NotFoundError
-from qdgrasp.platforms.trajectory import JointTrajectory, check_trajectory
+from qdgrasp.platforms.trajectory import JointTrajectory, check_trajectory, streamed_from
 
 if TYPE_CHECKING:
     from qdgrasp.platforms.platform import Platform
@@ -158,14 +158,28 @@ class Driver(abc.ABC):
         return state
 
     # -- motion -------------------------------------------------------------------------------------------------
+    @property
+    def command_period(self) -> float:
+        """Seconds between arm commands: what ``check_trajectory`` bounds the streamed finite differences at."""
+        return 1.0 / float(self.platform.config.driver.command_rate)
+
     def execute(self, traj: JointTrajectory, blocking: bool = True, timeout: float | None = None) -> Motion:
-        """Run an arm trajectory after the safety checks; blocking waits (and raises on failure)."""
+        """Run an arm trajectory after the safety checks; blocking waits (and raises on failure).
+
+        The checks are exact on what is streamed (``check_trajectory``): ``traj`` itself, then, if the robot is being
+        held elsewhere than its start (plans start from the measured state), ``traj`` behind a ramp from the held
+        command (``streamed_from``); the motion's duration includes the ramp."""
         with self._lock:
             if self._motion is not None and not self._motion.done:
                 raise DriverError(f"{self.platform.name}: a motion is already running; cancel it first")
             state = self.read_state()
-            check_trajectory(traj, self.platform.arm_joints, self.platform.limits, state.q, self.start_tolerance)
-            self._motion = self._start_trajectory(traj)
+            names, limits = self.platform.arm_joints, self.platform.limits
+            check_trajectory(traj, names, limits, state.q, self.start_tolerance, self.command_period)
+            held = self._commanded()
+            streamed = streamed_from(traj, state.q if held is None else held, limits, self.command_period)
+            if streamed is not traj:
+                check_trajectory(streamed, names, limits, period=self.command_period)
+            self._motion = self._start_trajectory(streamed)
         if blocking:
             self._motion.wait(timeout if timeout is not None else traj.duration + 5.0)
         return self._motion
@@ -213,6 +227,10 @@ class Driver(abc.ABC):
 
     @abc.abstractmethod
     def _start_gripper(self, targets: dict[str, float], duration: float) -> Motion: ...
+
+    def _commanded(self) -> np.ndarray | None:
+        """The position the robot is commanded to hold now (a new motion ramps from there); None: the measured one."""
+        return None
 
     def _now(self) -> float:
         """The clock that ``RobotState.stamp`` uses."""

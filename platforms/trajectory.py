@@ -81,8 +81,8 @@ class JointTrajectory:
         """A smooth trajectory through every row of ``path`` (no stop at the via-points: Catmull-Rom velocities made
         monotone as Fritsch-Carlson do, zero at both ends and where a joint turns, so no joint overshoots its
         waypoints: waypoints within the limits give a trajectory within them), timed by the slowest joint of each
-        segment at ``scale`` of the velocity limits, then stretched until the acceleration limits hold too. For dense
-        waypoint paths (recorded grasps)."""
+        segment at ``scale`` of the velocity limits, then stretched until the exact bounds of ``check_trajectory``
+        hold too. For dense waypoint paths (recorded grasps)."""
         q = np.atleast_2d(np.asarray(path, float))
         if len(q) == 1:
             q = np.vstack([q, q])
@@ -98,9 +98,8 @@ class JointTrajectory:
             bound = 3.0 * np.minimum(np.abs(left), np.abs(right))
             dq[1:-1] = np.where(monotone, np.sign(central) * np.minimum(np.abs(central), bound), 0.0)
             traj = JointTrajectory(t, q, dq)
-            _, _, v = traj.dense(0.004)
-            a = np.abs(np.gradient(v, axis=0)) / 0.004
-            over = max(float(np.max(np.abs(v) / vmax)), float(np.sqrt(np.max(a / amax))))
+            b = curve_bounds(traj)  # the exact bounds check_trajectory applies
+            over = max(float(np.max(b.v / vmax)), float(np.sqrt(np.max(b.a / amax))))
             if over <= 1.0:
                 return traj
             seg = seg * over * 1.02
@@ -123,13 +122,49 @@ class JointTrajectory:
         q = q0 + profile[:, None] * (q1 - q0)
         dq = dprofile[:, None] * (q1 - q0)
         traj = JointTrajectory(times, q, dq)
-        # the quintic peaks at 1.875 d/T in velocity and 5.77 d/T^2 in acceleration: stretch until within limits
-        peak_v = 1.875 * d / T
-        peak_a = 5.7735 * d / T**2
-        stretch = max(1.0, float(np.max(peak_v / vmax)), float(np.sqrt(np.max(peak_a / amax))))
-        if stretch > 1.0 + 1e-9:
+        # the quintic peaks at 1.875 d/T in velocity and 5.77 d/T^2 in acceleration; its Hermite interpolation a
+        # little more: stretch by the exact bounds check_trajectory applies
+        b = curve_bounds(traj)
+        stretch = max(1.0, float(np.max(b.v / vmax)), float(np.sqrt(np.max(b.a / amax))))
+        if stretch > 1.0:
             return JointTrajectory(times * stretch, q, dq / stretch)
         return traj
+
+
+#: the limit check assumes consecutive command times at least (1 - JITTER) and at most (1 + JITTER) periods apart
+JITTER = 0.25
+#: longest trajectory (waypoints) a driver checks; longer ones are refused before any work (bounded check time)
+MAX_WAYPOINTS = 1_000_000
+#: absolute slack on position limits (rad) and relative slack on velocity and acceleration limits (rounding only)
+POSITION_TOLERANCE, RELATIVE_TOLERANCE = 1e-6, 1e-9
+
+
+def streamed_from(traj: JointTrajectory, q_hold, limits, period: float = 0.004) -> JointTrajectory:
+    """``traj`` as a driver streams it when the robot is being held at ``q_hold``: unchanged if it starts exactly
+    there, else preceded by a rest-to-rest ramp from ``q_hold`` to its start (at 0.3 of the limits).
+
+    A position step from the held command into the first sample would be an unbounded acceleration in the stream
+    (the start tolerance, 0.02 rad within one 4 ms period, is 5 rad/s), and plans start from the measured state,
+    which a position-controlled arm never matches exactly. The ramp is Hermite for Hermite trajectories; for
+    piecewise-linear ones it is a ramp at 0.2 of the limits sampled every 3 periods (so one velocity step, at most
+    0.2 x 3 periods x the acceleration limit, falls in each window of ``check_trajectory``: 0.8 of the limit).
+    """
+    q_hold = np.asarray(q_hold, float)
+    if q_hold.shape != traj.q[0].shape:
+        raise TrajectoryError(f"held position has shape {q_hold.shape}; the trajectory has {traj.n} joints")
+    if np.array_equal(q_hold, traj.q[0]):
+        return traj
+    scale = 0.3 if traj.dq is not None else 0.2
+    ramp = JointTrajectory.linear(q_hold, traj.q[0], limits.velocity, limits.acceleration, scale=scale)
+    if traj.dq is None:  # the same minimum-jerk shape, slowed to a whole number of 3-period segments
+        k = int(np.ceil(ramp.duration / (3 * period)))
+        u = np.arange(k + 1) / k
+        shape = 10 * u**3 - 15 * u**4 + 6 * u**5
+        ramp = JointTrajectory(3 * period * k * u, q_hold + shape[:, None] * (traj.q[0] - q_hold))
+    t = np.concatenate([ramp.t, ramp.duration + traj.t[1:]])
+    q = np.concatenate([ramp.q[:-1], traj.q])
+    dq = None if traj.dq is None else np.concatenate([ramp.dq[:-1], traj.dq])
+    return JointTrajectory(t, q, dq)
 
 
 def check_trajectory(
@@ -138,53 +173,142 @@ def check_trajectory(
     limits,
     q_measured=None,
     start_tolerance: float = 0.02,
-    tolerance: float = 1e-6,
-    dt: float = 0.004,
+    period: float = 0.004,
 ) -> None:
-    """Refuse ``traj`` if it leaves the position, velocity or acceleration limits, or starts away from ``q_measured``.
+    """Refuse ``traj`` unless every command a driver can stream from it, at any phase and with JITTER, stays within
+    the position, velocity and acceleration limits; refuse it too if it starts away from ``q_measured``.
 
-    Velocity and acceleration are checked on a dense resampling (every ``dt``), so a violation between waypoints
-    cannot slip through.
+    What is streamed: samples of the trajectory's curve extended as a hold at ``q[0]`` before it (the driver holds
+    there: see ``streamed_from``) and at ``q[-1]`` after it, at wall-clock ticks ``period`` apart; the velocity sent
+    as feed-forward is the curve's own derivative (Hermite) or segment slope (linear), zero in the hold. The check
+    is exact on that curve, not sampled:
+
+    - position: the curve's extrema, per segment (waypoints, and the roots of a Hermite cubic's derivative);
+    - velocity: the sup of |q'| (the slopes; a Hermite segment's quadratic at its ends and vertex). By the mean value
+      theorem every finite difference (q(t2) - q(t1)) / (t2 - t1), for any sample times, is a value of q' between
+      them, so this covers every phase and jitter, and the feed-forward velocities too;
+    - acceleration: the second divided differences 2 q[t0, t1, t2] equal the integral of q'' against a hat function
+      of unit area over [t0, t2], peak 2 / (t2 - t0). q'' is the Hermite segments' (linear: checked at their ends)
+      plus velocity jumps at the kinks (linear waypoints, both ends of the curve into the holds), so the bound is
+      sup |q''| + (the jumps within any window of 2 (1 + JITTER) periods) / ((1 - JITTER) period).
+
+    The curve is the same whether ``dq`` is supplied or not: supplied velocities define the Hermite curve, so a
+    lying ``dq`` shows up as the curve's own derivative, which is what is checked. Cost: O(N) vectorised.
     """
-    if traj.n != len(joint_names):
-        raise TrajectoryError(f"trajectory has {traj.n} joints; the arm has {len(joint_names)} ({list(joint_names)})")
+    names = list(joint_names)
+    if traj.n != len(names):
+        raise TrajectoryError(f"trajectory has {traj.n} joints; the arm has {len(names)} ({names})")
+    if len(traj.t) > MAX_WAYPOINTS:
+        raise TrajectoryError(f"trajectory has {len(traj.t)} waypoints; at most {MAX_WAYPOINTS} are checked")
+    if not (np.isfinite(period) and period > 0):
+        raise TrajectoryError(f"command period must be finite and positive; found {period}")
     if q_measured is not None:
         gap = np.abs(traj.q[0] - np.asarray(q_measured))
         j = int(np.argmax(gap))
         if gap[j] > start_tolerance:
             raise TrajectoryError(
-                f"trajectory starts {gap[j]:.4f} rad from the measured position of joint '{joint_names[j]}' "
+                f"trajectory starts {gap[j]:.4f} rad from the measured position of joint '{names[j]}' "
                 f"(tolerance {start_tolerance}); plan from the current state"
             )
-    times, q, dq = traj.dense(dt)
-    _refuse(q < limits.lower - tolerance, q, limits.lower, times, joint_names, "position", "below the lower limit")
-    _refuse(q > limits.upper + tolerance, q, limits.upper, times, joint_names, "position", "above the upper limit")
-    _refuse(
-        np.abs(dq) > limits.velocity * (1 + 1e-6) + tolerance,
-        np.abs(dq),
-        limits.velocity,
-        times,
-        joint_names,
-        "velocity",
-        "above the velocity limit",
-    )
-    ddq = np.gradient(dq, times, axis=0)
-    _refuse(
-        np.abs(ddq) > limits.acceleration * (1 + 1e-2) + tolerance,
-        np.abs(ddq),
-        limits.acceleration,
-        times,
-        joint_names,
-        "acceleration",
-        "above the acceleration limit",
-    )
+    b = curve_bounds(traj, period)
+    check_within(b.q_min, b.t_min, limits.lower, names, "position", "below the lower limit", lower=True)
+    check_within(b.q_max, b.t_max, limits.upper, names, "position", "above the upper limit")
+    check_within(b.v, b.t_v, limits.velocity, names, "velocity", "above the velocity limit")
+    check_within(b.a, b.t_a, limits.acceleration, names, "acceleration", "above the acceleration limit")
 
 
-def _refuse(bad, values, limit, times, names, what, how) -> None:
-    if not np.any(bad):
-        return
-    k, j = np.argwhere(bad)[0]
-    raise TrajectoryError(
-        f"refused: {what} of joint '{names[j]}' is {values[k, j]:.4f} at t={times[k]:.3f} s, {how} "
-        f"{float(np.broadcast_to(limit, values.shape[1:])[j]):.4f}"
-    )
+@dataclass(frozen=True)
+class CurveBounds:
+    """Per joint: exact extrema of the streamed curve and where (s from the trajectory's start) they occur."""
+
+    q_min: np.ndarray
+    t_min: np.ndarray
+    q_max: np.ndarray
+    t_max: np.ndarray
+    v: np.ndarray
+    t_v: np.ndarray
+    a: np.ndarray
+    t_a: np.ndarray
+
+
+def curve_bounds(traj: JointTrajectory, period: float = 0.004) -> CurveBounds:
+    """Exact sup-bounds of position, |velocity| and the acceleration seen at ``period`` (see ``check_trajectory``).
+
+    Works joint-major ((n, N) arrays) so that every reduction runs over contiguous memory."""
+    t, q = traj.t, np.ascontiguousarray(traj.q.T)
+    n, t0, t1 = traj.n, t[:-1], t[1:]
+    h = t1 - t0
+    q0, q1 = q[:, :-1], q[:, 1:]
+    zero = np.zeros((n, 1))
+    if traj.dq is None:
+        # positions: the waypoints; velocity: the slopes; no acceleration inside a segment
+        pos = [(q, t)]
+        slope = (q1 - q0) / h
+        vel = [(np.abs(slope), t0)]
+        acc = [(np.zeros((n, 1)), t[:1])]
+        kinks = np.abs(np.diff(np.hstack([zero, slope, zero]), axis=1)), t  # every waypoint; both ends into holds
+    else:
+        dq = np.ascontiguousarray(traj.dq.T)
+        m0, m1 = dq[:, :-1] * h, dq[:, 1:] * h
+        a3 = 2 * (q0 - q1) + m0 + m1  # p(u) = a3 u^3 + b2 u^2 + m0 u + q0 on u in [0, 1]
+        b2 = 3 * (q1 - q0) - 2 * m0 - m1
+        with np.errstate(divide="ignore", invalid="ignore"):
+            # position: the ends and the roots of p'(u) = 3 a3 u^2 + 2 b2 u + m0 (stable quadratic formula)
+            r = -(b2 + np.copysign(np.sqrt(np.maximum(b2 * b2 - 3 * a3 * m0, 0.0)), b2))
+            u1 = np.where(a3 != 0, r / (3 * a3), -m0 / (2 * b2))
+            u2 = m0 / r
+            # velocity p'(u) / h: the waypoints' dq and the vertex of the quadratic
+            uv = -b2 / (3 * a3)
+        pos = [(q, t)]
+        for u in (u1, u2):
+            u = np.clip(np.where(np.isfinite(u), u, 0.0), 0.0, 1.0)  # 0: p(0), already a candidate
+            pos.append((((a3 * u + b2) * u + m0) * u + q0, t0 + u * h))
+        uv = np.clip(np.where(np.isfinite(uv), uv, 0.0), 0.0, 1.0)
+        vel = [(np.abs(dq), t), (np.abs(((3 * a3 * uv + 2 * b2) * uv + m0) / h), t0 + uv * h)]
+        # acceleration p''(u) / h^2 is linear in u: its ends
+        acc = [(np.abs(2 * b2 / h**2), t0), (np.abs((6 * a3 + 2 * b2) / h**2), t1)]
+        kinks = np.abs(dq[:, [0, -1]]), t[[0, -1]]  # from the hold into the start, from the end into the hold
+    q_min, t_min = _peak([(-x, s) for x, s in pos])
+    q_max, t_max = _peak(pos)
+    v, t_v = _peak(vel)
+    a, t_a = _peak(acc)
+    # velocity jumps within any window of 2 (1 + JITTER) periods (prefix sums over the kink times, shared by joints)
+    jumps, at = kinks
+    csum = np.hstack([zero, np.cumsum(jumps, axis=1)])
+    end = np.searchsorted(at, at + 2 * (1 + JITTER) * period, side="left")
+    mass, t_k = _peak([((csum[:, end] - csum[:, : len(at)]) / ((1 - JITTER) * period), at)])
+    return CurveBounds(-q_min, t_min, q_max, t_max, v, t_v, a + mass, np.where(mass >= a, t_k, t_a))
+
+
+def _peak(candidates) -> tuple[np.ndarray, np.ndarray]:
+    """Per joint (row), the largest value over ``candidates`` [(values (n, K), times (K,) or (n, K))] and its time."""
+    best, when = None, None
+    for values, times in candidates:
+        i = np.argmax(values, axis=1)
+        rows = np.arange(values.shape[0])
+        value, at = values[rows, i], np.broadcast_to(times, values.shape)[rows, i]
+        if best is None:
+            best, when = value, at
+        else:
+            better = value > best
+            best, when = np.where(better, value, best), np.where(better, at, when)
+    return best, when
+
+
+def check_within(values, times, limit, names, what: str, how: str, lower: bool = False) -> None:
+    """Refuse the first joint whose ``values`` (n,) pass ``limit`` (n,): above it, or below it if ``lower``.
+
+    The one comparison both ends of a link use: drivers on their trajectories' bounds, the robot-side simulators on
+    each command they receive. Positions get POSITION_TOLERANCE, rates RELATIVE_TOLERANCE (rounding, not margin);
+    NaN never passes.
+    """
+    values, limit = np.asarray(values, float), np.broadcast_to(np.asarray(limit, float), np.shape(values))
+    if what == "position":
+        ok = values >= limit - POSITION_TOLERANCE if lower else values <= limit + POSITION_TOLERANCE
+    else:
+        ok = values <= limit * (1 + RELATIVE_TOLERANCE)
+    bad = np.flatnonzero(~ok)
+    if bad.size:
+        j = int(bad[0])
+        where = "" if times is None else f" at t={float(np.broadcast_to(times, values.shape)[j]):.4f} s"
+        raise TrajectoryError(f"refused: {what} of joint '{names[j]}' is {values[j]:.4f}{where}, {how} {limit[j]:.4f}")

@@ -162,6 +162,10 @@ class TransportDriver(Driver):
         else:
             motion._set_progress(1.0 - (t_end - now) / motion.duration)
 
+    def _commanded(self) -> np.ndarray | None:
+        with self._stream_lock:
+            return None if self._hold is None else self._hold.copy()
+
     def _start_trajectory(self, traj: JointTrajectory) -> Motion:
         motion = Motion(traj.duration, cancel_hook=self._cancel_trajectory)
         with self._stream_lock:

@@ -2,6 +2,8 @@
 
 Motions step the physics in a worker thread (as fast as the CPU allows, or in real time), so ``execute`` can be
 blocking or asynchronous with progress and cancel, exactly like a real driver. Its clock is simulated time.
+``execute`` is the base class's: the same exact limit check as the real drivers, and the ramp from the held target;
+the trajectory is sampled at every physics step (1/240 s, within ``trajectory.JITTER`` of a 250 Hz command period).
 """
 
 from __future__ import annotations
@@ -42,6 +44,9 @@ class SimDriver(Driver):
 
     def _now(self) -> float:
         return self.world.time
+
+    def _commanded(self) -> np.ndarray | None:
+        return None if self._hold is None else np.array(self._hold, float)
 
     def _latest_state(self) -> RobotState:
         q, dq = self.world.arm_state()
