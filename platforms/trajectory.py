@@ -122,12 +122,24 @@ class JointTrajectory:
         q = q0 + profile[:, None] * (q1 - q0)
         dq = dprofile[:, None] * (q1 - q0)
         traj = JointTrajectory(times, q, dq)
-        # the quintic peaks at 1.875 d/T in velocity and 5.77 d/T^2 in acceleration; its Hermite interpolation a
-        # little more: stretch by the exact bounds check_trajectory applies
-        b = curve_bounds(traj)
-        stretch = max(1.0, float(np.max(b.v / vmax)), float(np.sqrt(np.max(b.a / amax))))
-        if stretch > 1.0:
-            return JointTrajectory(times * stretch, q, dq / stretch)
+        # the quintic peaks at 1.875 d/T in velocity and 5.77 d/T^2 in acceleration, its Hermite interpolation a
+        # little more: stretched by the exact bounds
+        return traj.within(vmax, amax)
+
+    def within(self, velocity_limits, acceleration_limits, period: float = 0.004) -> JointTrajectory:
+        """This trajectory slowed down uniformly just enough that the exact bounds of ``check_trajectory`` hold (the
+        same path; unchanged if they already do). Velocities scale with 1/stretch, accelerations with 1/stretch^2
+        (velocity jumps at kinks, seen over a period, with 1/stretch)."""
+        traj = self
+        for _ in range(4):
+            b = curve_bounds(traj, period)
+            over_v = float(np.max(b.v / np.asarray(velocity_limits)))
+            over_a = float(np.max(b.a / np.asarray(acceleration_limits)))
+            if over_v <= 1.0 and over_a <= 1.0:
+                break
+            stretch = max(over_v, np.sqrt(over_a), 1.0) * (1 + 1e-9)
+            dq = None if traj.dq is None else traj.dq / stretch
+            traj = JointTrajectory(traj.t * stretch, traj.q, dq)
         return traj
 
 

@@ -217,7 +217,7 @@ def time_parameterize(
         return JointTrajectory([0.0, dt or 0.01], np.stack([path[0]] * 2), np.zeros((2, n)))
     for step in (GRID_STEP, GRID_STEP / 4):  # a finer grid if the samples between gridpoints leave the limits
         try:
-            traj = _toppra(path, scaled, step, dt)
+            traj = _toppra(path, scaled, step, dt).within(scaled.velocity, scaled.acceleration)  # Hermite overshoot
         except PlanningError:
             if len(path) != 2:
                 raise
