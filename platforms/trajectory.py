@@ -324,3 +324,23 @@ def check_within(values, times, limit, names, what: str, how: str, lower: bool =
         j = int(bad[0])
         where = "" if times is None else f" at t={float(np.broadcast_to(times, values.shape)[j]):.4f} s"
         raise TrajectoryError(f"refused: {what} of joint '{names[j]}' is {values[j]:.4f}{where}, {how} {limit[j]:.4f}")
+
+
+def check_command(q, dq, joint_names, limits, q_prev=None, elapsed: float = 0.0, slack: float = 0.0) -> None:
+    """Refuse one received arm command (the robot side's check): a NaN or inf, a position outside the limits, a
+    feed-forward velocity above the limit, or a step from ``q_prev`` (the last accepted command, ``elapsed`` s
+    earlier) faster than the velocity limit over ``elapsed + slack`` (slack: the delivery jitter tolerated)."""
+    names = list(joint_names)
+    q, dq = np.asarray(q, float), np.asarray(dq, float)
+    if q.shape != (len(names),) or dq.shape != q.shape:
+        raise TrajectoryError(f"refused: command has shapes {q.shape}, {dq.shape}; the arm has {len(names)} joints")
+    bad = np.flatnonzero(~(np.isfinite(q) & np.isfinite(dq)))
+    if bad.size:
+        j = int(bad[0])
+        raise TrajectoryError(f"refused: command for joint '{names[j]}' is not finite (q {q[j]}, dq {dq[j]})")
+    check_within(q, None, limits.lower, names, "position", "below the lower limit", lower=True)
+    check_within(q, None, limits.upper, names, "position", "above the upper limit")
+    check_within(np.abs(dq), None, limits.velocity, names, "feed-forward velocity", "above the velocity limit")
+    if q_prev is not None:
+        step = np.abs(q - np.asarray(q_prev, float)) / max(elapsed + slack, 1e-9)
+        check_within(step, None, limits.velocity, names, "velocity of the command step", "above the velocity limit")

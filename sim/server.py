@@ -15,6 +15,7 @@ import time
 import numpy as np
 
 from qdgrasp.platforms.platform import Platform
+from qdgrasp.platforms.trajectory import TrajectoryError, check_command
 from qdgrasp.platforms.transports.links import open_link
 from qdgrasp.sim.world import TIME_STEP, World
 
@@ -51,6 +52,8 @@ class SimServer:
         self.hold, _ = self.world.arm_state()
         self.q_des, self.dq_des = self.hold.copy(), np.zeros(platform.n_arm)
         self.stats = {"status_sent": 0, "watchdog_stops": 0}
+        self.fault: str | None = None  # a refused command: the arm holds and the status reports it until restart
+        self._accepted = None  # the last command accepted (its q and receipt stamp)
 
     def summary(self) -> dict:
         """Counters for logs and benchmarks: statuses sent, commands received and rejected, watchdog stops."""
@@ -66,10 +69,16 @@ class SimServer:
 
     def _apply_commands(self, now: float) -> None:
         cmd = self.arm.latest
-        if cmd is not None and now - cmd.stamp <= self.watchdog:
+        current = cmd is not None and now - cmd.stamp <= self.watchdog
+        if current and self.fault is None and not self._command_safe(cmd):
+            self.moving = False  # refused: hold where the arm is; the status reports the fault until a restart
+            self.stats["command_faults"] = self.stats.get("command_faults", 0) + 1
+            self.hold, _ = self.world.arm_state()
+            self.q_des, self.dq_des = self.hold, np.zeros(self.platform.n_arm)
+        if current and self.fault is None:
             self.q_des, self.dq_des = cmd.q, cmd.dq
             self.moving = True
-        elif self.moving:  # commands stopped: hold here
+        elif self.fault is None and self.moving:  # commands stopped: hold here
             self.moving = False
             self.stats["watchdog_stops"] += 1
             self.hold, _ = self.world.arm_state()
@@ -77,6 +86,31 @@ class SimServer:
         self.world.command_arm(self.q_des, self.dq_des)
         if self.hand is not None and self.hand.latest is not None:
             self.world.command_gripper(dict(zip(self.platform.gripper.actuated, self.hand.latest.q, strict=True)))
+
+    def _command_safe(self, cmd) -> bool:
+        """Whether ``cmd`` is within the arm's limits (``check_command``, the drivers' comparison); else latch the
+        fault. Steps are judged from the last accepted command over the receipt times plus ``watchdog`` of slack: a
+        command counts as current for ``watchdog`` s after receipt, so delivery delays up to it are tolerated by
+        design (a starved receive thread must not trip the check); the tight check is the driver's, on the curve."""
+        last = self._accepted
+        if last is not None and cmd.stamp == last.stamp:
+            return True  # the same command as last tick
+        fresh = last is not None and cmd.stamp - last.stamp <= self.watchdog
+        try:
+            check_command(
+                cmd.q,
+                cmd.dq,
+                self.platform.arm_joints,
+                self.platform.limits,
+                last.q if fresh else None,
+                cmd.stamp - last.stamp if fresh else 0.0,
+                self.watchdog,
+            )
+        except TrajectoryError as exc:
+            self.fault = str(exc)
+            return False
+        self._accepted = cmd
+        return True
 
     def run(self, duration: float | None = None, on_ready=None) -> None:
         """Serve until stopped (SIGINT/SIGTERM, ``stop_event``) or for ``duration`` seconds."""
@@ -94,7 +128,7 @@ class SimServer:
             while self.world.time < now - start:
                 self.world.step()
             q, dq = self.world.arm_state()
-            self.arm.publish(q, dq, self.q_des, self.dq_des, self.moving)
+            self.arm.publish(q, dq, self.q_des, self.dq_des, self.moving, healthy=self.fault is None)
             self.stats["status_sent"] += 1
             if self.hand is not None and tick % hand_every == 0:
                 gq = np.array(list(self.world.gripper_state().values()))
