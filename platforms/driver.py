@@ -169,19 +169,26 @@ class Driver(abc.ABC):
         The checks are exact on what is streamed (``check_trajectory``): ``traj`` itself, then, if the robot is being
         held elsewhere than its start (plans start from the measured state), ``traj`` behind a ramp from the held
         command (``streamed_from``); the motion's duration includes the ramp."""
-        with self._lock:
-            if self._motion is not None and not self._motion.done:
+        if self.moving:
+            raise DriverError(f"{self.platform.name}: a motion is already running; cancel it first")
+        # the checks run outside the lock (they are bounded, but a long trajectory takes a few hundred ms) ...
+        state = self.read_state()
+        names, limits, period = self.platform.arm_joints, self.platform.limits, self.command_period
+        check_trajectory(traj, names, limits, state.q, self.start_tolerance, period)
+        held = self._commanded()
+        streamed = streamed_from(traj, state.q if held is None else held, limits, period)
+        if streamed is not traj:
+            check_trajectory(streamed, names, limits, period=period)
+        with self._lock:  # ... and what they assumed is confirmed under it
+            if self.moving:
                 raise DriverError(f"{self.platform.name}: a motion is already running; cancel it first")
-            state = self.read_state()
-            names, limits = self.platform.arm_joints, self.platform.limits
-            check_trajectory(traj, names, limits, state.q, self.start_tolerance, self.command_period)
-            held = self._commanded()
-            streamed = streamed_from(traj, state.q if held is None else held, limits, self.command_period)
-            if streamed is not traj:
-                check_trajectory(streamed, names, limits, period=self.command_period)
+            now_held = self._commanded()
+            if (held is None) != (now_held is None) or (held is not None and not np.array_equal(held, now_held)):
+                raise DriverError(f"{self.platform.name}: the held command changed during the checks; plan again")
+            self.read_state()
             self._motion = self._start_trajectory(streamed)
         if blocking:
-            self._motion.wait(timeout if timeout is not None else traj.duration + 5.0)
+            self._motion.wait(timeout if timeout is not None else streamed.duration + 5.0)
         return self._motion
 
     def command_gripper(

@@ -164,6 +164,8 @@ class TransportDriver(Driver):
 
     def _commanded(self) -> np.ndarray | None:
         with self._stream_lock:
+            if self._hold is None and self.arm.latest is not None:
+                self._hold = self.arm.latest.q.copy()  # what the next tick would hold: fixed now, ramped from
             return None if self._hold is None else self._hold.copy()
 
     def _start_trajectory(self, traj: JointTrajectory) -> Motion:
