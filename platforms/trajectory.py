@@ -146,7 +146,7 @@ class JointTrajectory:
 #: the limit check assumes consecutive command times at least (1 - JITTER) and at most (1 + JITTER) periods apart
 JITTER = 0.25
 #: longest trajectory (waypoints) a driver checks; longer ones are refused before any work (bounded check time)
-MAX_WAYPOINTS = 1_000_000
+MAX_WAYPOINTS = 500_000
 #: absolute slack on position limits (rad) and relative slack on velocity and acceleration limits (rounding only)
 POSITION_TOLERANCE, RELATIVE_TOLERANCE = 1e-6, 1e-9
 
