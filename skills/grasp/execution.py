@@ -50,14 +50,17 @@ def make_plan(
 
 
 def start_from(traj: JointTrajectory, q_now: np.ndarray) -> JointTrajectory:
-    """``traj`` bent to start at ``q_now``: the offset fades out linearly over the motion, so the end is unchanged.
+    """``traj`` bent to start at ``q_now``: the offset fades out over the motion, so the end is unchanged.
 
-    For the small deviations contact leaves (the fingers closing push the wrist a few hundredths of a radian).
+    For the small deviations contact leaves (the fingers closing push the wrist a few hundredths of a radian). The
+    fade is a minimum-jerk shape, flat at both ends: the bend adds no velocity where the stream starts and stops.
     """
     offset = np.asarray(q_now, float) - traj.q[0]
-    fade = 1.0 - traj.t / traj.duration
+    u = traj.t / traj.duration
+    fade = 1.0 - (10 * u**3 - 15 * u**4 + 6 * u**5)
+    dfade = -(30 * u**2 - 60 * u**3 + 30 * u**4) / traj.duration
     q = traj.q + fade[:, None] * offset
-    dq = None if traj.dq is None else traj.dq - offset / traj.duration
+    dq = None if traj.dq is None else traj.dq + dfade[:, None] * offset
     return JointTrajectory(traj.t, q, dq)
 
 
