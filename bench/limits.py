@@ -6,7 +6,9 @@ trajectory length and per waypoint count, plus the issue's reproductions (which 
 
 Trajectories: rest-to-rest Hermite waves (0.2 rad, at most 0.3 rad/s) with a waypoint every 10 ms for the durations
 0.1 to 3600 s, and 10 s ones with 50, 1k and 10k waypoints. Times are the best of ``--repeat`` runs (of 3 for the
-long ones); the old checker is skipped above ``--old-max-duration`` s (it grows linearly: 189 s at 3600 s).
+long ones); the old checker is skipped above ``--old-max-duration`` s (it grows linearly: 189 s at 3600 s). The table
+is measured twice: in a fresh process, and again after the 1 h case, when glibc's malloc has raised its mmap
+threshold and arrays of 0.1-20 MB no longer cost fresh page faults (the steady state of a long-running driver).
 """
 
 from __future__ import annotations
@@ -77,17 +79,19 @@ def wave(platform, duration: float, waypoints: int) -> JointTrajectory:
     return JointTrajectory(t, q, dq)
 
 
-def best_of(fn, repeat: int) -> tuple[float, str]:
-    best, verdict = np.inf, ""
+def best_of(fn, repeat: int) -> tuple[float, float, str]:
+    """Best wall-clock and best CPU (this process) seconds over ``repeat`` runs, and the verdict. On a machine
+    shared with other jobs the CPU time is the stabler figure; the wall time is what a caller waits."""
+    wall, cpu, verdict = np.inf, np.inf, ""
     for _ in range(repeat):
-        start = time.perf_counter()
+        start, start_cpu = time.perf_counter(), time.process_time()
         try:
             fn()
             verdict = "accepted"
         except TrajectoryError as exc:
             verdict = f"refused ({exc})"
-        best = min(best, time.perf_counter() - start)
-    return best, verdict
+        wall, cpu = min(wall, time.perf_counter() - start), min(cpu, time.process_time() - start_cpu)
+    return wall, cpu, verdict
 
 
 def main() -> None:
@@ -102,16 +106,32 @@ def main() -> None:
     cases = [(f"{d:g} s, 10 ms waypoints", d, round(d / 0.01) + 1) for d in (0.1, 1, 10, 100, 3600)]
     cases += [(f"10 s, {n} waypoints", 10.0, n) for n in (50, 1000, 10000)]
     rows = []
-    print(f"{'trajectory':<28} {'waypoints':>9} {'exact (ms)':>11} {'old sampled (ms)':>17} {'speed-up':>9}")
-    for label, duration, n in cases:
-        traj = wave(p, duration, n)
-        repeat = args.repeat if n <= 20000 else 3
-        new_s, new_v = best_of(lambda: check_trajectory(traj, names, lim, period=period), repeat)  # noqa: B023
-        old_s, old_v = (np.nan, "not run")
-        if duration <= args.old_max_duration:
-            old_s, old_v = best_of(lambda: old_check_trajectory(traj, names, lim), min(repeat, 5))  # noqa: B023
-        rows.append(dict(trajectory=label, waypoints=n, exact_s=new_s, exact=new_v, old_s=old_s, old=old_v))
-        print(f"{label:<28} {n:>9} {new_s * 1e3:>11.3f} {old_s * 1e3:>17.3f} {old_s / new_s:>8.0f}x  {new_v}")
+    for pass_ in (1, 2):  # 2: the same process after the 1 h case (glibc then keeps large blocks: no page faults)
+        head = f"{'exact wall / CPU (ms)':>22} {'old wall / CPU (ms)':>22} {'speed-up':>8}"
+        print(f"pass {pass_}\n{'trajectory':<26} {'waypoints':>9} {head}")
+        for label, duration, n in cases:
+            traj = wave(p, duration, n)
+            repeat = args.repeat if n <= 20000 else 3
+            new_s, new_cpu, new_v = best_of(lambda: check_trajectory(traj, names, lim, period=period), repeat)  # noqa: B023
+            old_s, old_cpu, old_v = (np.nan, np.nan, "not run")
+            if duration <= args.old_max_duration:
+                old_s, old_cpu, old_v = best_of(lambda: old_check_trajectory(traj, names, lim), min(repeat, 5))  # noqa: B023
+            rows.append(
+                dict(
+                    trajectory=label,
+                    waypoints=n,
+                    exact_s=new_s,
+                    exact_cpu_s=new_cpu,
+                    exact=new_v,
+                    old_s=old_s,
+                    old_cpu_s=old_cpu,
+                    old=old_v,
+                )
+            )
+            print(
+                f"{label:<26} {n:>9} {new_s * 1e3:>10.3f} / {new_cpu * 1e3:>9.3f}"
+                f" {old_s * 1e3:>10.1f} / {old_cpu * 1e3:>9.1f} {old_cpu / new_cpu:>7.0f}x  {new_v}"
+            )
     q0, e = p.home, np.eye(p.n_arm)[0]
     v = 0.9 * lim.velocity[0] * e
     repros = {
@@ -123,8 +143,8 @@ def main() -> None:
     }
     print("reproductions:")
     for label, traj in repros.items():
-        _, new_v = best_of(lambda: check_trajectory(traj, names, lim, q0, period=period), 1)  # noqa: B023
-        _, old_v = best_of(lambda: old_check_trajectory(traj, names, lim, q0), 1)  # noqa: B023
+        *_, new_v = best_of(lambda: check_trajectory(traj, names, lim, q0, period=period), 1)  # noqa: B023
+        *_, old_v = best_of(lambda: old_check_trajectory(traj, names, lim, q0), 1)  # noqa: B023
         rows.append(dict(reproduction=label, exact=new_v, old=old_v))
         print(f"  {label}: old {old_v.split(' (')[0]}, exact {new_v}")
     load = os.getloadavg()[0]
