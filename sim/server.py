@@ -89,22 +89,17 @@ class SimServer:
 
     def _command_safe(self, cmd) -> bool:
         """Whether ``cmd`` is within the arm's limits (``check_command``, the drivers' comparison); else latch the
-        fault. Steps are judged from the last accepted command over the receipt times plus ``watchdog`` of slack: a
-        command counts as current for ``watchdog`` s after receipt, so delivery delays up to it are tolerated by
-        design (a starved receive thread must not trip the check); the tight check is the driver's, on the curve."""
+        fault. Its step is judged from what the arm is commanded to now (the last accepted command, or the hold
+        after a watchdog stop), over the receipt times plus ``watchdog`` of slack: a command counts as current for
+        ``watchdog`` s after receipt, so delivery delays up to it are tolerated by design (a starved receive thread
+        must not trip the check); the tight check is the driver's, on the whole curve."""
         last = self._accepted
         if last is not None and cmd.stamp == last.stamp:
             return True  # the same command as last tick
-        fresh = last is not None and cmd.stamp - last.stamp <= self.watchdog
+        elapsed = cmd.stamp - last.stamp if last is not None and self.moving else 0.0
         try:
             check_command(
-                cmd.q,
-                cmd.dq,
-                self.platform.arm_joints,
-                self.platform.limits,
-                last.q if fresh else None,
-                cmd.stamp - last.stamp if fresh else 0.0,
-                self.watchdog,
+                cmd.q, cmd.dq, self.platform.arm_joints, self.platform.limits, self.q_des, elapsed, self.watchdog
             )
         except TrajectoryError as exc:
             self.fault = str(exc)

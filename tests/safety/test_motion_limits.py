@@ -292,7 +292,7 @@ def test_sim_server_refuses_bad_commands_holds_and_the_driver_sees_the_fault(pla
     try:
         with endpoints.driver_class()(endpoints) as driver:
             q = driver.read_state().q
-            traj = JointTrajectory.linear(q, q + 0.3, platform.limits.velocity, platform.limits.acceleration, 0.2)
+            traj = JointTrajectory.linear(q, q + 0.3, platform.limits.velocity, platform.limits.acceleration, 0.1)
             motion = driver.execute(traj, blocking=False)
             time.sleep(0.2)
             dq = np.zeros(platform.n_arm)
@@ -301,9 +301,10 @@ def test_sim_server_refuses_bad_commands_holds_and_the_driver_sees_the_fault(pla
                 target[1] += -0.6 if target[1] > 0 else 0.6  # 0.6 rad in one command: beyond v_max * (dt + slack)
             else:
                 dq[0] = np.nan if bad == "nan_velocity" else np.inf
+            assert traj.duration > 1.5 and not motion.done, motion.error  # the fault comes mid-motion
             _send_raw_commands(endpoints, target, dq)
             with pytest.raises(DriverError, match=r"fault|mode"):
-                motion.wait(timeout=2.0)
+                motion.wait(timeout=traj.duration + 5.0)
             with pytest.raises(DriverError, match=r"fault|mode"):
                 driver.read_state()
             time.sleep(0.3)
