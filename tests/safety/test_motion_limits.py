@@ -89,10 +89,9 @@ def test_the_driver_refuses_them_and_nothing_moves(platform):
 
 
 def test_too_many_waypoints_are_refused_before_any_work(platform):
-    class Huge:
-        n, t, q, dq = platform.n_arm, np.zeros(MAX_WAYPOINTS + 1), None, None
-
-    _refused(platform, Huge(), "waypoints")
+    n = MAX_WAYPOINTS + 1
+    traj = JointTrajectory(np.arange(n) * 0.01, np.broadcast_to(platform.home, (n, platform.n_arm)))
+    _refused(platform, traj, f"{n} waypoints; at most {MAX_WAYPOINTS}")
 
 
 def test_the_planner_constructors_pass_at_their_limits(platform):
