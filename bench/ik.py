@@ -5,13 +5,18 @@ uniform random configurations within the limits. The baseline, run in the same p
 closed-loop IK a user would write by hand (damped least squares, Python loop, clip to limits, random restarts).
 Success: within 1 mm and 1 degree, no limit violated (checked here with pinocchio FK, not the solver's word).
 
-    python bench/ik.py [--platforms fr3,ur5_sih] [--single 1000] [--batch 10000] [--out docs/bench/ik.json]
+    python bench/ik.py [--platforms fr3,ur5_sih] [--single 1000] [--batch 10000] [--load] [--out docs/bench/ik.json]
+
+``--load`` starts 2 busy processes (pure Python spin loops, one per core of the 2-core reference machine) for the
+whole run, and ends them after: the single-solve times of a loaded machine (a test suite or a training beside).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import multiprocessing as mp
 import os
 import platform as host
 import time
@@ -113,6 +118,29 @@ def bench_platform(name: str, n_single: int, n_batch: int, backends: list[str]) 
     return rows
 
 
+def _spin(stop) -> None:
+    while not stop.is_set():
+        sum(range(10_000))
+
+
+@contextlib.contextmanager
+def busy(n: int):
+    """``n`` processes spinning on a core each until the block ends (bounded: they stop with it)."""
+    ctx = mp.get_context("spawn")
+    stop = ctx.Event()
+    procs = [ctx.Process(target=_spin, args=(stop,), daemon=True) for _ in range(n)]
+    for p in procs:
+        p.start()
+    try:
+        yield
+    finally:
+        stop.set()
+        for p in procs:
+            p.join(5)
+            if p.is_alive():
+                p.kill()
+
+
 def _fmt(r: dict) -> str:
     med = "-" if r["median_ms"] is None else f"{r['median_ms']:.3f}"
     p95 = "-" if r["p95_ms"] is None else f"{r['p95_ms']:.3f}"
@@ -128,9 +156,17 @@ def main() -> None:
     ap.add_argument("--backends", default="pinocchio,placo,pybullet")
     ap.add_argument("--single", type=int, default=1000)
     ap.add_argument("--batch", type=int, default=10000)
+    ap.add_argument("--load", action="store_true", help="run with 2 busy processes beside it")
     ap.add_argument("--out")
     args = ap.parse_args()
-    print(f"IK benchmark, {date.today()}, {host.processor() or host.machine()}, {os.cpu_count()} CPUs")
+    with busy(2 if args.load else 0):
+        _main(args)
+
+
+def _main(args) -> None:
+    load = "2 busy processes beside it" if args.load else "no added load"
+    print(f"IK benchmark, {date.today()}, {host.processor() or host.machine()}, {os.cpu_count()} CPUs, {load}")
+    print(f"load average at start: {os.getloadavg()[0]:.2f}")
     print("| platform | backend | mode | targets | success | median ms | p95 ms | solves/s | TRAC-IK (published) |")
     print("|---|---|---|---|---|---|---|---|---|")
     rows = []
@@ -146,7 +182,7 @@ def main() -> None:
                 )
     if args.out:
         with open(args.out, "w") as f:
-            json.dump({"date": str(date.today()), "cpus": os.cpu_count(), "rows": rows}, f, indent=2)
+            json.dump({"date": str(date.today()), "cpus": os.cpu_count(), "load": args.load, "rows": rows}, f, indent=2)
 
 
 if __name__ == "__main__":

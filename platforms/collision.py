@@ -1,7 +1,9 @@
 """Robot collision checking with pinocchio + coal: self-collision (SRDF pairs removed) and environment bodies.
 
-``CollisionModel`` is the immutable part (pinocchio model + geometry + pairs); ``CollisionChecker`` adds the
-per-process data and the environment (table, obstacles, object meshes), like pinocchio's Model/Data split.
+The immutable part (pinocchio model, robot geometry with its meshes, self-collision pairs) is parsed once per process
+and shared (``Platform.shared_model``); each ``CollisionChecker`` copies the geometry list (the meshes stay shared:
+microseconds, against 15-130 ms to parse the URDF) and adds its own data and environment (table, obstacles, object
+meshes), like pinocchio's Model/Data split.
 Boolean queries go through coal's naive broad-phase manager (bounding boxes first; the exact mesh test only for pairs
 whose boxes overlap: ~10x faster than the exact test of every pair, as fast as coal's trees at ~20 geometries); it
 honours the same pair list and the contacts switched off by ``allow_contact``. ``check`` tests every pair, to name
@@ -40,14 +42,20 @@ class CollisionReport:
         return "; ".join(parts) or "collision-free"
 
 
+def _robot_geometry(platform) -> tuple[pin.Model, pin.GeometryModel]:
+    urdf = str(platform.description.urdf_path)
+    model = pin.buildModelFromUrdf(urdf)
+    geom = pin.buildGeomFromUrdf(model, urdf, pin.GeometryType.COLLISION)
+    geom.addAllCollisionPairs()
+    pin.removeCollisionPairsFromXML(model, geom, platform.description.srdf_xml, False)
+    return model, geom
+
+
 class CollisionChecker:
     def __init__(self, platform):
         self.platform = platform
-        urdf = str(platform.description.urdf_path)
-        self.model = pin.buildModelFromUrdf(urdf)
-        self.geom = pin.buildGeomFromUrdf(self.model, urdf, pin.GeometryType.COLLISION)
-        self.geom.addAllCollisionPairs()
-        pin.removeCollisionPairsFromXML(self.model, self.geom, platform.description.srdf_xml, False)
+        self.model, shared = platform.shared_model("collision", _robot_geometry)
+        self.geom = shared.copy()  # this checker's own list of objects and pairs; meshes and model shared
         self.n_self_pairs = len(self.geom.collisionPairs)
         self._link_of = [self.model.frames[g.parentFrame].name for g in self.geom.geometryObjects]
         self.n_robot_geoms = self.geom.ngeoms

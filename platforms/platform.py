@@ -1,12 +1,17 @@
 """``Platform``: one validated robot plugin (config + description), the immutable model every part shares.
 
-Heavy per-process objects (kinematics, collision) are built on demand from it, like pinocchio's Model -> Data.
+Heavy per-process objects (kinematics, collision) are built on demand from it, like pinocchio's Model -> Data: the
+immutable models (parsed URDF, arm chain, collision geometry) once per process, shared by every platform object
+with the same description and configuration (``shared_model``); each ``kinematics()`` / ``collision()`` call gets
+its own mutable data on top (cheap), so threads never share one.
 """
 
 from __future__ import annotations
 
 import importlib.util
 import sys
+import threading
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
@@ -17,6 +22,9 @@ from qdgrasp.platforms.config import PlatformConfig
 from qdgrasp.platforms.description import Description
 from qdgrasp.platforms.gripper import GripperModel
 from qdgrasp.yamlio import LineMap
+
+_MODELS: dict[tuple, object] = {}  # (kind, model key) -> immutable model, for the life of the process
+_MODELS_LOCK = threading.Lock()
 
 
 @dataclass(frozen=True)
@@ -104,6 +112,22 @@ class Platform:
         sys.modules[module_name] = module
         spec.loader.exec_module(module)
         return getattr(module, cls)
+
+    @cached_property
+    def model_key(self) -> tuple:
+        """What the models depend on: the description (its merged URDF's file name carries a content hash) and the
+        configuration except the driver's transports (``with_endpoints`` copies share the models)."""
+        pairs = tuple(sorted(tuple(sorted(p)) for p in self.description.disabled_pairs))
+        return str(self.description.urdf_path), pairs, self.config.model_dump_json(exclude={"driver"})
+
+    def shared_model(self, kind: str, build: Callable[[Platform], object]):
+        """The immutable model ``kind`` of this platform, built by ``build(self)`` on first use in this process and
+        then shared: never mutate it; put per-call state in data made from it."""
+        key = (kind, self.model_key)
+        with _MODELS_LOCK:
+            if key not in _MODELS:
+                _MODELS[key] = build(self)
+            return _MODELS[key]
 
     def kinematics(self, backend: str | None = None):
         from qdgrasp.platforms.kinematics import make_kinematics

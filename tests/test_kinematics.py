@@ -174,3 +174,28 @@ def test_bad_input_is_rejected_clearly(platform):
         kin.ik_batch(T)
     with pytest.raises(NotFoundError, match="pinocchio, placo, pybullet"):
         platform.kinematics("trac_ik")
+
+
+def test_models_are_parsed_once_and_data_is_per_object(platform):
+    """``kinematics()`` / ``collision()`` share the immutable models (no URDF parse per call, also for a
+    ``with_endpoints`` copy) but never their mutable state: an environment body added to one checker is not in
+    another, and each kinematics object has its own pinocchio data."""
+    k1, k2 = platform.kinematics(), platform.with_endpoints(lcm_url="udpm://239.255.76.67:7667?ttl=0").kinematics()
+    assert k1.model is k2.model and k1.chain is k2.chain and k1.data is not k2.data
+    c1, c2 = platform.collision(), platform.collision()
+    assert c1.model is c2.model and c1.geom is not c2.geom
+    c1.add_table(0.0)
+    assert "table" in c1.bodies and c2.bodies == {} and not c2.geom.existGeometryName("table")
+    assert len(c2.geom.collisionPairs) == c2.n_self_pairs < len(c1.geom.collisionPairs)
+
+
+def test_serial_and_parallel_kernels_agree(platform):
+    """Batches below ``PARALLEL_MIN`` run a serially compiled kernel, larger ones the parallel one: same answers."""
+    from qdgrasp.platforms.kinematics.chain import PARALLEL_MIN
+
+    kin = platform.kinematics()
+    T = kin.fk(random_configurations(kin, 2 * PARALLEL_MIN, seed=7))
+    big = kin.ik_batch(T, restarts=2)
+    small = [kin.ik_batch(T[i : i + 1], restarts=2) for i in range(len(T))]
+    np.testing.assert_array_equal(big.q, np.vstack([s.q for s in small]))
+    np.testing.assert_array_equal(big.success, np.concatenate([s.success for s in small]))

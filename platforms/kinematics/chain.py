@@ -7,9 +7,15 @@ pinocchio model it is built from, and the tests check that both agree to 1e-12.
 
 from __future__ import annotations
 
+import os
+
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # read when numba's OpenMP pool starts (first parallel call)
 import numba as nb
 import numpy as np
 import pinocchio as pin
+
+nb.set_num_threads(max(1, min(nb.config.NUMBA_NUM_THREADS, len(os.sched_getaffinity(0)))))
+PARALLEL_MIN = 16  # IK targets: a smaller batch runs a serially compiled kernel (solver.py's docstring says why)
 
 _AXES = {"X": (1.0, 0.0, 0.0), "Y": (0.0, 1.0, 0.0), "Z": (0.0, 0.0, 1.0)}
 
@@ -52,7 +58,8 @@ class Chain:
         q = np.ascontiguousarray(np.atleast_2d(q), dtype=float)
         T = np.empty((q.shape[0], 4, 4))
         J = np.empty((q.shape[0], 6, self.n))
-        _fk_jac_batch(self.placements, self.axes, self.revolute, self.tcp, self.T_W_B, q, T, J)
+        kernel = _fk_jac_batch if q.shape[0] >= 8 * PARALLEL_MIN else _fk_jac_serial  # FK is ~50x cheaper than IK
+        kernel(self.placements, self.axes, self.revolute, self.tcp, self.T_W_B, q, T, J)
         return T, J
 
 
@@ -128,7 +135,10 @@ def fk_jac(placements, axes, revolute, tcp, T_W_B, q, T, J, scratch):
             J[3, i], J[4, i], J[5, i] = 0.0, 0.0, 0.0
 
 
-@nb.njit(cache=True, parallel=True)
-def _fk_jac_batch(placements, axes, revolute, tcp, T_W_B, q, T, J):
+def _fk_jac(placements, axes, revolute, tcp, T_W_B, q, T, J):
     for b in nb.prange(q.shape[0]):
         fk_jac(placements, axes, revolute, tcp, T_W_B, q[b], T[b], J[b], np.empty((2 * q.shape[1] + 3, 3)))
+
+
+_fk_jac_batch = nb.njit(cache=True, parallel=True)(_fk_jac)
+_fk_jac_serial = nb.njit(cache=True)(_fk_jac)

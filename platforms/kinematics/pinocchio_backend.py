@@ -16,6 +16,16 @@ from qdgrasp.platforms.kinematics.solver import IKResult, solve
 TCP_FRAME = "qdgrasp_tcp"
 
 
+def shared_arm(platform) -> tuple[pin.Model, int, Chain]:
+    """The arm model, its TCP frame id and its compiled chain, built once per process (``Platform.shared_model``)."""
+
+    def build(p):
+        model, fid = build_arm_model(p)
+        return model, fid, Chain(model, fid, p.T_W_B)
+
+    return platform.shared_model("pinocchio_arm", build)
+
+
 def build_arm_model(platform) -> tuple[pin.Model, int]:
     """The arm-only model: non-arm joints locked at the gripper's default pre-shape; the platform's limits set."""
     full = pin.buildModelFromUrdf(str(platform.description.urdf_path))
@@ -44,10 +54,9 @@ class PinocchioKinematics(Kinematics):
 
     def __init__(self, platform):
         super().__init__(platform)
-        self.model, self.tcp_id = build_arm_model(platform)
-        self.data = self.model.createData()
+        self.model, self.tcp_id, self.chain = shared_arm(platform)  # shared, immutable
+        self.data = self.model.createData()  # this object's own
         self.T_W_B = platform.T_W_B
-        self.chain = Chain(self.model, self.tcp_id, self.T_W_B)
         R = self.T_W_B[:3, :3]
         self._R6 = np.block([[R, np.zeros((3, 3))], [np.zeros((3, 3)), R]])
 

@@ -4,7 +4,13 @@ One compiled kernel serves the single and the batched solve, so both give the sa
 Per target: descend from the seed; a clipped step stalls at the limits, so joints whose step would leave the box are
 taken out of the step and the others re-solved; damping grows with the squared error (Sugihara), which keeps far
 targets stable. A target that has not converged after ``max_iterations`` restarts from the next of a fixed list of
-random seeds, up to ``restarts`` times. Targets run in parallel over the available cores.
+random seeds, up to ``restarts`` times.
+
+Thread policy: a batch of ``PARALLEL_MIN`` targets or more runs in parallel over the cores this process may use; a
+smaller one (a single solve, a few restarts) runs the same kernel compiled serially. A parallel region pays a
+fork/join of every worker, which on a loaded 2-core machine costs milliseconds (a single solve went from 0.19 ms to
+6.9 ms median), and OpenMP's spinning workers steal the cores the rest of the process needs; so the workers wait
+passively and their count is the process's CPU affinity, set once on import (chain.py).
 """
 
 from __future__ import annotations
@@ -14,7 +20,7 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 
-from qdgrasp.platforms.kinematics.chain import Chain, fk_jac
+from qdgrasp.platforms.kinematics.chain import PARALLEL_MIN, Chain, fk_jac
 
 MAX_STEP = 0.5  # rad (or m) per joint and iteration: keeps the linearisation honest far from the target
 
@@ -60,7 +66,7 @@ def solve(
     ok = np.empty(B, np.bool_)
     ep, er = np.empty(B), np.empty(B)
     iters = np.empty(B, np.int64)
-    _solve_batch(
+    (_solve_batch if B >= PARALLEL_MIN else _solve_batch_serial)(
         chain.placements,
         chain.axes,
         chain.revolute,
@@ -239,8 +245,7 @@ def _solve_one(
     return False, best_p, best_r, total
 
 
-@nb.njit(cache=True, parallel=True)
-def _solve_batch(
+def _batch(
     placements,
     axes,
     revolute,
@@ -283,3 +288,7 @@ def _solve_batch(
             err_damping,
             q[b],
         )
+
+
+_solve_batch = nb.njit(cache=True, parallel=True)(_batch)
+_solve_batch_serial = nb.njit(cache=True)(_batch)
