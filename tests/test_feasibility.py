@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from qdgrasp.errors import KinematicsError
 from qdgrasp.platforms import load_platform
 from qdgrasp.skills.grasp.adapt import adapt
 from qdgrasp.skills.grasp.feasibility import FeasibilityFilter, FilterConfig
@@ -90,6 +91,50 @@ def test_no_trajectories_gives_no_verdicts(setup):
     assert setup[2].filter_batch([], [], []) == []
 
 
+def test_a_nan_waypoint_is_refused_naming_trajectory_and_waypoint(setup):
+    """Issue 12 item 9: a NaN pose compared as 'not moving' and was merged away, the trajectory then judged feasible."""
+    _, rep, f = setup
+    t = rep.trajectories[0]
+    good = adapt(t.tcp_poses, rep.T_W_Osim, rep.T_W_Osim)
+    assert f.filter_batch([good], [t.closing_index], [t.synergy])[0].feasible  # the same trajectory, intact
+    bad = good.copy()
+    bad[3, 0, 3] = np.nan
+    with pytest.raises(KinematicsError, match="trajectory 1, waypoint 3: the pose contains NaN"):
+        f.filter_batch([good, bad], [t.closing_index] * 2, [t.synergy] * 2)
+    with pytest.raises(KinematicsError, match="waypoint 3"):
+        f.filter_reference(bad, t.closing_index, t.synergy)
+    sheared = good.copy()
+    sheared[2, 0, 1] += 0.1
+    with pytest.raises(KinematicsError, match="trajectory 0, waypoint 2: the pose is not a rigid transform"):
+        f.filter_batch([sheared], [t.closing_index], [t.synergy])
+    with pytest.raises(KinematicsError, match="closing index"):
+        f.filter_batch([good], [len(good)], [t.synergy])
+    with pytest.raises(KinematicsError, match="unknown synergy"):
+        f.filter_batch([good], [t.closing_index], ["no_such_synergy"])
+
+
+def test_the_branch_search_rescues_what_one_branch_cannot(setup):
+    """Near the base the warm-started branch jumps or collides where another IK branch passes: the fast pass alone
+    rejects such pairs, the search finds a path, and that path passes the filter's checks again."""
+    p, rep, f = setup
+    fast = FeasibilityFilter(p, f.checker, cfg=FilterConfig(search=False))
+    ks = range(10)
+    poses = [_at(rep, x, y, yaw=yaw) for x in (0.25, 0.35) for y in (-0.3, 0.3) for yaw in (0.0, 1.5, 3.0)]
+    rescued = []
+    for T in poses:
+        for k, a, b in zip(ks, _verdicts(fast, rep, T, ks), _verdicts(f, rep, T, ks), strict=True):
+            assert b.feasible or not a.feasible  # the search only adds
+            if b.feasible and not a.feasible:
+                rescued.append((T, k, a, b))
+    assert rescued, "no pair rescued by the branch search"
+    assert {a.check for *_, a, _ in rescued} <= {"joint_jump", "self_collision", "environment_collision", "ik"}
+    for T, k, _, b in rescued:
+        assert b.reason == "feasible (branch search)" and np.all(f.kin.within_limits(b.q))
+        assert np.abs(np.diff(b.q, axis=0)).max() <= f.cfg.max_joint_jump
+        target = adapt(rep.trajectories[k].tcp_poses, rep.T_W_Osim, T)[b.waypoints]
+        np.testing.assert_allclose(f.kin.fk(b.q)[:, :3, 3], target[:, :3, 3], atol=1e-3)
+
+
 @pytest.mark.slow
 def test_batched_and_reference_filters_agree(setup):
     _, rep, f = setup
@@ -101,8 +146,11 @@ def test_batched_and_reference_filters_agree(setup):
         trajs.append(adapt(rep.trajectories[k].tcp_poses, rep.T_W_Osim, T))
         closing.append(rep.trajectories[k].closing_index)
         syn.append(rep.trajectories[k].synergy)
-    batch = f.filter_batch(trajs, closing, syn)
+    fast = FeasibilityFilter(f.platform, f.checker, cfg=FilterConfig(search=False))
+    batch = fast.filter_batch(trajs, closing, syn)
     ref = [f.filter_reference(T, c, s) for T, c, s in zip(trajs, closing, syn, strict=True)]
     agree = np.mean([a.feasible == b.feasible for a, b in zip(batch, ref, strict=True)])
-    assert agree >= 0.99
+    assert agree >= 0.99  # the fast pass and its plain one-waypoint-at-a-time version
     assert any(v.feasible for v in batch) and not all(v.feasible for v in batch)
+    searched = f.filter_batch(trajs, closing, syn)
+    assert all(s.feasible for s, b in zip(searched, batch, strict=True) if b.feasible)  # the search only adds

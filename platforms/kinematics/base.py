@@ -37,16 +37,16 @@ class Kinematics(abc.ABC):
         """World-aligned TCP Jacobian, rows [v; omega]: (6,n) or (B,6,n)."""
 
     @abc.abstractmethod
-    def _ik(self, T_targets: np.ndarray, q0: np.ndarray, seeds: np.ndarray) -> IKResult:
-        """Solve a batch (B,4,4) from seeds (B,n), then the local offsets, then ``seeds`` (restart configurations);
-        must respect the joint limits."""
+    def _ik(self, T_targets: np.ndarray, q0: np.ndarray, seeds: np.ndarray, local: np.ndarray) -> IKResult:
+        """Solve a batch (B,4,4) from seeds (B,n), then the ``local`` offsets (k,n) around them, then ``seeds``
+        (restart configurations); must respect the joint limits."""
 
     # -- public IK ----------------------------------------------------------------------------------------------
     def ik(self, T_target: np.ndarray, q0: np.ndarray | None = None, restarts: int | None = None) -> IKResult:
         """One target (4,4); ``q0`` warm-starts the solve (default: the home configuration); ``restarts`` caps the
         random restarts tried after it (default: all of ``ik.params.restarts``)."""
         T = self._check_targets(T_target, single=True)
-        res = self._ik(T[None], self._seed(q0, 1), self._restarts(restarts))
+        res = self._ik(T[None], self._seed(q0, 1), self._restarts(restarts), self.local)
         return IKResult(
             res.q[0],
             bool(res.success[0]),
@@ -55,10 +55,15 @@ class Kinematics(abc.ABC):
             int(res.iterations[0]),
         )
 
-    def ik_batch(self, T_targets: np.ndarray, q0: np.ndarray | None = None, restarts: int | None = None) -> IKResult:
-        """Many targets (B,4,4); ``q0`` is one seed (n,) for all or one per target (B,n); ``restarts`` as in ``ik``."""
+    def ik_batch(
+        self, T_targets: np.ndarray, q0: np.ndarray | None = None, restarts: int | None = None, local: bool = True
+    ) -> IKResult:
+        """Many targets (B,4,4); ``q0`` is one seed (n,) for all or one per target (B,n); ``restarts`` as in ``ik``;
+        ``local=False``: no perturbed restarts around the seed either (one descent from exactly ``q0``)."""
         T = self._check_targets(T_targets, single=False)
-        return self._ik(T, self._seed(q0, T.shape[0]), self._restarts(restarts))
+        return self._ik(
+            T, self._seed(q0, T.shape[0]), self._restarts(restarts), self.local if local else self.local[:0]
+        )
 
     def _restarts(self, count: int | None) -> np.ndarray:
         if count is None:
@@ -125,7 +130,7 @@ class IterativeKinematics(Kinematics):
         q = self._check_q(q)
         return np.array([self._jac_one(x) for x in q]) if q.ndim == 2 else self._jac_one(q)
 
-    def _ik(self, T_targets, q0, seeds) -> IKResult:
+    def _ik(self, T_targets, q0, seeds, local) -> IKResult:
         B = T_targets.shape[0]
         q = np.empty((B, self.n))
         ok = np.zeros(B, bool)
@@ -133,7 +138,7 @@ class IterativeKinematics(Kinematics):
         p = self.params
         for b in range(B):
             self._aim(T_targets[b])
-            starts = [q0[b], *(q0[b] + d for d in self.local), *seeds]
+            starts = [q0[b], *(q0[b] + d for d in local), *seeds]
             for start in starts:
                 self._set(np.clip(start, self.lower, self.upper))
                 for _ in range(self.steps_per_attempt or p.max_iterations):

@@ -2,10 +2,14 @@
 environment collision at the waypoints or along the motion between them (finger-object contact allowed from the
 closing index on). Every rejection says which waypoint and which check.
 
-``filter_batch`` solves many adapted trajectories at once (batched IK warm-started along each trajectory, few
-random restarts, early rejection, then collision for the survivors along each motion in one broad-phase pass);
-``filter_reference`` is the plain one-waypoint-at-a-time version (single IK solves with every restart, then one
-coal query per configuration), kept for verification and as the benchmark's baseline.
+``filter_batch`` solves many adapted trajectories at once. A fast pass follows one IK branch per trajectory
+(batched IK warm-started along it, few random restarts, early rejection, then collision for the survivors along each
+motion in one broad-phase pass). A trajectory it rejects, unless its first waypoint is certainly out of reach, then
+goes to the branch search (``_BranchSearch``): several diverse IK solutions at the first waypoint, each propagated
+along the trajectory, alternatives at a waypoint where a branch jumps or collides (warm start, null-space motion for
+a redundant arm, small perturbations), a beam of branches per waypoint and bounded backtracking. docs/planning.md
+says what "infeasible" then means. ``filter_reference`` is the plain one-waypoint-at-a-time version of the fast pass
+(single IK solves with every restart, then one coal query per configuration), kept as the benchmark's baseline.
 """
 
 from __future__ import annotations
@@ -14,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from qdgrasp.errors import KinematicsError
 from qdgrasp.platforms.collision import CollisionChecker
 from qdgrasp.platforms.kinematics.solver import IKResult
 
@@ -27,6 +32,14 @@ class FilterConfig:
     # random IK restarts: at the first waypoint, and for a later waypoint only where the warm start from the
     # previous solution (and its small perturbations) fails, to tell a joint jump from no solution at all
     ik_restarts: int = 8
+    # branch search for what the fast pass rejects (False: the fast pass only)
+    search: bool = True
+    search_seeds: int = 16  # diverse IK solutions tried at the first waypoint: the seed and the first restart seeds
+    beam: int = 6  # branches kept per waypoint and trajectory
+    null_steps: tuple[float, ...] = (-0.5, -0.25, 0.25, 0.5)  # rad along the self-motion, for arms with n > 6
+    search_probe: int = 8  # more random seeds tried where the fast pass found no IK solution, before searching
+    backtrack: int = 2  # waypoints re-expanded backwards when every branch dies
+    same_branch: float = 0.05  # rad (max over joints): two solutions closer than this are one branch
 
 
 @dataclass
@@ -37,6 +50,41 @@ class Verdict:
     waypoint: int = -1
     q: np.ndarray | None = None  # (M', n) joint solutions of the kept waypoints when feasible
     waypoints: np.ndarray | None = None  # indices into the trajectory of the kept waypoints
+
+
+def check_trajectories(trajectories, closing, synergies, known_synergies) -> None:
+    """Refuse input the filter cannot judge, naming the trajectory and the waypoint: a pose that is not a finite
+    rigid transform (a NaN waypoint would otherwise be merged away as a repeat, and the rest judged feasible), a
+    closing index outside the trajectory, an unknown synergy."""
+    if not len(trajectories) == len(closing) == len(synergies):
+        raise KinematicsError(
+            f"filter: {len(trajectories)} trajectories, {len(closing)} closing indices, {len(synergies)} synergies"
+        )
+    by_length: dict[int, list[int]] = {}
+    for b, T in enumerate(trajectories):
+        shape = np.shape(T)
+        if len(shape) != 3 or shape[1:] != (4, 4) or shape[0] == 0:
+            raise KinematicsError(f"filter: trajectory {b} must be (M, 4, 4) poses with M >= 1; found {shape}")
+        if not 0 <= int(closing[b]) < shape[0]:
+            raise KinematicsError(f"filter: trajectory {b}: closing index {closing[b]} outside 0..{shape[0] - 1}")
+        if synergies[b] not in known_synergies:
+            raise KinematicsError(
+                f"filter: trajectory {b}: unknown synergy '{synergies[b]}'; known {sorted(known_synergies)}"
+            )
+        by_length.setdefault(shape[0], []).append(b)
+    for rows in by_length.values():
+        T = np.stack([np.asarray(trajectories[b], dtype=float) for b in rows])  # (G, M, 4, 4)
+        finite = np.isfinite(T).all(axis=(-1, -2))
+        Tf = np.where(finite[..., None, None], T, np.eye(4))
+        R = Tf[..., :3, :3]
+        rigid = np.abs(np.einsum("gmij,gmkj->gmik", R, R) - np.eye(3)).max(axis=(-1, -2)) <= 1e-6
+        rigid &= np.abs(np.linalg.det(R) - 1) <= 1e-6
+        rigid &= np.abs(Tf[..., 3, :] - [0, 0, 0, 1]).max(axis=-1) <= 1e-9
+        bad = ~(finite & rigid)
+        if bad.any():
+            g, w = np.argwhere(bad)[0]
+            what = "contains NaN or inf" if not finite[g, w] else "is not a rigid transform"
+            raise KinematicsError(f"filter: trajectory {rows[g]}, waypoint {w}: the pose {what}")
 
 
 def compress(T: np.ndarray, closing: int, cfg: FilterConfig) -> tuple[np.ndarray, int]:
@@ -153,6 +201,7 @@ class FeasibilityFilter:
         self, trajectories: list[np.ndarray], closing: list[int], synergies: list[str], q_seed: np.ndarray | None = None
     ) -> list[Verdict]:
         """Verdicts for many adapted trajectories (each (M,4,4) world-frame TCP poses)."""
+        check_trajectories(trajectories, closing, synergies, self.preshape)
         B = len(trajectories)
         if B == 0:
             return []
@@ -176,7 +225,10 @@ class FeasibilityFilter:
         verdicts: list[Verdict | None] = [None] * B
         q_all = [np.empty((n, self.kin.n)) for n in lengths]
         alive = np.arange(B)
-        q_prev = np.broadcast_to(self.platform.home if q_seed is None else q_seed, (B, self.kin.n)).copy()
+        q0 = np.asarray(self.platform.home if q_seed is None else q_seed, float)
+        q_prev = np.broadcast_to(q0, (B, self.kin.n)).copy()
+        beyond = np.zeros(B, bool)  # certainly out of reach at the first waypoint: no search can help
+        no_ik = np.full(B, -1)  # the kept waypoint where the fast pass found no IK solution
         for i in range(int(lengths.max())):
             alive = alive[lengths[alive] > i]
             if alive.size == 0:
@@ -188,6 +240,8 @@ class FeasibilityFilter:
             for k in np.flatnonzero(~ok):
                 b, w = alive[k], int(kept[alive[k]][0][i])
                 if not res.success[k]:
+                    beyond[b] = i == 0 and not np.isfinite(res.position_error[k])
+                    no_ik[b] = i
                     off = (
                         f"{res.position_error[k] * 1e3:.1f} mm off"
                         if np.isfinite(res.position_error[k])
@@ -206,13 +260,61 @@ class FeasibilityFilter:
             idx, close = kept[b]
             v = self._collisions(q_all[b], idx, close, synergies[b])
             verdicts[b] = v or Verdict(True, "feasible", "", -1, q_all[b], idx)
+        if self.cfg.search:
+            self._search(
+                verdicts,
+                [b for b in range(B) if not verdicts[b].feasible and not beyond[b]],
+                no_ik,
+                waypoints,
+                kept,
+                _BranchSearch(self, waypoints, lengths, [kept[b][1] for b in range(B)], synergies, q0),
+            )
         return verdicts
+
+    def _search(self, verdicts, rows, no_ik, waypoints, kept, search: _BranchSearch) -> None:
+        """Replace the verdicts of ``rows`` by feasible ones where the branch search finds a path: first over IK
+        branches and jumps alone, each complete path then checked for collision as the fast pass checks; where every
+        path found collides, again with the collision check on every motion pruning the branches. Where the fast
+        pass found no IK solution at a waypoint, ``search_probe`` more random seeds are tried there first: if none
+        solves it, no branch can pass it and the search is skipped."""
+        probe = [b for b in rows if no_ik[b] >= 0]
+        if probe and self.cfg.search_probe:
+            start = self.cfg.ik_restarts
+            seeds = self.kin.seeds[start : start + self.cfg.search_probe]
+            T = waypoints[np.repeat(probe, len(seeds)), np.repeat(no_ik[probe], len(seeds))]
+            res = self.kin.ik_batch(T, np.tile(seeds, (len(probe), 1)), restarts=0, local=False)
+            solvable = res.success.reshape(len(probe), len(seeds)).any(axis=1)
+            hopeless = {b for b, ok in zip(probe, solvable, strict=True) if not ok}
+            for b in hopeless:
+                verdicts[b] = self._noted(verdicts[b], f"nor from {len(seeds)} more random seeds")
+            rows = [b for b in rows if b not in hopeless]
+        retry = []
+        for b, (paths, note) in zip(rows, search.run(rows, collide=False), strict=True):
+            if not self._accept(verdicts, b, paths, kept, search.synergies):
+                (retry if paths else []).append(b)
+                verdicts[b] = self._noted(verdicts[b], note)
+        for b, (paths, note) in zip(retry, search.run(retry, collide=True), strict=True):
+            if not self._accept(verdicts, b, paths, kept, search.synergies):
+                verdicts[b] = self._noted(verdicts[b], note or "branch search: every path found collides")
+
+    def _accept(self, verdicts, b, paths, kept, synergies) -> bool:
+        idx, close = kept[b]
+        for q in paths:
+            if self._collisions(q, idx, close, synergies[b]) is None:  # the one check, on the path found
+                verdicts[b] = Verdict(True, "feasible (branch search)", "", -1, q, idx)
+                return True
+        return False
+
+    @staticmethod
+    def _noted(v: Verdict, note: str) -> Verdict:
+        return v if not note or note in v.reason else Verdict(False, f"{v.reason}; {note}", v.check, v.waypoint)
 
     # -- reference ----------------------------------------------------------------------------------------------
     def filter_reference(self, T: np.ndarray, closing: int, synergy: str, q_seed=None) -> Verdict:
         """One trajectory, one waypoint at a time (single IK solves with every restart, then every collision pair
         tested at every configuration): the plain version the batched filter is checked against, and the
         benchmark's baseline."""
+        check_trajectories([T], [closing], [synergy], self.preshape)
         idx, close = compress(T, closing, self.cfg)
         q = self.platform.home if q_seed is None else q_seed
         qs = []
@@ -228,3 +330,207 @@ class FeasibilityFilter:
             qs.append(q)
         v = self._collisions(np.array(qs), idx, close, synergy, exhaustive=True)
         return v or Verdict(True, "feasible", "", -1, np.array(qs), idx)
+
+
+@dataclass
+class _Layer:
+    """The branches kept at one kept waypoint, for all the searched trajectories: configurations, the trajectory
+    each belongs to, and its parent (an index into the previous layer; -1 at the first waypoint)."""
+
+    q: np.ndarray
+    owner: np.ndarray
+    parent: np.ndarray
+
+    def extend(self, other: _Layer) -> np.ndarray:
+        """Append ``other``'s nodes; returns their indices here."""
+        start = len(self.owner)
+        self.q, self.owner = np.vstack([self.q, other.q]), np.concatenate([self.owner, other.owner])
+        self.parent = np.concatenate([self.parent, other.parent])
+        return np.arange(start, len(self.owner))
+
+
+class _BranchSearch:
+    """Look for a joint path through the kept waypoints of trajectories the fast pass rejected.
+
+    A beam over IK branches, waypoint by waypoint, for all the trajectories at once: at the first waypoint the
+    solutions from ``search_seeds`` diverse seeds; at each next waypoint, from every branch, the warm-started
+    solution and, where that one fails (no solution, a joint jump, a collision at the waypoint or on the way to it),
+    alternatives continuing from the same branch: the seeds moved along the arm's self-motion (the Jacobian's null
+    space, redundant arms) and the solver's small perturbations. A child is kept only if it is within the jump bound
+    of its parent (and, with ``collide``, if the motion to it is collision-free by the filter's own motion check);
+    children closer than ``same_branch`` merge, at most ``beam`` per waypoint. When every branch of a trajectory
+    dies at a waypoint, the waypoints before it are re-expanded with every alternative (not only where the warm start
+    failed), one more step back each time, up to ``backtrack`` waypoints back.
+    """
+
+    def __init__(self, filt: FeasibilityFilter, waypoints, lengths, closing, synergies, q_seed):
+        self.f, self.cfg, self.kin = filt, filt.cfg, filt.kin
+        self.waypoints, self.lengths, self.closing, self.synergies = waypoints, lengths, closing, synergies
+        self.q_seed = q_seed
+        self.collide = False
+
+    def run(self, rows: list[int], collide: bool) -> list[tuple[list[np.ndarray], str]]:
+        """Per row: the joint paths (m, n) found (one per surviving branch at the last waypoint; [] if none) and, if
+        none, what the search reached. ``collide``: motions are checked for collision as branches grow."""
+        if not rows:
+            return []
+        self.collide = collide
+        cfg, kin = self.cfg, self.kin
+        rows = np.asarray(rows)
+        starts = np.vstack([self.q_seed[None], kin.seeds[: max(0, cfg.search_seeds - 1)]])
+        item = np.repeat(rows, len(starts))
+        res = kin.ik_batch(self.waypoints[item, 0], np.tile(starts, (len(rows), 1)), restarts=0, local=False)
+        ok = np.flatnonzero(res.success)
+        if collide:
+            ok = ok[self._free(None, res.q[ok], item[ok], 0)]
+        layers = [self._select(res.q[ok], item[ok], np.full(len(ok), -1))]
+        reached = np.full(int(rows.max()) + 1, -1)
+        reached[np.unique(layers[0].owner)] = 0
+        for k in range(1, int(self.lengths[rows].max())):
+            prev = layers[-1]
+            parents = np.flatnonzero(self.lengths[prev.owner] > k)
+            if parents.size == 0:
+                break
+            layer = self._select(*self._grow(prev, parents, k, force=False))
+            dead = np.setdiff1d(prev.owner[parents], layer.owner)
+            for d in range(1, cfg.backtrack + 1):
+                if dead.size == 0 or k - d < 1:
+                    break
+                dead = self._backtrack(layers, layer, dead, k, k - d)
+            layers.append(layer)
+            reached[np.unique(layer.owner)] = k
+        out = []
+        for b in rows:
+            last = int(self.lengths[b]) - 1
+            ends = np.flatnonzero(layers[last].owner == b) if last < len(layers) else []
+            if len(ends) == 0:
+                why = "collision-free " if collide else ""
+                w = reached[b] + 1
+                out.append(([], f"branch search: no {why}IK branch passes kept waypoint {w} of {self.lengths[b]}"))
+                continue
+            paths = []
+            for end in ends:
+                path, j = [], end
+                for t in range(last, -1, -1):
+                    path.append(layers[t].q[j])
+                    j = layers[t].parent[j]
+                paths.append(np.array(path[::-1]))
+            out.append((paths, ""))
+        return out
+
+    def _backtrack(self, layers, layer_k, dead, k, j) -> np.ndarray:
+        """Re-expand kept waypoint j of the trajectories ``dead`` (no branch reaches k) with every alternative from
+        waypoint j-1, drop what is already there (dead ends), propagate the new branches to k and add them to the
+        layers; returns the trajectories still dead."""
+        prev = layers[j - 1]
+        parents = np.flatnonzero(np.isin(prev.owner, dead))
+        old = np.isin(layers[j].owner, dead)
+        fresh = self._select(
+            *self._grow(prev, parents, j, force=True), blocked=(layers[j].q[old], layers[j].owner[old])
+        )
+        frontier = layers[j].extend(fresh)
+        for t in range(j + 1, k + 1):
+            if frontier.size == 0:
+                break
+            grown = self._select(*self._grow(layers[t - 1], frontier, t, force=False))
+            frontier = (layer_k if t == k else layers[t]).extend(grown)
+        return np.setdiff1d(dead, layer_k.owner)
+
+    def _grow(self, prev: _Layer, parents: np.ndarray, k: int, force: bool):
+        """Candidate children at kept waypoint k of the nodes ``parents`` of ``prev``: (q, owner, parent) of the
+        valid ones, the warm-started ones first."""
+        cfg, kin = self.cfg, self.kin
+        P, owner = prev.q[parents], prev.owner[parents]
+        T = self.waypoints[owner, k]
+        res = kin.ik_batch(T, P, restarts=0, local=False)
+        good = res.success & (np.abs(res.q - P).max(axis=1) <= cfg.max_joint_jump)
+        idx = np.flatnonzero(good)
+        if self.collide:
+            good[idx[~self._free(P[idx], res.q[idx], owner[idx], k)]] = False
+            idx = np.flatnonzero(good)
+        rows, Qs = [idx], [res.q[idx]]
+        alt = np.arange(len(P)) if force else np.flatnonzero(~good)
+        if alt.size:
+            offsets = self._offsets(P[alt])  # (len(alt), A, n)
+            par = np.repeat(alt, offsets.shape[1])
+            seeds = np.clip((P[alt, None] + offsets).reshape(-1, kin.n), kin.lower, kin.upper)
+            r2 = kin.ik_batch(T[par], seeds, restarts=0, local=False)
+            j = np.flatnonzero(r2.success & (np.abs(r2.q - P[par]).max(axis=1) <= cfg.max_joint_jump))
+            if self.collide:
+                j = j[self._free(P[par[j]], r2.q[j], owner[par[j]], k)]
+            rows.append(par[j])
+            Qs.append(r2.q[j])
+        r = np.concatenate(rows)
+        return np.vstack(Qs), owner[r], parents[r]
+
+    def _offsets(self, P):
+        """Seeds around each parent: along its self-motion (null space of the Jacobian, n > 6) and the solver's
+        small perturbations."""
+        kin = self.kin
+        parts = [np.broadcast_to(kin.local, (len(P), *kin.local.shape))]
+        if kin.n > 6 and self.cfg.null_steps and len(P):
+            v = np.linalg.svd(kin.jacobian(P))[2][:, -1]  # (N, n): the direction J does not see
+            parts.insert(0, np.asarray(self.cfg.null_steps)[None, :, None] * v[:, None, :])
+        return np.concatenate(parts, axis=1)
+
+    def _free(self, P, Q, owner, k) -> np.ndarray:
+        """Whether each motion P[i] -> Q[i] (or the configuration Q[i] alone, P None) is collision-free, checked as
+        the filter checks it (``motion_configs``; contact with the object allowed from the closing waypoint on)."""
+        f, c = self.f, self.f.checker
+        out = np.ones(len(Q), bool)
+        if P is None:
+            configs, edge = Q, np.arange(len(Q))
+        else:  # every edge sampled at once: n_seg steps of at most motion_step, ending on Q[i] (P[i] is checked)
+            n_seg = np.maximum(1, np.ceil(np.abs(Q - P).max(axis=1, initial=0) / f.cfg.motion_step)).astype(int)
+            edge = np.repeat(np.arange(len(Q)), n_seg)
+            frac = (np.arange(len(edge)) - np.repeat(np.cumsum(n_seg) - n_seg, n_seg) + 1) / n_seg[edge]
+            configs = P[edge] + (Q - P)[edge] * frac[:, None]
+        start = np.searchsorted(edge, np.arange(len(Q)))
+        stop = np.searchsorted(edge, np.arange(len(Q)), side="right")
+        groups: dict[tuple[str, bool], list[int]] = {}
+        for i, b in enumerate(owner):
+            groups.setdefault((self.synergies[b], k >= self.closing[b]), []).append(i)
+        try:
+            for (synergy, allowed), members in groups.items():
+                c.set_gripper(f.preshape[synergy])
+                if f.object_body is not None:
+                    c.allow_contact(f.object_body, f.gripper_links, allowed=allowed)
+                for i in members:
+                    out[i] = c.first_collision(configs[start[i] : stop[i]]) < 0
+        finally:
+            if f.object_body is not None:
+                c.allow_contact(f.object_body, f.gripper_links, allowed=False)
+        return out
+
+    def _select(self, Q, owner, parent, blocked=None) -> _Layer:
+        """At most ``beam`` candidates per trajectory, in order, none within ``same_branch`` of an earlier candidate
+        of the same trajectory or of a ``blocked`` (q, owner) node."""
+        nb = 0 if blocked is None else len(blocked[1])
+        if nb:
+            Q, owner = np.vstack([blocked[0], Q]), np.concatenate([blocked[1], owner])
+        order = np.argsort(owner, kind="stable")
+        o = owner[order]
+        first = np.searchsorted(o, o)  # start of each candidate's group
+        rank = np.arange(len(o)) - first
+        dup = np.zeros(len(o), bool)
+        width = int(rank.max(initial=-1)) + 1
+        groups = np.unique(first)
+        chunk = max(1, 2_000_000 // max(1, width * width * Q.shape[1]))
+        for g0 in range(0, len(groups), chunk):  # pairwise max-abs distances within each group, padded
+            gs = groups[g0 : g0 + chunk]
+            pad = np.full((len(gs), width, Q.shape[1]), 1e9)  # padding: far from everything
+            sel = np.isin(first, gs)
+            gi = np.searchsorted(gs, first[sel])
+            pad[gi, rank[sel]] = Q[order[sel]]
+            dist = np.abs(pad[:, :, None] - pad[:, None]).max(axis=-1)  # (g, w, w)
+            close = np.tril(dist <= self.cfg.same_branch, k=-1).any(axis=2)  # an earlier one within reach
+            dup[np.flatnonzero(sel)] = close[gi, rank[sel]]
+        keep = ~dup & (order >= nb)  # blocked nodes only suppress
+        kept_rank = np.cumsum(keep) - 1
+        new_group = np.r_[True, o[1:] != o[:-1]]
+        base = np.maximum.accumulate(np.where(new_group, np.arange(len(o)), 0))
+        before = np.concatenate([[0], np.cumsum(keep)])[base]
+        start_rank = kept_rank - before
+        keep &= start_rank < self.cfg.beam
+        chosen = np.sort(order[keep]) - nb
+        return _Layer(Q[nb:][chosen], owner[nb:][chosen], np.asarray(parent)[chosen].astype(int))
