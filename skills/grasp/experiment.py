@@ -6,6 +6,10 @@ translation only (``grid`` x ``grid`` positions, counts 0..5) and translation + 
 positions x 2 rotations about y in [0, pi/6] x 3 about z in [0, 4 pi/3], counts 0..30), at each height. Then a random
 sample of the feasible adapted grasps is executed in simulation at its new pose, beside the same trajectories at
 ``O_sim``: the grasp success rate the paper did not measure.
+
+The grid is in the paper's frame: x lateral in [-0.4, 0.4], y pointing away from the robot in [0.2, 0.9], z up. The
+robot faces +x of its base frame, so a grid point maps to base = (y, -x, z) (``paper_to_base``), then to the world
+by the base pose; the rotation grid's axes follow the same map (its tilt is about the paper's y, the base's x).
 """
 
 from __future__ import annotations
@@ -25,10 +29,18 @@ from scipy.spatial.transform import Rotation
 
 from qdgrasp.platforms import load_platform
 from qdgrasp.skills.grasp.adapt import adapt
-from qdgrasp.skills.grasp.feasibility import FeasibilityFilter
+from qdgrasp.skills.grasp.feasibility import FeasibilityFilter, FilterConfig
 from qdgrasp.skills.grasp.repertoire import Repertoire
 
-X_RANGE, Y_RANGE = (-0.4, 0.4), (0.2, 0.9)
+X_RANGE, Y_RANGE = (-0.4, 0.4), (0.2, 0.9)  # paper frame: x lateral, y away from the robot
+# paper axes as base-frame vectors (columns): paper x -> base -y, paper y -> base +x, z -> z; base = M @ paper
+PAPER_TO_BASE = np.array([[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+FRAME_NOTE = "paper frame: x lateral, y away from the robot; base = (y, -x, z)"
+
+
+def paper_to_base(xyz) -> np.ndarray:
+    """Grid coordinates (paper frame) to the robot's base frame: (x, y, z) -> (y, -x, z)."""
+    return np.asarray(xyz, float) @ PAPER_TO_BASE.T
 
 
 @dataclass
@@ -44,14 +56,19 @@ class GridResult:
     feasible_examples: list  # (T_W_O, trajectory index, verdict) for the execution check
 
 
-def _poses(rep: Repertoire, xs, ys, height, rotations):
+def _poses(rep: Repertoire, T_W_B: np.ndarray, xs, ys, height, rotations):
+    """Object poses at paper-frame grid points (x, y) and ``height`` above the training pose, each turned by the
+    paper-frame rotations (about the object's position); world frame."""
+    R_WB = T_W_B[:3, :3]
     out = []
     for x in xs:
         for y in ys:
             for R in rotations:
                 T = rep.T_W_Osim.copy()
-                T[:3, :3] = R @ T[:3, :3]
-                T[:3, 3] = [x, y, rep.T_W_Osim[2, 3] + height]
+                T[:3, :3] = R_WB @ PAPER_TO_BASE @ R @ PAPER_TO_BASE.T @ R_WB.T @ T[:3, :3]
+                base = paper_to_base([x, y, 0.0])
+                base[2] = (np.linalg.inv(T_W_B) @ rep.T_W_Osim[:, 3])[2] + height
+                T[:3, 3] = (T_W_B @ np.append(base, 1.0))[:3]
                 out.append(T)
     return np.array(out)
 
@@ -69,8 +86,14 @@ class GridPairs:
     keys: list  # (pose index, pick index)
 
 
-def grid_pairs(rep: Repertoire, kind: str, grid: int, height: float, picks: np.ndarray) -> GridPairs:
-    if kind == "translation":
+def grid_pairs(
+    rep: Repertoire, kind: str, grid: int, height: float, picks: np.ndarray, T_W_B=None, seed: int = 0
+) -> GridPairs:
+    """``kind``: "translation", "rotation" (the paper's 6 rotations at half the positions per axis) or
+    "random_rotation" (every position with its own random yaw and a tilt of up to 30 degrees about a random
+    horizontal axis: the rotated grid the filter is verified on)."""
+    T_W_B = np.eye(4) if T_W_B is None else np.asarray(T_W_B, float)
+    if kind in ("translation", "random_rotation"):
         n = grid
         rotations = [np.eye(3)]
     else:
@@ -81,7 +104,15 @@ def grid_pairs(rep: Repertoire, kind: str, grid: int, height: float, picks: np.n
             for rz in np.linspace(0, 4 * np.pi / 3, 3)
         ]
     xs, ys = np.linspace(*X_RANGE, n), np.linspace(*Y_RANGE, n)
-    poses = _poses(rep, xs, ys, height, rotations)
+    poses = _poses(rep, T_W_B, xs, ys, height, rotations)
+    if kind == "random_rotation":
+        rng = np.random.default_rng(seed)
+        axis = rng.uniform(0, 2 * np.pi, len(poses))
+        tilt = Rotation.from_rotvec(
+            np.radians(rng.uniform(0, 30, len(poses)))[:, None] * np.c_[np.cos(axis), np.sin(axis), 0 * axis]
+        )
+        R = (Rotation.from_euler("z", rng.uniform(0, 2 * np.pi, len(poses))[:, None]) * tilt).as_matrix()
+        poses[:, :3, :3] = T_W_B[:3, :3] @ R @ T_W_B[:3, :3].T @ poses[:, :3, :3]
     out = GridPairs(poses, n, len(rotations), [], [], [], [])
     for j, k in enumerate(picks):
         t = rep.trajectories[k]
@@ -94,17 +125,17 @@ def grid_pairs(rep: Repertoire, kind: str, grid: int, height: float, picks: np.n
     return out
 
 
-def grid_filter(platform) -> FeasibilityFilter:
+def grid_filter(platform, cfg: FilterConfig | None = None) -> FeasibilityFilter:
     """The filter of the experiment: the robot and the table."""
     checker = platform.collision()
     checker.add_table(0.0)
-    return FeasibilityFilter(platform, checker)
+    return FeasibilityFilter(platform, checker, cfg=cfg or FilterConfig())
 
 
 def run_grid(platform, rep: Repertoire, kind: str, grid: int, height: float, picks: np.ndarray) -> GridResult:
     filt = grid_filter(platform)
     t0 = time.perf_counter()
-    pairs = grid_pairs(rep, kind, grid, height, picks)
+    pairs = grid_pairs(rep, kind, grid, height, picks, platform.T_W_B)
     verdicts = filt.filter_batch(pairs.trajectories, pairs.closing, pairs.synergies)
     seconds = time.perf_counter() - t0
     counts = np.zeros(len(pairs.poses), int)
@@ -131,9 +162,9 @@ def plot_grid(res: GridResult, out: Path) -> Path:
         extent=[res.xs[0], res.xs[-1], res.ys[0], res.ys[-1]],
     )
     fig.colorbar(im, ax=ax, label=f"valid trajectories (of {res.maximum})")
-    ax.set_xlabel("x (m, robot base)")
-    ax.set_ylabel("y (m)")
-    ax.set_title(f"{res.object}: {res.kind}, z = {res.height:.1f} m")
+    ax.set_xlabel("x (m, lateral; base y = -x)")
+    ax.set_ylabel("y (m, away from the robot; base x = y)")
+    ax.set_title(f"{res.object}: {res.kind}, z = {res.height:.1f} m\n{FRAME_NOTE}", fontsize=9)
     fig.tight_layout()
     path = out / f"{res.object}_{res.kind}_z{res.height:.1f}.png"
     fig.savefig(path, dpi=110)
@@ -191,6 +222,7 @@ def run_experiment(
         "grid": grid,
         "trajectories": trajectories,
         "heights": list(heights),
+        "frame": FRAME_NOTE,
         "objects": {},
     }
     rows = []
@@ -217,7 +249,20 @@ def run_experiment(
                     }
                 )
                 for (i, x), (j, y) in ((a, b) for a in enumerate(res.xs) for b in enumerate(res.ys)):
-                    rows.append([obj, kind, h, f"{x:.4f}", f"{y:.4f}", int(res.counts[i, j]), res.maximum])
+                    bx, by, _ = paper_to_base([x, y, 0.0])
+                    rows.append(
+                        [
+                            obj,
+                            kind,
+                            h,
+                            f"{x:.4f}",
+                            f"{y:.4f}",
+                            f"{bx:.4f}",
+                            f"{by:.4f}",
+                            int(res.counts[i, j]),
+                            res.maximum,
+                        ]
+                    )
                 progress(
                     f"{obj} {kind} z={h}: {100 * entry['grids'][-1]['feasible_fraction']:.1f}% feasible, "
                     f"{n_pairs} (trajectory, pose) pairs in {res.seconds:.1f} s -> {png}"
@@ -227,7 +272,7 @@ def run_experiment(
         summary["objects"][obj] = entry
     with open(out / "adaptation.csv", "w", newline="") as f:
         w = csv.writer(f)
-        w.writerow(["object", "kind", "height", "x", "y", "valid", "max"])
+        w.writerow(["object", "kind", "height", "x", "y", "base_x", "base_y", "valid", "max"])
         w.writerows(rows)
     (out / "adaptation.json").write_text(json.dumps(summary, indent=2))
     return summary
