@@ -3,11 +3,14 @@ replay any joint path through.
 
 ``IndependentReference`` solves IK with placo's QP solver (not the project's compiled Levenberg-Marquardt), seeded
 from its own random configurations, and searches a layered graph: at the first kept waypoint the solutions from
-``seeds`` random starts; at each next one, from every node, placo warm-started at it and, where that leaves fewer
-than two branches on a redundant arm, also with the last joint locked at the node's value plus each of ``sweep`` (a
-sampled search over the redundant joint, the other joints solved by the QP). An edge is kept when the joint jump is
-within the bound and the straight joint motion is collision-free (the project's collision checker, every pair
-exact). It returns the joint path it found, so a disagreement can be replayed.
+``seeds`` random starts (until twice ``width`` distinct ones); at each next one, from every node, placo warm-started
+at it and, where that leaves fewer than two branches on a redundant arm, also with the last joint locked at the
+node's value plus each of ``sweep`` (a sampled search over the redundant joint, the other joints solved by the QP).
+An edge is kept when the joint jump is within the bound and the straight joint motion is collision-free (the
+project's collision checker, every pair exact). It returns the joint path it found, so a disagreement can be
+replayed. It is weaker than the filter on the UR5 (placo converges from ~5 % of random seeds on some targets, and
+each solution has up to 2^6 equivalents 2 pi apart): a pair only the filter solves is a "reference miss", whose
+filter path is still re-checked.
 
 ``replay`` is the judge: a path is valid when it is within the platform's joint limits, every joint jump is within
 the bound, pinocchio's FK of the full robot model (not the filter's chain) reaches every kept waypoint within the
@@ -30,10 +33,10 @@ class IndependentReference:
     def __init__(
         self,
         filt: FeasibilityFilter,
-        seeds: int = 24,
+        seeds: int = 64,
         width: int = 6,
         sweep=(-0.6, -0.3, 0.3, 0.6),
-        steps: int = 60,
+        steps: int = 80,
         seed: int = 12345,
     ):
         p = filt.platform
@@ -63,9 +66,14 @@ class IndependentReference:
         self.task = self.solver.add_frame_task(self.tcp.link, np.eye(4))
         self.task.configure("tcp", "soft", 1.0, 1.0)
         self.solver.add_regularization_task(1e-6)
-        rng = np.random.default_rng(seed)
+        rng = np.random.default_rng(seed)  # half over the whole range, half within +-pi (wrapped joints)
         lo, hi = np.maximum(self.lower, -np.pi), np.minimum(self.upper, np.pi)
-        self.starts = rng.uniform(lo, hi, size=(seeds, self.n))
+        self.starts = np.vstack(
+            [
+                rng.uniform(self.lower, self.upper, (seeds // 2, self.n)),
+                rng.uniform(lo, hi, (seeds - seeds // 2, self.n)),
+            ]
+        )
 
     # -- IK (placo) -----------------------------------------------------------------------------------------------
     def _solve(self, T_W_tcp: np.ndarray, q0: np.ndarray, lock: int | None = None) -> np.ndarray | None:
@@ -98,8 +106,13 @@ class IndependentReference:
         f = self.filt
         idx, close = compress(T, closing, f.cfg)
         q_seed = self.platform.home if q_seed is None else q_seed
-        nodes = [q for q in (self._solve(T[idx[0]], s) for s in [q_seed, *self.starts]) if q is not None]
-        nodes = [q for q in self._distinct(nodes) if self._free(None, q, close <= 0, synergy)]
+        nodes: list[np.ndarray] = []
+        for s in [q_seed, *self.starts]:  # dense multi-start, until 2 x width distinct free solutions
+            q = self._solve(T[idx[0]], s)
+            if q is not None and self._free(None, q, close <= 0, synergy):
+                nodes = self._distinct([*nodes, q], 2 * self.width)
+                if len(nodes) == 2 * self.width:
+                    break
         layers = [(np.array(nodes).reshape(-1, self.n), np.full(len(nodes), -1))]
         for k in range(1, len(idx)):
             Q, parents = [], []
@@ -127,15 +140,15 @@ class IndependentReference:
             j = parent[j]
         return np.array(path[::-1]), idx
 
-    def _distinct_index(self, Q) -> list[int]:
+    def _distinct_index(self, Q, width: int | None = None) -> list[int]:
         keep: list[int] = []
         for i, q in enumerate(Q):
-            if len(keep) < self.width and all(np.abs(q - Q[j]).max() > 0.05 for j in keep):
+            if len(keep) < (width or self.width) and all(np.abs(q - Q[j]).max() > 0.05 for j in keep):
                 keep.append(i)
         return keep
 
-    def _distinct(self, Q) -> list[np.ndarray]:
-        return [Q[i] for i in self._distinct_index(Q)]
+    def _distinct(self, Q, width: int | None = None) -> list[np.ndarray]:
+        return [Q[i] for i in self._distinct_index(Q, width)]
 
     def _free(self, qa, qb, allowed: bool, synergy: str) -> bool:
         f, c = self.filt, self.filt.checker
