@@ -60,6 +60,7 @@ class CollisionChecker:
         self._link_of = [self.model.frames[g.parentFrame].name for g in self.geom.geometryObjects]
         self.n_robot_geoms = self.geom.ngeoms
         self.bodies: dict[str, list[int]] = {}
+        self._pairs_of: dict[tuple[str, frozenset[str]], list[int]] = {}  # (body, links) -> pair indices
         self._arm_idx = np.array([self.model.joints[self.model.getJointId(j)].idx_q for j in platform.arm_joints])
         self._q_ref = pin.neutral(self.model)
         self._gripper_idx = {j: self.model.joints[self.model.getJointId(j)].idx_q for j in platform.gripper.joints}
@@ -114,6 +115,7 @@ class CollisionChecker:
         self._rebuild_pairs()
 
     def _rebuild_pairs(self) -> None:
+        self._pairs_of.clear()
         pairs = list(self.geom.collisionPairs)[: self.n_self_pairs]
         self.geom.removeAllCollisionPairs()
         for p in pairs:
@@ -143,10 +145,17 @@ class CollisionChecker:
         (self._allowed.add if allowed else self._allowed.discard)(key)
 
     def _toggle(self, body: str, links, active: bool) -> None:
-        gid = self.geom.getGeometryId(body)
-        for k, pair in enumerate(self.geom.collisionPairs):
-            if pair.second == gid and self._link_of[pair.first] in links:
-                (self.gdata.activateCollisionPair if active else self.gdata.deactivateCollisionPair)(k)
+        key = (body, frozenset(links))
+        if key not in self._pairs_of:  # the pair list only changes with the bodies (_rebuild_pairs)
+            gid = self.geom.getGeometryId(body)
+            self._pairs_of[key] = [
+                k
+                for k, pair in enumerate(self.geom.collisionPairs)
+                if pair.second == gid and self._link_of[pair.first] in links
+            ]
+        switch = self.gdata.activateCollisionPair if active else self.gdata.deactivateCollisionPair
+        for k in self._pairs_of[key]:
+            switch(k)
 
     def gripper_links(self) -> set[str]:
         """The TCP link and every link below it (the hand): the links allowed to touch a grasped object."""

@@ -141,7 +141,7 @@ class FeasibilityFilter:
 
     # -- shared per-trajectory collision pass -------------------------------------------------------------------
     def _collisions(
-        self, q: np.ndarray, idx: np.ndarray, closing: int, synergy: str, exhaustive: bool = False
+        self, q: np.ndarray, idx: np.ndarray, closing: int, synergy: str, exhaustive: bool = False, name: bool = True
     ) -> Verdict | None:
         """Check the waypoints ``q`` (trajectory indices ``idx``) and the motion between them, in order: before the
         closing waypoint with finger-object contact forbidden, from it on with contact allowed. ``exhaustive``:
@@ -151,7 +151,7 @@ class FeasibilityFilter:
         configs, owner = motion_configs(q, self.cfg.motion_step)
         if self.object_body is None:  # nothing to allow: the whole motion at once
             k = c.first_collision(configs, exhaustive)
-            return self._collision_verdict(configs[k], owner, k, idx) if k >= 0 else None
+            return self._collision_verdict(configs[k], owner, k, idx, name) if k >= 0 else None
         split = int(np.searchsorted(owner, closing))
         try:
             for lo, hi, allowed in ((0, split, False), (split, len(configs), True)):
@@ -160,16 +160,19 @@ class FeasibilityFilter:
                 c.allow_contact(self.object_body, self.gripper_links, allowed=allowed)
                 k = c.first_collision(configs[lo:hi], exhaustive)
                 if k >= 0:  # named with the same contacts allowed
-                    return self._collision_verdict(configs[lo + k], owner, lo + k, idx)
+                    return self._collision_verdict(configs[lo + k], owner, lo + k, idx, name)
         finally:
             c.allow_contact(self.object_body, self.gripper_links, allowed=False)
         return None
 
-    def _collision_verdict(self, qc: np.ndarray, owner: np.ndarray, k: int, idx: np.ndarray) -> Verdict:
+    def _collision_verdict(self, qc: np.ndarray, owner: np.ndarray, k: int, idx: np.ndarray, name: bool) -> Verdict:
+        """The rejection; ``name``: find the colliding pairs (every pair tested: ~1 ms with an object mesh)."""
+        w = int(idx[owner[k]])
+        if not name:
+            return Verdict(False, f"collision at or before waypoint {w}", "collision", w)
         rep = self.checker.check(qc)
         kind = "self_collision" if rep.self_pairs else "environment_collision"
         at_waypoint = k + 1 == len(owner) or owner[k + 1] != owner[k]
-        w = int(idx[owner[k]])
         where = "at" if at_waypoint else "on the way to"
         return Verdict(False, f"{kind.replace('_', ' ')} {where} waypoint {w}: {rep.reason}", kind, w)
 
@@ -300,7 +303,7 @@ class FeasibilityFilter:
     def _accept(self, verdicts, b, paths, kept, synergies) -> bool:
         idx, close = kept[b]
         for q in paths:
-            if self._collisions(q, idx, close, synergies[b]) is None:  # the one check, on the path found
+            if self._collisions(q, idx, close, synergies[b], name=False) is None:  # the one check, on the path found
                 verdicts[b] = Verdict(True, "feasible (branch search)", "", -1, q, idx)
                 return True
         return False
