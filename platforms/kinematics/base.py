@@ -56,14 +56,24 @@ class Kinematics(abc.ABC):
         )
 
     def ik_batch(
-        self, T_targets: np.ndarray, q0: np.ndarray | None = None, restarts: int | None = None, local: bool = True
+        self,
+        T_targets: np.ndarray,
+        q0: np.ndarray | None = None,
+        restarts: int | None = None,
+        local: bool = True,
+        checked: bool = False,
     ) -> IKResult:
         """Many targets (B,4,4); ``q0`` is one seed (n,) for all or one per target (B,n); ``restarts`` as in ``ik``;
-        ``local=False``: no perturbed restarts around the seed either (one descent from exactly ``q0``)."""
+        ``local=False``: no perturbed restarts around the seed either (one descent from exactly ``q0``);
+        ``checked=True``: the caller has validated targets and seeds (finite, rigid, the right shapes), which are not
+        checked again (the filter's search makes thousands of small calls: the check cost more than the solve)."""
+        offsets = self.local if local else self.local[:0]
+        if checked:
+            return self._ik(
+                T_targets, np.broadcast_to(q0, (len(T_targets), self.n)).copy(), self._restarts(restarts), offsets
+            )
         T = self._check_targets(T_targets, single=False)
-        return self._ik(
-            T, self._seed(q0, T.shape[0]), self._restarts(restarts), self.local if local else self.local[:0]
-        )
+        return self._ik(T, self._seed(q0, T.shape[0]), self._restarts(restarts), offsets)
 
     def _restarts(self, count: int | None) -> np.ndarray:
         if count is None:

@@ -183,12 +183,14 @@ class FeasibilityFilter:
             res = IKResult(q_prev.copy(), np.zeros(len(T), bool), *np.full((2, len(T)), np.inf), np.zeros(len(T), int))
             near = np.flatnonzero(~self.kin.beyond_reach(T))
             if near.size:
-                _merge(res, near, self.kin.ik_batch(T[near], q_prev[near], restarts=self.cfg.ik_restarts))
+                _merge(res, near, self.kin.ik_batch(T[near], q_prev[near], restarts=self.cfg.ik_restarts, checked=True))
             return res
-        res = self.kin.ik_batch(T, q_prev, restarts=0)
+        res = self.kin.ik_batch(T, q_prev, restarts=0, checked=True)
         failed = np.flatnonzero(~res.success)
         if failed.size:
-            _merge(res, failed, self.kin.ik_batch(T[failed], q_prev[failed], restarts=self.cfg.ik_restarts))
+            _merge(
+                res, failed, self.kin.ik_batch(T[failed], q_prev[failed], restarts=self.cfg.ik_restarts, checked=True)
+            )
         return res
 
     def _jump(self, q_prev, q, i) -> Verdict | None:
@@ -228,7 +230,9 @@ class FeasibilityFilter:
         verdicts: list[Verdict | None] = [None] * B
         q_all = [np.empty((n, self.kin.n)) for n in lengths]
         alive = np.arange(B)
-        q0 = np.asarray(self.platform.home if q_seed is None else q_seed, float)
+        q0 = self.kin._check_q(self.platform.home if q_seed is None else q_seed)  # IK below trusts its input
+        if q0.shape != (self.kin.n,):
+            raise KinematicsError(f"filter: q_seed must have shape ({self.kin.n},); found {q0.shape}")
         q_prev = np.broadcast_to(q0, (B, self.kin.n)).copy()
         beyond = np.zeros(B, bool)  # certainly out of reach at the first waypoint: no search can help
         no_ik = np.full(B, -1)  # the kept waypoint where the fast pass found no IK solution
@@ -285,7 +289,7 @@ class FeasibilityFilter:
             start = self.cfg.ik_restarts
             seeds = self.kin.seeds[start : start + self.cfg.search_probe]
             T = waypoints[np.repeat(probe, len(seeds)), np.repeat(no_ik[probe], len(seeds))]
-            res = self.kin.ik_batch(T, np.tile(seeds, (len(probe), 1)), restarts=0, local=False)
+            res = self.kin.ik_batch(T, np.tile(seeds, (len(probe), 1)), restarts=0, local=False, checked=True)
             solvable = res.success.reshape(len(probe), len(seeds)).any(axis=1)
             hopeless = {b for b, ok in zip(probe, solvable, strict=True) if not ok}
             for b in hopeless:
@@ -382,7 +386,9 @@ class _BranchSearch:
         rows = np.asarray(rows)
         starts = np.vstack([self.q_seed[None], kin.seeds[: max(0, cfg.search_seeds - 1)]])
         item = np.repeat(rows, len(starts))
-        res = kin.ik_batch(self.waypoints[item, 0], np.tile(starts, (len(rows), 1)), restarts=0, local=False)
+        res = kin.ik_batch(
+            self.waypoints[item, 0], np.tile(starts, (len(rows), 1)), restarts=0, local=False, checked=True
+        )
         ok = np.flatnonzero(res.success)
         if collide:
             ok = ok[self._free(None, res.q[ok], item[ok], 0)]
@@ -445,7 +451,7 @@ class _BranchSearch:
         cfg, kin = self.cfg, self.kin
         P, owner = prev.q[parents], prev.owner[parents]
         T = self.waypoints[owner, k]
-        res = kin.ik_batch(T, P, restarts=0, local=False)
+        res = kin.ik_batch(T, P, restarts=0, local=False, checked=True)
         good = res.success & (np.abs(res.q - P).max(axis=1) <= cfg.max_joint_jump)
         idx = np.flatnonzero(good)
         if self.collide:
@@ -457,7 +463,7 @@ class _BranchSearch:
             offsets = self._offsets(P[alt])  # (len(alt), A, n)
             par = np.repeat(alt, offsets.shape[1])
             seeds = np.clip((P[alt, None] + offsets).reshape(-1, kin.n), kin.lower, kin.upper)
-            r2 = kin.ik_batch(T[par], seeds, restarts=0, local=False)
+            r2 = kin.ik_batch(T[par], seeds, restarts=0, local=False, checked=True)
             j = np.flatnonzero(r2.success & (np.abs(r2.q - P[par]).max(axis=1) <= cfg.max_joint_jump))
             if self.collide:
                 j = j[self._free(P[par[j]], r2.q[j], owner[par[j]], k)]
