@@ -111,3 +111,24 @@ def test_repertoire_verify_drops_what_no_longer_succeeds(tmp_path):
     assert fix.returncode == 0, fix.stderr
     again = Repertoire.load(path)
     assert len(again) == 3 and again.meta["dropped_on_reverify"] == 1
+
+
+def test_the_grid_is_in_the_paper_frame():
+    """Issue 14 item 4: the paper's grid has y pointing away from the robot and x lateral, so in the base frame of a
+    robot facing +x it spans x in [0.2, 0.9], y in [-0.4, 0.4], and the training pose (0.55, 0) lies inside it; the
+    rotation grid's tilt (about the paper's y) is about the base's x."""
+    from scipy.spatial.transform import Rotation
+
+    from qdgrasp.platforms import load_platform
+    from qdgrasp.skills.grasp.experiment import grid_pairs, paper_to_base
+
+    np.testing.assert_allclose(paper_to_base([0.1, 0.5, 0.2]), [0.5, -0.1, 0.2])
+    p = load_platform("fr3")
+    rep = Repertoire.load(ROOT / "platforms" / "fr3" / "repertoires" / "mug.npz")
+    xy = grid_pairs(rep, "translation", 11, 0.0, [0], p.T_W_B).poses[:, :2, 3]
+    np.testing.assert_allclose(xy.min(axis=0), [0.2, -0.4])
+    np.testing.assert_allclose(xy.max(axis=0), [0.9, 0.4])
+    assert np.min(np.linalg.norm(xy - rep.T_W_Osim[:2, 3], axis=1)) < 1e-5  # (0.55, 0) is a grid point
+    rot = grid_pairs(rep, "rotation", 4, 0.0, [0], p.T_W_B).poses
+    tilt = Rotation.from_matrix(rot[3, :3, :3] @ rep.T_W_Osim[:3, :3].T)  # pi/6 about the paper's y, no turn
+    np.testing.assert_allclose(tilt.as_rotvec(), [np.pi / 6, 0, 0], atol=1e-9)
