@@ -37,9 +37,9 @@ class Kinematics(abc.ABC):
         """World-aligned TCP Jacobian, rows [v; omega]: (6,n) or (B,6,n)."""
 
     @abc.abstractmethod
-    def _ik(self, T_targets: np.ndarray, q0: np.ndarray, seeds: np.ndarray, local: np.ndarray) -> IKResult:
+    def _ik(self, T_targets: np.ndarray, q0: np.ndarray, seeds: np.ndarray, local: np.ndarray, params=None) -> IKResult:
         """Solve a batch (B,4,4) from seeds (B,n), then the ``local`` offsets (k,n) around them, then ``seeds``
-        (restart configurations); must respect the joint limits."""
+        (restart configurations), with ``params`` (default: the platform's); must respect the joint limits."""
 
     # -- public IK ----------------------------------------------------------------------------------------------
     def ik(self, T_target: np.ndarray, q0: np.ndarray | None = None, restarts: int | None = None) -> IKResult:
@@ -62,18 +62,20 @@ class Kinematics(abc.ABC):
         restarts: int | None = None,
         local: bool = True,
         checked: bool = False,
+        iterations: int | None = None,
     ) -> IKResult:
         """Many targets (B,4,4); ``q0`` is one seed (n,) for all or one per target (B,n); ``restarts`` as in ``ik``;
         ``local=False``: no perturbed restarts around the seed either (one descent from exactly ``q0``);
         ``checked=True``: the caller has validated targets and seeds (finite, rigid, the right shapes), which are not
-        checked again (the filter's search makes thousands of small calls: the check cost more than the solve)."""
+        checked again (the filter's search makes thousands of small calls: the check cost more than the solve);
+        ``iterations``: per attempt, instead of ``ik.params.max_iterations`` (a descent that stalls near a limit)."""
         offsets = self.local if local else self.local[:0]
+        params = None if iterations is None else self.params.model_copy(update={"max_iterations": int(iterations)})
         if checked:
-            return self._ik(
-                T_targets, np.broadcast_to(q0, (len(T_targets), self.n)).copy(), self._restarts(restarts), offsets
-            )
+            q0 = np.broadcast_to(q0, (len(T_targets), self.n)).copy()
+            return self._ik(T_targets, q0, self._restarts(restarts), offsets, params)
         T = self._check_targets(T_targets, single=False)
-        return self._ik(T, self._seed(q0, T.shape[0]), self._restarts(restarts), offsets)
+        return self._ik(T, self._seed(q0, T.shape[0]), self._restarts(restarts), offsets, params)
 
     def _restarts(self, count: int | None) -> np.ndarray:
         if count is None:
@@ -140,12 +142,12 @@ class IterativeKinematics(Kinematics):
         q = self._check_q(q)
         return np.array([self._jac_one(x) for x in q]) if q.ndim == 2 else self._jac_one(q)
 
-    def _ik(self, T_targets, q0, seeds, local) -> IKResult:
+    def _ik(self, T_targets, q0, seeds, local, params=None) -> IKResult:
         B = T_targets.shape[0]
         q = np.empty((B, self.n))
         ok = np.zeros(B, bool)
         ep, er, it = np.full(B, np.inf), np.full(B, np.inf), np.zeros(B, int)
-        p = self.params
+        p = params or self.params
         for b in range(B):
             self._aim(T_targets[b])
             starts = [q0[b], *(q0[b] + d for d in local), *seeds]

@@ -80,5 +80,5 @@ class PinocchioKinematics(Kinematics):
         wrist = T[:, :3, 3] + T[:, :3, :3] @ last  # the last joint's origin, fixed relative to the TCP
         return np.linalg.norm(wrist - origin, axis=1) > radius
 
-    def _ik(self, T_targets, q0, seeds, local) -> IKResult:
-        return solve(self.chain, T_targets, q0, self.lower, self.upper, self.params, seeds, local)
+    def _ik(self, T_targets, q0, seeds, local, params=None) -> IKResult:
+        return solve(self.chain, T_targets, q0, self.lower, self.upper, params or self.params, seeds, local)

@@ -35,9 +35,10 @@ class FilterConfig:
     # branch search for what the fast pass rejects (False: the fast pass only)
     search: bool = True
     search_seeds: int = 16  # diverse IK solutions tried at the first waypoint: the seed and the first restart seeds
-    beam: int = 6  # branches kept per waypoint and trajectory
+    beam: int = 8  # branches kept per waypoint and trajectory
     null_steps: tuple[float, ...] = (-0.5, -0.25, 0.25, 0.5)  # rad along the self-motion, for arms with n > 6
     search_probe: int = 8  # more random seeds tried where the fast pass found no IK solution, before searching
+    search_iterations: int = 120  # per warm-started descent in the search (the platform's 30 can stall at a limit)
     backtrack: int = 2  # waypoints re-expanded backwards when every branch dies
     same_branch: float = 0.05  # rad (max over joints): two solutions closer than this are one branch
 
@@ -289,7 +290,14 @@ class FeasibilityFilter:
             start = self.cfg.ik_restarts
             seeds = self.kin.seeds[start : start + self.cfg.search_probe]
             T = waypoints[np.repeat(probe, len(seeds)), np.repeat(no_ik[probe], len(seeds))]
-            res = self.kin.ik_batch(T, np.tile(seeds, (len(probe), 1)), restarts=0, local=False, checked=True)
+            res = self.kin.ik_batch(
+                T,
+                np.tile(seeds, (len(probe), 1)),
+                restarts=0,
+                local=False,
+                checked=True,
+                iterations=self.cfg.search_iterations,
+            )
             solvable = res.success.reshape(len(probe), len(seeds)).any(axis=1)
             hopeless = {b for b, ok in zip(probe, solvable, strict=True) if not ok}
             for b in hopeless:
@@ -384,7 +392,7 @@ class _BranchSearch:
         self.collide = collide
         cfg, kin = self.cfg, self.kin
         rows = np.asarray(rows)
-        starts = np.vstack([self.q_seed[None], kin.seeds[: max(0, cfg.search_seeds - 1)]])
+        starts = np.vstack([self.q_seed[None], kin.seeds[: max(0, cfg.search_seeds - 1)], self._wrapped_seeds()])
         item = np.repeat(rows, len(starts))
         res = kin.ik_batch(
             self.waypoints[item, 0], np.tile(starts, (len(rows), 1)), restarts=0, local=False, checked=True
@@ -427,6 +435,16 @@ class _BranchSearch:
             out.append((paths, ""))
         return out
 
+    def _wrapped_seeds(self) -> np.ndarray:
+        """For joints whose range exceeds 2 pi (the UR5's), the restart seeds (drawn within +-pi) never reach the
+        branches 2 pi away, which a path may need to stay clear of a limit: ``search_seeds`` more seeds drawn over
+        the whole range of every joint."""
+        kin = self.kin
+        if not np.any(kin.upper - kin.lower > 2 * np.pi + 1e-9):
+            return np.empty((0, kin.n))
+        rng = np.random.default_rng(kin.params.seed + 2)
+        return rng.uniform(kin.lower, kin.upper, (self.cfg.search_seeds, kin.n))
+
     def _backtrack(self, layers, layer_k, dead, k, j) -> np.ndarray:
         """Re-expand kept waypoint j of the trajectories ``dead`` (no branch reaches k) with every alternative from
         waypoint j-1, drop what is already there (dead ends), propagate the new branches to k and add them to the
@@ -451,7 +469,7 @@ class _BranchSearch:
         cfg, kin = self.cfg, self.kin
         P, owner = prev.q[parents], prev.owner[parents]
         T = self.waypoints[owner, k]
-        res = kin.ik_batch(T, P, restarts=0, local=False, checked=True)
+        res = kin.ik_batch(T, P, restarts=0, local=False, checked=True, iterations=cfg.search_iterations)
         good = res.success & (np.abs(res.q - P).max(axis=1) <= cfg.max_joint_jump)
         idx = np.flatnonzero(good)
         if self.collide:
