@@ -34,7 +34,7 @@ class FilterConfig:
     ik_restarts: int = 8
     # branch search for what the fast pass rejects (False: the fast pass only)
     search: bool = True
-    search_seeds: int = 16  # diverse IK solutions tried at the first waypoint: the seed and the first restart seeds
+    search_seeds: int = 32  # diverse IK solutions tried at the first waypoint: the seed and the first restart seeds
     beam: int = 8  # branches kept per waypoint and trajectory
     null_steps: tuple[float, ...] = (-0.5, -0.25, 0.25, 0.5)  # rad along the self-motion, for arms with n > 6
     search_probe: int = 8  # more random seeds tried where the fast pass found no IK solution, before searching
