@@ -252,17 +252,28 @@ class Filter(SkillLeaf):
     outputs: ClassVar = {"candidates": Port(list, required=True)}
 
     def work(self, progress, cancelled):
-        from qdgrasp.skills.grasp.feasibility import FeasibilityFilter
+        from qdgrasp.skills.grasp.feasibility import FeasibilityFilter, FilterConfig
 
         rep: Repertoire = self.read("repertoire")
         adapted = self.read("adapted")
         checker = self.ctx.collision_scene(rep.object, adapted["poses"][0])
-        filt = FeasibilityFilter(self.ctx.platform, checker, object_body="object")
+        filt = FeasibilityFilter(self.ctx.platform, checker, object_body="object", cfg=FilterConfig(search=False))
         q_now = self.ctx.driver.read_state().q
         closing = [t.closing_index for t in rep.trajectories]
         synergies = [t.synergy for t in rep.trajectories]
         # every trajectory under the best hypothesis; the alternatives only re-check those feasible under it
         verdicts = filt.filter_batch(adapted["tcp"][0], closing, synergies, q_seed=q_now)
+        rejected = [i for i, v in enumerate(verdicts) if not v.feasible]
+        if len(verdicts) - len(rejected) < self.read("keep"):  # too few to rank and retry: search the IK branches
+            search = FeasibilityFilter(self.ctx.platform, checker, object_body="object")
+            found = search.filter_batch(
+                [adapted["tcp"][0][i] for i in rejected],
+                [closing[i] for i in rejected],
+                [synergies[i] for i in rejected],
+                q_seed=q_now,
+            )
+            for i, v in zip(rejected, found, strict=True):
+                verdicts[i] = v
         feasible = np.zeros((len(adapted["tcp"]), len(rep)), bool)
         feasible[0] = [v.feasible for v in verdicts]
         alive = np.flatnonzero(feasible[0])
