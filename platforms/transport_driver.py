@@ -194,6 +194,12 @@ class TransportDriver(Driver):
         else:
             motion._set_progress(1.0 - (t_end - now) / motion.duration)
 
+    def _commanded(self) -> np.ndarray | None:
+        with self._stream_lock:
+            if self._hold is None and self.arm.latest is not None:
+                self._hold = self.arm.latest.q.copy()  # what the next tick would hold: fixed now, ramped from
+            return None if self._hold is None else self._hold.copy()
+
     def _start_trajectory(self, traj: JointTrajectory) -> Motion:
         motion = Motion(traj.duration, cancel_hook=self._cancel_trajectory)
         with self._stream_lock:

@@ -22,6 +22,7 @@ import numpy as np
 
 from qdgrasp.errors import DriverError
 from qdgrasp.platforms.platform import Platform
+from qdgrasp.platforms.trajectory import TrajectoryError, check_command
 from qdgrasp.platforms.transports import sih_can
 from qdgrasp.platforms.transports.links import open_link, someone_publishing
 from qdgrasp.sim.world import TIME_STEP, World
@@ -61,6 +62,8 @@ class SimServer:
         self.stats = {"status_sent": 0, "watchdog_stops": 0}
         self.hand_fault = False  # robot-side faults, injected by tests (SIGUSR1 / SIGUSR2 in ``serve``)
         self.heartbeat = sih_can.OPERATIONAL
+        self.fault: str | None = None  # a refused command: the arm holds and the status reports it until restart
+        self._accepted = None  # the last command accepted (its q and receipt stamp)
 
     def summary(self) -> dict:
         """Counters for logs and benchmarks: statuses sent, commands received and rejected, watchdog stops."""
@@ -76,10 +79,16 @@ class SimServer:
 
     def _apply_commands(self, now: float) -> None:
         cmd = self.arm.latest
-        if cmd is not None and now - cmd.stamp <= self.watchdog:
+        current = cmd is not None and now - cmd.stamp <= self.watchdog
+        if current and self.fault is None and not self._command_safe(cmd):
+            self.moving = False  # refused: hold where the arm is; the status reports the fault until a restart
+            self.stats["command_faults"] = self.stats.get("command_faults", 0) + 1
+            self.hold, _ = self.world.arm_state()
+            self.q_des, self.dq_des = self.hold, np.zeros(self.platform.n_arm)
+        if current and self.fault is None:
             self.q_des, self.dq_des = cmd.q, cmd.dq
             self.moving = True
-        elif self.moving:  # commands stopped: hold here
+        elif self.fault is None and self.moving:  # commands stopped: hold here
             self.moving = False
             self.stats["watchdog_stops"] += 1
             self.hold, _ = self.world.arm_state()
@@ -87,6 +96,26 @@ class SimServer:
         self.world.command_arm(self.q_des, self.dq_des)
         if self.hand is not None and self.hand.latest is not None:
             self.world.command_gripper(dict(zip(self.platform.gripper.actuated, self.hand.latest.q, strict=True)))
+
+    def _command_safe(self, cmd) -> bool:
+        """Whether ``cmd`` is within the arm's limits (``check_command``, the drivers' comparison); else latch the
+        fault. Its step is judged from what the arm is commanded to now (the last accepted command, or the hold
+        after a watchdog stop), over the receipt times plus ``watchdog`` of slack: a command counts as current for
+        ``watchdog`` s after receipt, so delivery delays up to it are tolerated by design (a starved receive thread
+        must not trip the check); the tight check is the driver's, on the whole curve."""
+        last = self._accepted
+        if last is not None and cmd.stamp == last.stamp:
+            return True  # the same command as last tick
+        elapsed = cmd.stamp - last.stamp if last is not None and self.moving else 0.0
+        try:
+            check_command(
+                cmd.q, cmd.dq, self.platform.arm_joints, self.platform.limits, self.q_des, elapsed, self.watchdog
+            )
+        except TrajectoryError as exc:
+            self.fault = str(exc)
+            return False
+        self._accepted = cmd
+        return True
 
     def run(self, duration: float | None = None, on_ready=None) -> None:
         """Serve until stopped (SIGINT/SIGTERM, ``stop_event``) or for ``duration`` seconds."""
@@ -104,7 +133,7 @@ class SimServer:
             while self.world.time < now - start:
                 self.world.step()
             q, dq = self.world.arm_state()
-            self.arm.publish(q, dq, self.q_des, self.dq_des, self.moving)
+            self.arm.publish(q, dq, self.q_des, self.dq_des, self.moving, healthy=self.fault is None)
             self.stats["status_sent"] += 1
             if self.hand is not None and now >= next_hand:
                 self._publish_hand(healthy=not self.hand_fault)

@@ -1,4 +1,8 @@
-"""The ``qdgrasp`` command line."""
+"""The ``qdgrasp`` command line.
+
+Each command imports what it needs inside its function: ``--help`` and the tree commands do not pay for torch,
+OMPL or pybullet (tests/test_cli.py checks it).
+"""
 
 from __future__ import annotations
 
@@ -7,8 +11,6 @@ import json
 import os
 import sys
 from pathlib import Path
-
-import numpy as np
 
 from qdgrasp.errors import QDGraspError
 
@@ -129,13 +131,31 @@ def _sim_server(args) -> int:
     return 0
 
 
+def _shipped(path: Path) -> str | None:
+    """The platform whose folder holds ``path`` (a shipped file: repertoires, descriptions), else None."""
+    from qdgrasp.platforms import discover
+
+    resolved = path.resolve()
+    return next((name for name, folder in discover().items() if resolved.is_relative_to(folder)), None)
+
+
+def _writable(path: Path, force: bool) -> Path:
+    """``path``, unless writing it would overwrite a file a platform ships and ``--force`` was not given."""
+    owner = _shipped(path) if path.exists() else None
+    if owner and not force:
+        raise QDGraspError(f"{path} ships with platform '{owner}': pass --force to overwrite it, or --out another file")
+    return path
+
+
 def _train(args) -> int:
     from qdgrasp.platforms import load_platform
     from qdgrasp.skills.grasp.train.build import build_repertoire
     from qdgrasp.skills.grasp.train.search import TrainConfig, print_progress, train
 
     platform = load_platform(args.platform)
-    out = Path(args.out) if args.out else platform.folder / "repertoires" / f"{args.object}.npz"
+    out = Path(args.out) if args.out else Path("runs") / "repertoires" / platform.name / f"{args.object}.npz"
+    _writable(out, args.force)  # before hours of search, not after
+    out.parent.mkdir(parents=True, exist_ok=True)
     cfg = TrainConfig(
         args.platform,
         args.object,
@@ -155,16 +175,21 @@ def _train(args) -> int:
     print(file=sys.stderr)
     rep, stats = build_repertoire(result, args.robustness, progress=print_progress)
     print(file=sys.stderr)
-    rep.save(out)
+    rep.save(_writable(out, args.force))
     Path(cfg.checkpoint).unlink(missing_ok=True)
     print(
         f"{out}: {stats['kept']} verified trajectories ({stats['dropped']} dropped on replay) from "
         f"{result.evaluations} evaluations in {result.history[-1][3]:.0f} s"
     )
+    shipped = platform.folder / "repertoires" / f"{args.object}.npz"
+    if out.resolve() != shipped.resolve():
+        print(f"missions use {shipped}: copy it there, or train with --out {shipped} (--force replaces one)")
     return 0
 
 
 def _repertoire_show(args) -> int:
+    import numpy as np
+
     from qdgrasp.skills.grasp.repertoire import Repertoire
 
     rep = Repertoire.load(args.file)
@@ -207,8 +232,10 @@ def _repertoire_plot(args) -> int:
     from qdgrasp.skills.grasp.plot import plot_repertoire
     from qdgrasp.skills.grasp.repertoire import Repertoire
 
-    out = args.out or str(Path(args.file).with_suffix(".png"))
-    print(f"wrote {plot_repertoire(Repertoire.load(args.file), out)}")
+    rep = Repertoire.load(args.file)
+    out = Path(args.out) if args.out else Path("runs") / "repertoires" / f"{rep.platform}_{rep.object}.png"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    print(f"wrote {plot_repertoire(rep, str(_writable(out, args.force)))}")
     return 0
 
 
@@ -251,17 +278,57 @@ def _bench_perception(args) -> int:
 
 
 def _run(args) -> int:
-    from qdgrasp.skills.mission import Executive, load_mission
+    from qdgrasp.skills.mission.stop import StopRequest
 
-    mission, path = load_mission(args.mission)
-    report = Executive(mission, path.stem, folder=path.parent, gui=args.gui, seed=args.seed, runs=args.runs).run()
+    stop = StopRequest()  # first: a Ctrl-C or SIGTERM from here on stops the mission, even during the imports below
+    stop.install()
+    monitors = []
+    try:
+        from qdgrasp.skills.mission import Executive, check_mission, load_mission
+
+        mission, path = load_mission(args.mission)
+        check_mission(mission, path)  # names (objects, camera, repertoires) before the simulation opens
+        monitors = _monitors(args)  # --groot, --rerun: live views of the trees (qdgrasp.skills.monitor)
+        executive = Executive(
+            mission,
+            path.stem,
+            folder=path.parent,
+            gui=args.gui,
+            seed=args.seed,
+            runs=args.runs,
+            stop=stop,
+            monitors=monitors,
+        )
+        report = executive.run()
+    finally:
+        for monitor in monitors:
+            monitor.close()
+        stop.restore()
     print()
     print(report.table())
+    verdict = "mission succeeded" if report.ok else f"mission FAILED{f' ({report.stopped})' if report.stopped else ''}"
     print(
-        f"\n{'mission succeeded' if report.ok else 'mission FAILED'} in {report.seconds:.1f} s; "
+        f"\n{verdict} in {report.seconds:.1f} s; "
         f"logs, frames and plots in {report.run_dir} (qdgrasp replay {report.run_dir}/task1_ticks.jsonl)"
     )
+    if report.signal:
+        return 128 + report.signal  # the shell's convention for a process ended by a signal
     return 0 if report.ok else 1
+
+
+def _monitors(args) -> list:
+    monitors = []
+    if args.rerun:
+        from qdgrasp.skills.monitor.rrd import RerunRecorder
+
+        monitors.append(RerunRecorder(args.rerun))
+    if args.groot is not None:
+        from qdgrasp.skills.monitor.groot2 import Groot2Publisher, parse_endpoint
+
+        host, port = parse_endpoint(args.groot)
+        monitors.append(Groot2Publisher(port=port, host=host))
+        print(f"Groot2: connect its monitor to {host}:{monitors[-1].port} (and {monitors[-1].port + 1})")
+    return monitors
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -326,7 +393,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     tr.add_argument("--target-cells", type=int, help="stop early once this many successful cells are filled")
     tr.add_argument("--robustness", type=int, default=0, help="noisy replays per kept trajectory (0: skip)")
-    tr.add_argument("--out", help="repertoire file (default: platforms/NAME/repertoires/OBJECT.npz)")
+    tr.add_argument("--out", help="repertoire file (default: runs/repertoires/PLATFORM/OBJECT.npz)")
+    tr.add_argument("--force", action="store_true", help="overwrite a repertoire a platform ships")
     tr.add_argument("--checkpoint", help="checkpoint file (default: next to --out)")
     tr.add_argument("--resume", action="store_true", help="continue from the checkpoint")
     tr.set_defaults(func=_train)
@@ -342,12 +410,13 @@ def build_parser() -> argparse.ArgumentParser:
     verify.set_defaults(func=_repertoire_verify)
     plot = rsub.add_parser("plot", help="archive heatmaps and a 3-D view of the grasps (PNG)")
     plot.add_argument("file")
-    plot.add_argument("--out")
+    plot.add_argument("--out", help="PNG file (default: runs/repertoires/PLATFORM_OBJECT.png)")
+    plot.add_argument("--force", action="store_true", help="overwrite a file a platform ships")
     plot.set_defaults(func=_repertoire_plot)
 
     bench = sub.add_parser("bench", help="the paper's experiments")
     bsub = bench.add_subparsers(dest="experiment", required=True)
-    ad = bsub.add_parser("adapt", help="adaptation heatmaps (facts §2) and the execution check")
+    ad = bsub.add_parser("adapt", help="the paper's adaptation heatmaps and an execution check")
     ad.add_argument("--platform", default="fr3")
     ad.add_argument("--objects", default="mug,power_drill,pudding_box")
     ad.add_argument("--out", default="runs/bench_adapt")
@@ -357,7 +426,7 @@ def build_parser() -> argparse.ArgumentParser:
     ad.add_argument("--execute", type=int, default=20, help="feasible adapted grasps executed in simulation")
     ad.add_argument("--seed", type=int, default=0)
     ad.set_defaults(func=_bench_adapt)
-    pe = bsub.add_parser("perception", help="pose estimation and tracking on synthetic RGB-D scenes (facts §6)")
+    pe = bsub.add_parser("perception", help="pose estimation and tracking on synthetic RGB-D scenes")
     pe.add_argument("--scenes", type=int, default=200)
     pe.add_argument("--out", default="runs/bench_perception")
     pe.add_argument("--platform", default="fr3", help="whose camera model (intrinsics) the scenes use")
@@ -371,6 +440,14 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--gui", action="store_true", help="show the simulation (real time)")
     run.add_argument("--seed", type=int, default=0, help="random object poses, sensor noise")
     run.add_argument("--runs", default="runs", help="folder for the run's logs and artefacts")
+    run.add_argument(
+        "--groot",
+        nargs="?",
+        const="1667",
+        metavar="[HOST:]PORT",
+        help="serve the running tree to Groot2's live monitor (default 127.0.0.1:1667; needs qdgrasp[monitor])",
+    )
+    run.add_argument("--rerun", metavar="OUT.rrd", help="record the run for the Rerun viewer (needs qdgrasp[rerun])")
     run.set_defaults(func=_run)
 
     from qdgrasp.skills.tree.cli import add_commands

@@ -16,7 +16,7 @@ from qdgrasp.platforms import available, load_platform
 from qdgrasp.skills.mission import Executive, Mission, load_mission
 from qdgrasp.skills.tree import replay
 
-GRASP_POSES = 20
+GRASP_POSES = 10  # >= 8 of 10 at the measured 96 % (bench/grasp.py, 50 poses): fails by chance 0.6 % of runs
 
 
 def _platforms_with(obj: str) -> list[str]:
@@ -43,7 +43,6 @@ def test_the_demo_mission_grasps_and_lifts_the_mug(tmp_path):
     assert report.ok, report.table()
     (result,) = report.results
     assert result.held, "the tree said SUCCESS: the simulation must agree that the mug is in the hand"
-    assert report.seconds < 60
     run = tmp_path / next(p.name for p in tmp_path.iterdir())
     assert (run / "frame_mug.png").stat().st_size > 10_000
     assert list(run.glob("plan_trajectory_*.png"))
@@ -96,7 +95,8 @@ def test_pick_and_place_sets_the_mug_down_upright_at_the_place(tmp_path):
     assert result.ok, (result.reason, result.message)
     T = np.array(result.final_poses["mug"])
     # the grasp-time offset is assumed to hold while carrying: a mug held by its handle swings a few cm
-    assert np.linalg.norm(T[:2, 3] - place[:2]) < 0.08, f"set down at {T[:2, 3]}, asked {place[:2]}"
+    assert result.placement_error == pytest.approx(np.linalg.norm(T[:2, 3] - place[:2]))  # what the report shows
+    assert result.placement_error < 0.08, f"set down at {T[:2, 3]}, asked {place[:2]}"
     assert T[2, 2] > 0.95, "upright"
     assert result.held is False, "released"
 

@@ -77,6 +77,11 @@ MAX_ATTEMPTS = 1000  # retry attempts
 # ---- problems ------------------------------------------------------------------------------------------------------
 
 
+def instance_namespace(name: str) -> str:
+    """The blackboard namespace of the subtree instance ``name`` (``pick/look`` -> ``/pick/look``)."""
+    return "/" + "/".join(re.sub(r"[^A-Za-z0-9_]", "_", part) for part in name.split("/"))
+
+
 @dataclass(frozen=True)
 class Problem:
     file: str | None
@@ -410,7 +415,7 @@ class _Loader:
                     self.fatal(s, loc, f"subtrees nested more than {MAX_SUBTREE_DEPTH} levels deep: {chain}")
                 self.err(s.lines, loc, f"subtree cycle: {chain}", (*loc, "subtree"))
                 continue
-            namespace = "/" + _NOT_KEY_RE.sub("_", node.name)  # each part of the name, '/' kept between
+            namespace = instance_namespace(node.name)
             body = self.instance(defn, node.params, namespace, node.name + "/", (*s.stack, s.definition))
             if body is not None:
                 node.children = [body]
