@@ -12,11 +12,11 @@ from dataclasses import dataclass
 from functools import cached_property, lru_cache
 
 import numpy as np
-import torch
 import trimesh
 from scipy.spatial import cKDTree
 
 from qdgrasp.objects import ObjectModel, load_object
+from qdgrasp.perception.threads import torch
 
 VOXEL = 0.003  # m, resolution of the nearest-point field
 MARGIN = 0.05  # m around the bounds where the field is defined

@@ -7,9 +7,9 @@ model points whose normal faces the camera, and within a distance gate that tigh
 from __future__ import annotations
 
 import numpy as np
-import torch
 
 from qdgrasp.perception.geometry import FIELD_K, ModelGeometry
+from qdgrasp.perception.threads import torch
 
 # the first, wide gates only translate: from a rough placement, rotations fitted to far correspondences diverge
 TRANSLATION_GATES = (0.06, 0.045)

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import time
 
-from qdgrasp.errors import PerceptionError
 from qdgrasp.perception.camera import Frame
 from qdgrasp.perception.detect import Detection, Detector, GeometricDetector
 from qdgrasp.perception.pose import PoseEstimate, PoseEstimator
+from qdgrasp.perception.presence import check_presence, presence_score
 
 _estimators: dict[str, PoseEstimator] = {}
 
@@ -19,20 +19,21 @@ def estimator(name: str) -> PoseEstimator:
     return _estimators[name]
 
 
-def estimate(frame: Frame, detection: Detection, min_score: float = 0.25, confident: float = 0.6) -> PoseEstimate:
-    """Pose hypotheses of a detected object; among its candidate regions (best size fit first), the one whose best
-    pose agrees most with the depth, weighted by its fit, wins. A convincing pose ends the search early."""
+def estimate(frame: Frame, detection: Detection, confident: float = 0.6, presence: bool = True) -> PoseEstimate:
+    """Pose hypotheses of a detected object; among its candidate regions (best size fit first), the one with the
+    highest presence score (pose agreement weighted by the region's fit) wins. A convincing pose ends the search
+    early. AbsentError when even that one does not pass the calibrated presence threshold (``presence``: decide)."""
     est = estimator(detection.object)
     results = []
     for segment, fit in detection.candidates:
         results.append((est.estimate(frame, segment, detection.table), fit))
         if results[-1][0].best.score >= confident:
             break
-    best = max(results, key=lambda r: r[0].best.score * r[1])[0]
-    if best.best.score < min_score:
-        raise PerceptionError(
-            f"'{detection.object}': no pose explains the depth (best agreement {best.best.score:.2f} < {min_score})"
-        )
+    best, fit = max(results, key=lambda r: presence_score(r[0].best.score, r[1], r[0].best.fitness))
+    best.stats["presence"] = presence_score(best.best.score, fit, best.best.fitness)
+    best.stats["size_fit"] = fit
+    if presence:
+        check_presence(detection.object, best.best.score, fit, best.best.fitness)
     best.stats["candidates"] = len(results)
     best.stats["table"] = detection.table
     return best

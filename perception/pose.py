@@ -13,7 +13,6 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-import torch
 
 from qdgrasp.errors import PerceptionError
 from qdgrasp.perception.camera import Frame
@@ -22,6 +21,7 @@ from qdgrasp.perception.icp import COARSE_GATES, FINE_GATES, icp
 from qdgrasp.perception.metrics import pose_distance
 from qdgrasp.perception.score import DepthAgreement
 from qdgrasp.perception.segment import Segment, TablePlane
+from qdgrasp.perception.threads import torch
 
 SINK_TOLERANCE = 0.006  # m below the table plane before a hypothesis counts as sinking into it
 PRUNE_AFTER = 4  # coarse ICP gates run on every hypothesis; then only the best-fitting share ``prune`` goes on

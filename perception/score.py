@@ -11,10 +11,10 @@ gripper). Score = matches / (mask cells + conflicts), in [0, 1].
 from __future__ import annotations
 
 import numpy as np
-import torch
 
 from qdgrasp.perception.camera import Frame
 from qdgrasp.perception.noise import depth_sigma
+from qdgrasp.perception.threads import torch
 
 MAX_CELLS = 96  # cells along the longer side of the region
 

@@ -52,7 +52,7 @@ tree:
                 - retry:
                     name: look
                     attempts: "${looks}"
-                    codes: [not_found, no_pose, track_lost, bad_pose]
+                    codes: [no_pose, track_lost, bad_pose]  # not_found: a calibrated decision, final in one look
                     child:
                       sequence:
                         memory: true

@@ -3,8 +3,9 @@
 Every leaf does its work in a worker thread (``update`` never blocks), reports progress as its feedback, fails with
 a reason code the trees' retries act on, and stops the robot when halted. Codes:
 
-``not_found`` · ``ambiguous_name`` · ``no_pose`` · ``track_lost`` · ``no_repertoire`` · ``bad_pose`` ·
-``no_feasible_trajectory`` · ``no_plan`` · ``no_more_candidates`` · ``driver_fault`` · ``grasp_failed`` · ``no_ik``
+``not_found`` · ``ambiguous_name`` · ``unknown_object`` · ``no_pose`` · ``track_lost`` · ``no_repertoire`` ·
+``bad_pose`` · ``no_feasible_trajectory`` · ``no_plan`` · ``no_more_candidates`` · ``driver_fault`` · ``grasp_failed`` ·
+``no_ik``
 """
 
 from __future__ import annotations
@@ -145,9 +146,12 @@ class EstimatePose(SkillLeaf):
 
     def work(self, progress, cancelled):
         from qdgrasp.perception.locate import estimate
+        from qdgrasp.perception.presence import AbsentError
 
         try:
             est = estimate(self.read("frame"), self.read("detection"))
+        except AbsentError as exc:  # the presence decision: the best region is not the object
+            raise Failure("not_found", str(exc)) from None
         except PerceptionError as exc:
             raise Failure("no_pose", str(exc)) from None
         progress(f"{len(est.hypotheses)} hypotheses, best agreement {est.best.score:.2f}")
@@ -192,16 +196,23 @@ class Track(SkillLeaf):
 # -- grasp planning ----------------------------------------------------------------------------------------------
 @register("SelectRepertoire")
 class SelectRepertoire(SkillLeaf):
-    """The platform's repertoire for the object."""
+    """The platform's repertoire for the object. The name is resolved first: an ambiguous or unknown name fails
+    with its own code (``ambiguous_name``, ``unknown_object``), never as a missing repertoire."""
 
     inputs: ClassVar = {"object": Port(str, required=True)}
     outputs: ClassVar = {"repertoire": Port(Repertoire, required=True)}
 
     def work(self, progress, cancelled):
-        from qdgrasp.perception.names import resolve_name
+        from qdgrasp.perception.names import AmbiguousNameError, resolve_name
 
         try:
-            rep = self.ctx.repertoire(resolve_name(self.read("object")))
+            name = resolve_name(self.read("object"))
+        except AmbiguousNameError as exc:
+            raise Failure("ambiguous_name", str(exc)) from None
+        except (NotFoundError, PerceptionError) as exc:
+            raise Failure("unknown_object", str(exc)) from None
+        try:
+            rep = self.ctx.repertoire(name)
         except (RepertoireError, NotFoundError, PerceptionError) as exc:
             raise Failure("no_repertoire", str(exc)) from None
         progress(f"{rep.object}: {len(rep)} trajectories")

@@ -2,7 +2,10 @@
 cameras at the paper's mounts (top, 45 degrees, side) 0.4-1.2 m from the target, D435-like depth noise.
 
 A camera pose from which the target cannot be seen at all (the robot or a distractor in the way) is drawn again:
-the scenes measure pose estimation, and "not in view" is the right answer there (tested separately).
+the scenes measure pose estimation. ``SceneMaker.absent`` makes the scenes where "not in view" is the right answer:
+the same camera after the target is taken away (only the distractors, or an empty table), and the camera turned
+so that the target is outside its field of view (``"out_of_view"``); asking for another catalogue object than the
+one in the scene (its place taken by a different object) needs no new frame.
 """
 
 from __future__ import annotations
@@ -34,6 +37,7 @@ class Scene:
     distance: float
     frame: Frame
     target_body: int
+    T_W_C: np.ndarray | None = None
 
 
 def look_at(eye: np.ndarray, target: np.ndarray) -> np.ndarray:
@@ -98,4 +102,24 @@ class SceneMaker:
             frame = render(w.client, self.camera, T_W_C=look_at(eye, centre), noise="d435", rng=rng)
             if np.count_nonzero(frame.segmentation == bodies["o0"]) >= MIN_VISIBLE_PX:
                 break
-        return Scene(target, T, [str(o) for o in others[: len(placed) - 1]], mount, distance, frame, bodies["o0"])
+        others = [str(o) for o in others[: len(placed) - 1]]
+        return Scene(target, T, others, mount, distance, frame, bodies["o0"], frame.T_W_C)
+
+    def absent(self, scene: Scene, how: str) -> Frame | None:
+        """A frame of ``scene`` in which its target is not seen: ``"removed"`` (the same camera after the target is
+        taken off the table) or ``"out_of_view"`` (the camera turned away from it, towards the table around it);
+        None if no such view was found. Call before the next ``make``: ``"removed"`` takes the target away."""
+        w, rng = self.world, self.rng
+        if how == "removed":
+            w.remove_object("o0")
+            self._keys.remove("o0")
+            return render(w.client, self.camera, T_W_C=scene.T_W_C, noise="d435", rng=rng)
+        if how != "out_of_view":
+            raise ValueError(f"SceneMaker.absent: how must be 'removed' or 'out_of_view'; found {how!r}")
+        eye = scene.T_W_C[:3, 3]
+        for _ in range(VIEW_TRIES):
+            aim = np.array([rng.uniform(0.1, 1.0), rng.uniform(-0.6, 0.6), 0.0])  # somewhere on the table
+            frame = render(w.client, self.camera, T_W_C=look_at(eye, aim), noise="d435", rng=rng)
+            if np.count_nonzero(frame.segmentation == scene.target_body) == 0:
+                return frame
+        return None
