@@ -9,6 +9,10 @@ of the size fit and the threshold are chosen on the scenes of one seed (fewest f
 widest margin) and measured on the scenes of another seed; the result is written for perception to read.
 
     nice -n 5 python bench/presence.py --scenes 40 --out perception/presence.json
+
+``--threads N`` instead times N pose estimates with torch at one thread (perception's setting,
+perception/threads.py) and at torch's default (one per core), alternating on the same scenes, under the current
+load.
 """
 
 from __future__ import annotations
@@ -109,6 +113,32 @@ def rates(recs: list[dict], w: tuple[float, float], t: float) -> dict:
     }
 
 
+def threads_bench(n: int, seed: int) -> dict:
+    """Seconds per estimate with 1 thread and with torch's default, paired on the same frames."""
+    from qdgrasp.perception.threads import torch
+
+    default = os.cpu_count() or 1
+    maker = SceneMaker(load_platform("fr3"), "front_45", seed=seed)
+    detector, times = GeometricDetector(), {1: [], default: []}
+    try:
+        for i in range(n):
+            s = maker.make(i)
+            det = detector.detect(s.frame, s.target)
+            for k in (1, default) if i % 2 else (default, 1):
+                torch.set_num_threads(k)
+                t = time.perf_counter()
+                estimate(s.frame, det, presence=False)
+                times[k].append(time.perf_counter() - t)
+    finally:
+        torch.set_num_threads(1)
+        maker.close()
+    return {
+        "estimates": n,
+        "median_s": {f"{k} thread(s)": round(float(np.median(v)), 3) for k, v in times.items()},
+        "load_average": [round(x, 2) for x in os.getloadavg()],
+    }
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenes", type=int, default=40, help="scenes per split (each gives up to 4 queries)")
@@ -117,7 +147,11 @@ def main() -> None:
     ap.add_argument("--budget", type=float, default=540.0, help="seconds in all; each split stops at its half")
     ap.add_argument("--out", type=Path, default=Path(__file__).resolve().parents[1] / "perception" / "presence.json")
     ap.add_argument("--records", type=Path, help="also write every query's scores here (JSON)")
+    ap.add_argument("--threads", type=int, default=0, help="time this many estimates at 1 vs default threads")
     args = ap.parse_args()
+    if args.threads:
+        print(json.dumps(threads_bench(args.threads, args.test_seed), indent=2))
+        return
     start = time.monotonic()
     train = records(args.train_seed, args.scenes, start + args.budget / 2)
     test = records(args.test_seed, args.scenes, start + args.budget)
