@@ -80,15 +80,16 @@ def scores(recs: list[dict], w: tuple[float, float]) -> tuple[np.ndarray, np.nda
 
 
 def choose(recs: list[dict]) -> tuple[tuple[float, float], float]:
-    """(exponents, threshold) with the fewest false + lost detections, then the widest margin around the threshold."""
+    """(exponents, threshold) with the lowest worse rate of false and lost detections (the goals are rates, and
+    absent queries outnumber present ones three to one), then the fewest errors, then the widest margin."""
     best = None
     for w in EXPONENTS:
         present, absent = scores(recs, w)
         values = np.unique(np.concatenate([present, absent, [0.0, 1.0]]))
         for lo, hi in itertools.pairwise(values):
             t = 0.5 * (lo + hi)
-            errors = int((absent >= t).sum() + (present < t).sum())
-            key = (errors, -(hi - lo))
+            false, lost = (absent >= t).mean(), (present < t).mean()
+            key = (max(false, lost), false + lost, -(hi - lo))
             if best is None or key < best[0]:
                 best = (key, w, float(t))
     return best[1], best[2]
@@ -147,28 +148,34 @@ def main() -> None:
     ap.add_argument("--budget", type=float, default=540.0, help="seconds in all; each split stops at its half")
     ap.add_argument("--out", type=Path, default=Path(__file__).resolve().parents[1] / "perception" / "presence.json")
     ap.add_argument("--records", type=Path, help="also write every query's scores here (JSON)")
+    ap.add_argument("--from-records", type=Path, help="choose and measure on the scores saved by --records")
     ap.add_argument("--threads", type=int, default=0, help="time this many estimates at 1 vs default threads")
     args = ap.parse_args()
     if args.threads:
         print(json.dumps(threads_bench(args.threads, args.test_seed), indent=2))
         return
     start = time.monotonic()
-    train = records(args.train_seed, args.scenes, start + args.budget / 2)
-    test = records(args.test_seed, args.scenes, start + args.budget)
+    if args.from_records:
+        saved = json.loads(args.from_records.read_text())
+        train, test = saved["train"], saved["held_out"]
+    else:
+        train = records(args.train_seed, args.scenes, start + args.budget / 2)
+        test = records(args.test_seed, args.scenes, start + args.budget)
     w, t = choose(train)
     result = {
         "threshold": round(t, 4),
         "fit_exponent": w[0],
         "fitness_exponent": w[1],
         "score": "agreement * size_fit ** fit_exponent * fitness ** fitness_exponent (perception/presence.py)",
-        "command": f"nice -n 5 python bench/presence.py --scenes {args.scenes} --budget {args.budget:g}",
+        "command": f"nice -n 5 python bench/presence.py --scenes {args.scenes} --budget {args.budget:g}"
+        + (f" --from-records {args.from_records}" if args.from_records else ""),
         "train": {"seed": args.train_seed, "scenes": len({r["scene"] for r in train}), **rates(train, w, t)},
         "held_out": {"seed": args.test_seed, "scenes": len({r["scene"] for r in test}), **rates(test, w, t)},
         "seconds": round(time.monotonic() - start, 1),
         "load_average": [round(x, 2) for x in os.getloadavg()],
     }
     args.out.write_text(json.dumps(result, indent=2) + "\n")
-    if args.records:
+    if args.records and not args.from_records:
         args.records.write_text(json.dumps({"train": train, "held_out": test}, indent=1))
     print(json.dumps(result, indent=2))
 

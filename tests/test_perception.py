@@ -191,7 +191,8 @@ def test_pose_accuracy_per_catalogue_object(maker, name):
     g = model_geometry(name)
     truth = maker.world.object_pose(name)
     for eye in [(1.0, -0.25, 0.55), (0.6, 0.05, 1.05)]:
-        est = locate(_frame(maker, eye, target=truth[:3, 3]), name)
+        # pose accuracy of a present object; the presence decision has its own rates (bench/presence.py)
+        est = locate(_frame(maker, eye, target=truth[:3, 3]), name, presence=False)
         errors = [pose_errors(g, h.T_W_O, truth) for h in est.hypotheses]
         assert any(e["success"] for e in errors), f"{name} from {eye}: best error {errors[0]['error'] * 1e3:.0f} mm"
         if name not in AMBIGUOUS:
