@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from qdgrasp.errors import DriverError, NotFoundError
-from qdgrasp.platforms.trajectory import JointTrajectory, check_trajectory
+from qdgrasp.platforms.trajectory import JointTrajectory, check_trajectory, streamed_from
 
 if TYPE_CHECKING:
     from qdgrasp.platforms.platform import Platform
@@ -158,16 +158,37 @@ class Driver(abc.ABC):
         return state
 
     # -- motion -------------------------------------------------------------------------------------------------
+    @property
+    def command_period(self) -> float:
+        """Seconds between arm commands: what ``check_trajectory`` bounds the streamed finite differences at."""
+        return 1.0 / float(self.platform.config.driver.command_rate)
+
     def execute(self, traj: JointTrajectory, blocking: bool = True, timeout: float | None = None) -> Motion:
-        """Run an arm trajectory after the safety checks; blocking waits (and raises on failure)."""
-        with self._lock:
-            if self._motion is not None and not self._motion.done:
+        """Run an arm trajectory after the safety checks; blocking waits (and raises on failure).
+
+        The checks are exact on what is streamed (``check_trajectory``): ``traj`` itself, then, if the robot is being
+        held elsewhere than its start (plans start from the measured state), ``traj`` behind a ramp from the held
+        command (``streamed_from``); the motion's duration includes the ramp."""
+        if self.moving:
+            raise DriverError(f"{self.platform.name}: a motion is already running; cancel it first")
+        # the checks run outside the lock (they are bounded, but a long trajectory takes a few hundred ms) ...
+        state = self.read_state()
+        names, limits, period = self.platform.arm_joints, self.platform.limits, self.command_period
+        check_trajectory(traj, names, limits, state.q, self.start_tolerance, period)
+        held = self._commanded()
+        streamed = streamed_from(traj, state.q if held is None else held, limits, period)
+        if streamed is not traj:
+            check_trajectory(streamed, names, limits, period=period)
+        with self._lock:  # ... and what they assumed is confirmed under it
+            if self.moving:
                 raise DriverError(f"{self.platform.name}: a motion is already running; cancel it first")
-            state = self.read_state()
-            check_trajectory(traj, self.platform.arm_joints, self.platform.limits, state.q, self.start_tolerance)
-            self._motion = self._start_trajectory(traj)
+            now_held = self._commanded()
+            if (held is None) != (now_held is None) or (held is not None and not np.array_equal(held, now_held)):
+                raise DriverError(f"{self.platform.name}: the held command changed during the checks; plan again")
+            self.read_state()
+            self._motion = self._start_trajectory(streamed)
         if blocking:
-            self._motion.wait(timeout if timeout is not None else traj.duration + 5.0)
+            self._motion.wait(timeout if timeout is not None else streamed.duration + 5.0)
         return self._motion
 
     def command_gripper(
@@ -213,6 +234,10 @@ class Driver(abc.ABC):
 
     @abc.abstractmethod
     def _start_gripper(self, targets: dict[str, float], duration: float) -> Motion: ...
+
+    def _commanded(self) -> np.ndarray | None:
+        """The position the robot is commanded to hold now (a new motion ramps from there); None: the measured one."""
+        return None
 
     def _now(self) -> float:
         """The clock that ``RobotState.stamp`` uses."""

@@ -3,6 +3,12 @@
 ``qdgrasp sim-server --platform fr3`` answers the FR3 driver as drake-franka-driver would (lcmt_panda_* at 1 kHz)
 and the hand as its bridge would; ``--platform ur5_sih`` speaks the joint LCM messages and the SIH CAN frames.
 Its watchdog holds the arm where it is when commands stop arriving for ``watchdog`` seconds.
+
+It refuses to start on endpoints where another robot side already publishes status (two robots on one channel
+would both follow the driver's commands, and the driver would plan from a mix of their states). On a graceful stop
+it says so on every transport (drake's kUserStopped, the joint status's fault mode, the SIH heartbeat STOPPED), so
+the driver stops at once instead of after its status timeout. Robot-side faults for tests: SIGUSR1 toggles the
+hand's fault flag, SIGUSR2 its heartbeat between OPERATIONAL and STOPPED.
 """
 
 from __future__ import annotations
@@ -14,8 +20,11 @@ import time
 
 import numpy as np
 
+from qdgrasp.errors import DriverError
 from qdgrasp.platforms.platform import Platform
-from qdgrasp.platforms.transports.links import open_link
+from qdgrasp.platforms.trajectory import TrajectoryError, check_command
+from qdgrasp.platforms.transports import sih_can
+from qdgrasp.platforms.transports.links import open_link, someone_publishing
 from qdgrasp.sim.world import TIME_STEP, World
 
 
@@ -51,6 +60,10 @@ class SimServer:
         self.hold, _ = self.world.arm_state()
         self.q_des, self.dq_des = self.hold.copy(), np.zeros(platform.n_arm)
         self.stats = {"status_sent": 0, "watchdog_stops": 0}
+        self.hand_fault = False  # robot-side faults, injected by tests (SIGUSR1 / SIGUSR2 in ``serve``)
+        self.heartbeat = sih_can.OPERATIONAL
+        self.fault: str | None = None  # a refused command: the arm holds and the status reports it until restart
+        self._accepted = None  # the last command accepted (its q and receipt stamp)
 
     def summary(self) -> dict:
         """Counters for logs and benchmarks: statuses sent, commands received and rejected, watchdog stops."""
@@ -66,10 +79,16 @@ class SimServer:
 
     def _apply_commands(self, now: float) -> None:
         cmd = self.arm.latest
-        if cmd is not None and now - cmd.stamp <= self.watchdog:
+        current = cmd is not None and now - cmd.stamp <= self.watchdog
+        if current and self.fault is None and not self._command_safe(cmd):
+            self.moving = False  # refused: hold where the arm is; the status reports the fault until a restart
+            self.stats["command_faults"] = self.stats.get("command_faults", 0) + 1
+            self.hold, _ = self.world.arm_state()
+            self.q_des, self.dq_des = self.hold, np.zeros(self.platform.n_arm)
+        if current and self.fault is None:
             self.q_des, self.dq_des = cmd.q, cmd.dq
             self.moving = True
-        elif self.moving:  # commands stopped: hold here
+        elif self.fault is None and self.moving:  # commands stopped: hold here
             self.moving = False
             self.stats["watchdog_stops"] += 1
             self.hold, _ = self.world.arm_state()
@@ -78,11 +97,31 @@ class SimServer:
         if self.hand is not None and self.hand.latest is not None:
             self.world.command_gripper(dict(zip(self.platform.gripper.actuated, self.hand.latest.q, strict=True)))
 
+    def _command_safe(self, cmd) -> bool:
+        """Whether ``cmd`` is within the arm's limits (``check_command``, the drivers' comparison); else latch the
+        fault. Its step is judged from what the arm is commanded to now (the last accepted command, or the hold
+        after a watchdog stop), over the receipt times plus ``watchdog`` of slack: a command counts as current for
+        ``watchdog`` s after receipt, so delivery delays up to it are tolerated by design (a starved receive thread
+        must not trip the check); the tight check is the driver's, on the whole curve."""
+        last = self._accepted
+        if last is not None and cmd.stamp == last.stamp:
+            return True  # the same command as last tick
+        elapsed = cmd.stamp - last.stamp if last is not None and self.moving else 0.0
+        try:
+            check_command(
+                cmd.q, cmd.dq, self.platform.arm_joints, self.platform.limits, self.q_des, elapsed, self.watchdog
+            )
+        except TrajectoryError as exc:
+            self.fault = str(exc)
+            return False
+        self._accepted = cmd
+        return True
+
     def run(self, duration: float | None = None, on_ready=None) -> None:
         """Serve until stopped (SIGINT/SIGTERM, ``stop_event``) or for ``duration`` seconds."""
         start = time.monotonic()
         period = 1.0 / self.status_rate
-        hand_every = max(1, round(self.status_rate / self.hand_rate))
+        next_hand = next_heartbeat = start  # by time, not by tick: a loop that skips ticks must not skip the hand
         tick = 0
         if on_ready:
             on_ready()
@@ -94,24 +133,42 @@ class SimServer:
             while self.world.time < now - start:
                 self.world.step()
             q, dq = self.world.arm_state()
-            self.arm.publish(q, dq, self.q_des, self.dq_des, self.moving)
+            self.arm.publish(q, dq, self.q_des, self.dq_des, self.moving, healthy=self.fault is None)
             self.stats["status_sent"] += 1
-            if self.hand is not None and tick % hand_every == 0:
-                gq = np.array(list(self.world.gripper_state().values()))
-                self.hand.publish(gq, np.zeros_like(gq), gq, np.zeros_like(gq), False)
-                if hasattr(self.hand, "publish_heartbeat") and tick % (10 * hand_every) == 0:
-                    self.hand.publish_heartbeat()
+            if self.hand is not None and now >= next_hand:
+                self._publish_hand(healthy=not self.hand_fault)
+                next_hand = max(next_hand + 1.0 / self.hand_rate, now)
+                if hasattr(self.hand, "publish_heartbeat") and now >= next_heartbeat:
+                    self.hand.publish_heartbeat(self.heartbeat)
+                    next_heartbeat = max(next_heartbeat + 10.0 / self.hand_rate, now)
             tick += 1
             time.sleep(max(0.0, start + tick * period - time.monotonic()))
             if time.monotonic() - (start + tick * period) > 0.05:  # far behind: skip ticks rather than burst
                 tick = int((time.monotonic() - start) / period)
+        self._say_stopping()
+
+    def _publish_hand(self, healthy: bool) -> None:
+        gq = np.array(list(self.world.gripper_state().values()))
+        self.hand.publish(gq, np.zeros_like(gq), gq, np.zeros_like(gq), False, healthy=healthy)
+
+    def _say_stopping(self) -> None:
+        """Tell the driver that this robot side is going away (a few times: UDP may drop one)."""
+        q, dq = self.world.arm_state()
+        for _ in range(3):
+            self.arm.publish(q, dq, self.q_des, self.dq_des, False, healthy=False, stopping=True)
+            if self.hand is not None:
+                self._publish_hand(healthy=False)
+                if hasattr(self.hand, "publish_heartbeat"):
+                    self.hand.publish_heartbeat(sih_can.STOPPED)
+            time.sleep(0.001)
 
 
 def serve(
     platform: Platform, gui: bool = False, seed: int = 0, duration: float | None = None, objects: dict | None = None
 ) -> None:
     """Entry point of ``qdgrasp sim-server``: prints one 'ready' line, serves until a signal. ``objects``: catalogue
-    name -> T_W_O placed on the table before serving."""
+    name -> T_W_O placed on the table before serving. DriverError if another robot side publishes there."""
+    refuse_if_served(platform)
     server = SimServer(platform, gui=gui, seed=seed)
     for name, T in (objects or {}).items():
         server.world.add_object(name, T, key=name)
@@ -119,8 +176,16 @@ def serve(
     def stop(*_):
         server.stop_event.set()
 
+    def toggle_hand_fault(*_):
+        server.hand_fault = not server.hand_fault
+
+    def toggle_heartbeat(*_):
+        server.heartbeat = sih_can.STOPPED if server.heartbeat == sih_can.OPERATIONAL else sih_can.OPERATIONAL
+
     signal.signal(signal.SIGTERM, stop)
     signal.signal(signal.SIGINT, stop)
+    signal.signal(signal.SIGUSR1, toggle_hand_fault)
+    signal.signal(signal.SIGUSR2, toggle_heartbeat)
     endpoints = ", ".join(
         f"{n}: {t.protocol} {getattr(t, 'url', None) or t.interface + ' ' + t.channel}"
         for n, t in platform.config.driver.transports.items()
@@ -138,3 +203,18 @@ def serve(
     finally:
         server.close()
         print(f"qdgrasp sim-server stopped: {json.dumps(server.summary())}", flush=True)
+
+
+def refuse_if_served(platform: Platform, seconds: float = 0.25) -> None:
+    """DriverError when statuses are already heard on one of the platform's endpoints (listened ``seconds`` each).
+    Two simulators started within the same ``seconds`` can still both start: the drivers' source check is the
+    guard that does not depend on timing."""
+    for name, t in platform.config.driver.transports.items():
+        heard = someone_publishing(t, seconds)
+        if heard:
+            where = getattr(t, "url", None) or f"{t.interface} {t.channel}"
+            raise DriverError(
+                f"{platform.name}: another robot side is already publishing on '{name}' ({where}, "
+                f"{heard} statuses in {seconds:g} s): refusing to start a second one there; "
+                "stop it or give this one other endpoints (--lcm-url, --can-channel)"
+            )

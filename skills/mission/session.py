@@ -102,7 +102,10 @@ def mission_endpoints(platform: Platform, world) -> Platform:
 
         platform = private_endpoints(platform)
     return platform.with_endpoints(
-        lcm_url=world.lcm_url, can_channel=world.can_channel, can_interface=world.can_interface
+        lcm_url=world.lcm_url,
+        can_channel=world.can_channel,
+        can_interface=world.can_interface,
+        allow_network=world.allow_network or None,  # the links refuse a ttl > 0 unless allowed
     )
 
 
