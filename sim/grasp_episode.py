@@ -20,6 +20,7 @@ from qdgrasp.sim.world import TIME_STEP, World
 
 RECORD_EVERY = 10  # steps between recorded TCP poses (24 Hz)
 LIFT_MIN = 0.03  # m above the resting height to count as lifted
+DROPPED_STEPS = 24  # steps (0.1 s) the object lies on the table untouched by the gripper before a lift is given up
 
 
 @dataclass
@@ -59,6 +60,16 @@ class GraspEpisode:
         self.rest_z = world.object_pose(object_key)[2, 3]
         self.kin = p.kinematics()
         self.start_state = world.save()
+        self._clean_time: float | None = None  # world time of the last reset; None: the object has its settle history
+
+    def reset(self, state: int | None = None) -> None:
+        """Back to ``state`` (default: the start state) with the object reloaded if anything stepped since: so an
+        episode's outcome does not depend on the episodes before it in this world (nor on how many workers share a
+        search, nor on the order they run in)."""
+        if self.world.time != self._clean_time:
+            self.world.reload_object(self.key)
+        self.world.restore(self.start_state if state is None else state)
+        self._clean_time = self.world.time
 
     def run(self, q_path: np.ndarray, synergy: str, closing_index: int = 1, start_state: int | None = None) -> Episode:
         """Follow the joint-space path ``q_path`` and grasp.
@@ -68,19 +79,23 @@ class GraspEpisode:
         [approach, prehension, lift]; replays of a recorded trajectory pass its IK solutions and closing index.
         """
         w, p = self.world, self.world.platform
-        w.restore(self.start_state if start_state is None else start_state)
+        self.reset(start_state)
         g = p.gripper
         q_path = np.asarray(q_path, float)
         w.reset_robot(q_path[0], g.posture(synergy, 0.0))
+        w.detect_contacts()  # the contacts of the start pose itself, for the check below
         if self._robot_contacts(w.table) or self._gripper_object_contacts():
             return Episode(False, "start pose in contact")
         poses, qs = [w.tcp_pose()], [q_path[0]]
         energy = 0.0
         step = 0
+        commanded = None
 
         def advance(q_cmd):
-            nonlocal energy, step
-            w.command_arm(q_cmd)
+            nonlocal energy, step, commanded
+            if commanded is None or not np.array_equal(q_cmd, commanded):  # the same targets again change nothing
+                w.command_arm(q_cmd)
+                commanded = q_cmd
             w.step()
             step += 1
             energy += sum(abs(s[3]) for s in pb.getJointStates(w.robot, w.arm, physicsClientId=w.client)) * TIME_STEP
@@ -113,12 +128,19 @@ class GraspEpisode:
         for _ in range(int(self.close_time / TIME_STEP)):
             advance(q_hold)
         lift_rows = np.vstack([q_hold, q_path[closing_index + 1 :]])
+        dropped = 0
         for q in segments(lift_rows, self.lift_speed):
             advance(q)
             if self._robot_contacts(w.table):
                 return self._fail("robot touched the table", poses, qs, energy, touched, touch, closing)
+            dropped = self._dropped(dropped)
+            if dropped >= DROPPED_STEPS:
+                return self._fail("object not held", poses, qs, energy, touched, touch, closing)
         for _ in range(int(self.hold / TIME_STEP)):
             advance(lift_rows[-1])
+            dropped = self._dropped(dropped)
+            if dropped >= DROPPED_STEPS:
+                return self._fail("object not held", poses, qs, energy, touched, touch, closing)
         lift = w.object_pose(self.key)[2, 3] - self.rest_z
         held = self._gripper_object_contacts()
         links_in_contact = {c[3] for c in pb.getContactPoints(w.robot, self.body, physicsClientId=w.client)}
@@ -145,6 +167,13 @@ class GraspEpisode:
 
     def _fail(self, reason, poses, qs, energy, touched=False, touch=None, closing_index=-1) -> Episode:
         return Episode(False, reason, touched, touch, closing_index, np.array(poses), np.array(qs), energy)
+
+    def _dropped(self, steps: int) -> int:
+        """Consecutive steps so far with the object on the table and out of the hand: a closed hand that only rises
+        or holds still cannot pick it up again, so the episode's verdict is known."""
+        if self._gripper_object_contacts() or not self.world.contacts(self.body, self.world.table):
+            return 0
+        return steps + 1
 
     def _gripper_object_contacts(self) -> bool:
         pts = pb.getContactPoints(self.world.robot, self.body, physicsClientId=self.world.client)

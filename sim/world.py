@@ -80,6 +80,7 @@ class World:
                 self.robot, self.joint_index[j], lateralFriction=1.0, spinningFriction=0.01, physicsClientId=self.client
             )
         self.objects: dict[str, int] = {}
+        self._urdfs: dict[str, str] = {}
         self.reset_robot(platform.home, platform.gripper.posture(platform.gripper.default_synergy, 0.0))
 
     def close(self) -> None:
@@ -165,10 +166,10 @@ class World:
         if key in self.objects:
             raise ValueError(f"an object named '{key}' is already in the world")
         pos, orn = pose_to_pb(np.asarray(T_W_O, float))
-        body = pb.loadURDF(
-            str(object_urdf(obj)), pos, orn, flags=pb.URDF_USE_INERTIA_FROM_FILE, physicsClientId=self.client
-        )
+        urdf = str(object_urdf(obj))
+        body = pb.loadURDF(urdf, pos, orn, flags=pb.URDF_USE_INERTIA_FROM_FILE, physicsClientId=self.client)
         self.objects[key] = body
+        self._urdfs[key] = urdf
         return body
 
     def object_body(self, key: str) -> int:
@@ -192,6 +193,18 @@ class World:
         pb.resetBasePositionAndOrientation(body, pos, orn, physicsClientId=self.client)
         pb.resetBaseVelocity(body, [0, 0, 0], [0, 0, 0], physicsClientId=self.client)
 
+    def reload_object(self, key: str) -> None:
+        """Remove the object and load it again where it is, under the same body id (so saved states still apply),
+        with none of the contact history the old body had."""
+        body = self.object_body(key)
+        pos, orn = pb.getBasePositionAndOrientation(body, physicsClientId=self.client)
+        pb.removeBody(body, physicsClientId=self.client)
+        again = pb.loadURDF(
+            self._urdfs[key], pos, orn, flags=pb.URDF_USE_INERTIA_FROM_FILE, physicsClientId=self.client
+        )
+        if again != body:
+            raise RuntimeError(f"object '{key}' came back as body {again}, not {body}: saved states no longer apply")
+
     def remove_object(self, key: str) -> None:
         pb.removeBody(self.object_body(key), physicsClientId=self.client)
         del self.objects[key]
@@ -210,7 +223,15 @@ class World:
         return pb.saveState(physicsClientId=self.client)
 
     def restore(self, state: int) -> None:
+        """Back to a saved state: poses, velocities and the saved contacts. Not everything: an object's contact pairs
+        keep history that restoreState leaves in place, so what follows can depend on what ran since the save;
+        ``reload_object`` first when it must not."""
         pb.restoreState(stateId=state, physicsClientId=self.client)
+
+    def detect_contacts(self) -> None:
+        """Collision detection without a step: contact queries then describe the current poses, and pairs whose
+        bodies no longer overlap are dropped with their cached points."""
+        pb.performCollisionDetection(physicsClientId=self.client)
 
     # -- cameras ------------------------------------------------------------------------------------------------
     def render(self, camera: str, noise: str | None = None) -> Frame:

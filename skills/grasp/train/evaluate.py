@@ -131,7 +131,7 @@ class Evaluator:
             path.append(q)
         state = None
         if object_offset is not None:
-            self.world.restore(self.episode.start_state)
+            self.episode.reset()
             self.world.set_object_pose(self.obj.name, self.T_W_Osim @ object_offset)
             self.world.step(24)
             state = self.world.save()

@@ -20,14 +20,23 @@ _worker: Evaluator | None = None
 WORKER_NICENESS = 10  # evaluation is batch compute: it must never starve a robot driver's loop on the same machine
 
 
-def _yield_cpu() -> None:
+def worker_setup() -> None:
+    """How an evaluation process runs: at low priority, and with one numba thread.
+
+    One thread because every IK call in an evaluation is a batch of one, and numba's parallel kernel pays a fork/join
+    barrier per call: with 2 threads per worker and a worker per core, a call waited ~12 ms for a sibling thread
+    under load against ~1 ms alone. The workers are the parallelism; the verdicts do not depend on the thread count.
+    """
+    import numba
+
+    numba.set_num_threads(1)
     with contextlib.suppress(OSError):  # not permitted on some systems: priority is a courtesy, not a requirement
         os.nice(WORKER_NICENESS)
 
 
 def _init(platform: str, obj: str, scene: dict) -> None:
     global _worker
-    _yield_cpu()
+    worker_setup()
     _worker = Evaluator(platform, obj, **scene)
 
 
@@ -90,7 +99,7 @@ class RayPool:
 
 class _RayWorker:
     def __init__(self, platform: str, obj: str, **scene):
-        _yield_cpu()
+        worker_setup()
         self.evaluator = Evaluator(platform, obj, **scene)
 
     def evaluate(self, genomes: Sequence[np.ndarray]) -> list[Evaluation]:

@@ -1,0 +1,189 @@
+"""The grasp episode as it was before the evaluation-cost fixes, frozen for bench/qd_cost.py (the baseline only):
+no early stop once the object is dropped, a start-contact check that read the last poses' contacts, and contact
+history leaking from one episode into the next through restoreState."""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass, field
+
+import numpy as np
+import pybullet as pb
+
+from qdgrasp.sim.world import TIME_STEP, World
+
+RECORD_EVERY = 10  # steps between recorded TCP poses (24 Hz)
+LIFT_MIN = 0.03  # m above the resting height to count as lifted
+
+
+@dataclass
+class Episode:
+    success: bool
+    reason: str
+    touched: bool = False
+    touch_position_O: np.ndarray | None = None  # TCP position at first touch (or at closing), object frame
+    closing_index: int = -1
+    tcp_poses: np.ndarray = field(default_factory=lambda: np.zeros((0, 4, 4)))  # world frame
+    joint_positions: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    energy: float = 0.0  # sum over steps of sum |joint torque| * dt (N m s)
+    contact_stability: float = 0.0  # fraction of gripper links touching the object at the end of the hold
+    object_lift: float = 0.0
+
+
+class GraspEpisode:
+    """Reusable episode runner on one world; ``run`` restores the saved start state first (cheap resets)."""
+
+    def __init__(
+        self,
+        world: World,
+        object_key: str,
+        close_time: float = 0.5,
+        hold: float = 1.0,
+        speed: float = 0.3,
+        lift_speed: float = 0.12,
+    ):
+        self.world = world
+        self.key = object_key
+        self.body = world.object_body(object_key)
+        self.close_time, self.hold, self.speed, self.lift_speed = close_time, hold, speed, lift_speed
+        p = world.platform
+        tcp_link = world.link_index[p.config.arm.tcp.link]
+        self.gripper_links = _subtree(world, tcp_link)
+        self.base_links = {world.link_index[b] for b in p.config.robot.base_links}
+        self.rest_z = world.object_pose(object_key)[2, 3]
+        self.kin = p.kinematics()
+        self.start_state = world.save()
+
+    def run(self, q_path: np.ndarray, synergy: str, closing_index: int = 1, start_state: int | None = None) -> Episode:
+        """Follow the joint-space path ``q_path`` and grasp.
+
+        Rows up to ``closing_index`` are the reach (stopped early at the first gripper-object contact); the gripper
+        closes there with the arm still; the remaining rows are the lift, followed by the hold. Genome rollouts pass
+        [approach, prehension, lift]; replays of a recorded trajectory pass its IK solutions and closing index.
+        """
+        w, p = self.world, self.world.platform
+        w.restore(self.start_state if start_state is None else start_state)
+        g = p.gripper
+        q_path = np.asarray(q_path, float)
+        w.reset_robot(q_path[0], g.posture(synergy, 0.0))
+        if self._robot_contacts(w.table) or self._gripper_object_contacts():
+            return Episode(False, "start pose in contact")
+        poses, qs = [w.tcp_pose()], [q_path[0]]
+        energy = 0.0
+        step = 0
+
+        def advance(q_cmd):
+            nonlocal energy, step
+            w.command_arm(q_cmd)
+            w.step()
+            step += 1
+            energy += sum(abs(s[3]) for s in pb.getJointStates(w.robot, w.arm, physicsClientId=w.client)) * TIME_STEP
+            if step % RECORD_EVERY == 0:
+                poses.append(w.tcp_pose())
+                qs.append(w.arm_state()[0])
+
+        def segments(rows, speed):
+            for q0, q1 in itertools.pairwise(rows):
+                n = max(int(np.linalg.norm(self._fk(q1) - self._fk(q0)) / speed / TIME_STEP), RECORD_EVERY)
+                for k in range(1, n + 1):
+                    yield q0 + (q1 - q0) * _smooth(k / n)
+
+        touched = False
+        for q in segments(q_path[: closing_index + 1], self.speed):
+            advance(q)
+            if self._robot_contacts(w.table):
+                return self._fail("robot touched the table", poses, qs, energy)
+            if self._gripper_object_contacts():
+                touched = True
+                break
+        T_W_O = w.object_pose(self.key)
+        touch = (np.linalg.inv(T_W_O) @ np.append(w.tcp_pose()[:3, 3], 1.0))[:3]
+        on_table = bool(w.contacts(self.body, w.table))
+        q_hold = w.arm_state()[0]
+        poses.append(w.tcp_pose())
+        qs.append(q_hold)
+        closing = len(poses) - 1
+        w.command_gripper(g.posture(synergy, 1.0))
+        for _ in range(int(self.close_time / TIME_STEP)):
+            advance(q_hold)
+        lift_rows = np.vstack([q_hold, q_path[closing_index + 1 :]])
+        for q in segments(lift_rows, self.lift_speed):
+            advance(q)
+            if self._robot_contacts(w.table):
+                return self._fail("robot touched the table", poses, qs, energy, touched, touch, closing)
+        for _ in range(int(self.hold / TIME_STEP)):
+            advance(lift_rows[-1])
+        lift = w.object_pose(self.key)[2, 3] - self.rest_z
+        held = self._gripper_object_contacts()
+        links_in_contact = {c[3] for c in pb.getContactPoints(w.robot, self.body, physicsClientId=w.client)}
+        stability = len(links_in_contact & self.gripper_links) / max(1, len(self.gripper_links))
+        ok = bool(lift > LIFT_MIN and held and on_table and not w.contacts(self.body, w.table))
+        reason = (
+            "success"
+            if ok
+            else (
+                "object knocked before closing"
+                if not on_table
+                else "object not held"
+                if not held
+                else "object not lifted"
+            )
+        )
+        return Episode(
+            ok, reason, touched, touch, closing, np.array(poses), np.array(qs), energy, stability, float(lift)
+        )
+
+    def _fk(self, q) -> np.ndarray:
+        """TCP position at ``q``, to time the segments (the kinematics model, not the simulation)."""
+        return self.kin.fk(q)[:3, 3]
+
+    def _fail(self, reason, poses, qs, energy, touched=False, touch=None, closing_index=-1) -> Episode:
+        return Episode(False, reason, touched, touch, closing_index, np.array(poses), np.array(qs), energy)
+
+    def _gripper_object_contacts(self) -> bool:
+        pts = pb.getContactPoints(self.world.robot, self.body, physicsClientId=self.world.client)
+        return any(c[3] in self.gripper_links for c in pts)
+
+    def _robot_contacts(self, other: int) -> bool:
+        pts = pb.getContactPoints(self.world.robot, other, physicsClientId=self.world.client)
+        return any(c[3] not in self.base_links for c in pts)
+
+
+def _smooth(s: float) -> float:
+    return 10 * s**3 - 15 * s**4 + 6 * s**5
+
+
+def _subtree(world: World, link: int) -> set[int]:
+    links = {link}
+    changed = True
+    while changed:
+        changed = False
+        for i in range(pb.getNumJoints(world.robot, physicsClientId=world.client)):
+            if pb.getJointInfo(world.robot, i, physicsClientId=world.client)[16] in links and i not in links:
+                links.add(i)
+                changed = True
+    return links
+
+
+def rest_pose(obj, xy=(0.55, 0.0), yaw: float = 0.0, table_height: float = 0.0, stance: str = "mesh") -> np.ndarray:
+    """The object frame resting on the table at ``xy`` with ``yaw``, its lowest vertex on the table top.
+
+    ``stance``: "mesh" keeps the mesh's own up axis (how YCB objects stand); "edge" stands a flat object on its long
+    edge, thinnest side facing world y, so a parallel gripper closing along y can hold it (the pudding box).
+    """
+    R = np.eye(3)
+    if stance == "edge":
+        obb = obj.mesh.bounding_box_oriented.primitive
+        thin, mid, long = np.argsort(obb.extents)
+        R_W_obb = np.zeros((3, 3))
+        R_W_obb[1, thin], R_W_obb[0, long], R_W_obb[2, mid] = 1.0, 1.0, 1.0
+        if np.linalg.det(R_W_obb) < 0:
+            R_W_obb[0] *= -1
+        R = R_W_obb @ obb.transform[:3, :3].T
+    elif stance != "mesh":
+        raise ValueError(f"stance must be 'mesh' or 'edge'; found {stance!r}")
+    c, s = np.cos(yaw), np.sin(yaw)
+    T = np.eye(4)
+    T[:3, :3] = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]]) @ R
+    T[:3, 3] = [xy[0], xy[1], table_height - (obj.mesh.vertices @ T[:3, :3].T)[:, 2].min() + 1e-4]
+    return T
