@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import multiprocessing as mp
 import os
 import time
 from datetime import date
@@ -24,11 +25,13 @@ from qdgrasp.skills.grasp.plot import plot_history
 from qdgrasp.skills.grasp.train.evaluate import Evaluator
 from qdgrasp.skills.grasp.train.genome import ENCODINGS
 from qdgrasp.skills.grasp.train.search import ALGORITHMS, TrainConfig, print_progress, train
+from qdgrasp.skills.grasp.train.workers import worker_setup
 
 
 def per_core_rates(platform: str, obj: str, encoding: str, n: int = 200) -> dict:
-    """One process: raw steps/s of the grasp world at rest (the limit; measured first: a world left with the gripper
-    commanded shut by the last episode steps slower), then evaluations/s on random genomes."""
+    """One process set up as a worker (``worker_setup``: nice 10, one numba thread), so the limit and the rate are
+    measured alike: raw steps/s of the grasp world at rest (measured first: a world left with the gripper commanded
+    shut by the last episode steps slower), then evaluations/s on random genomes, after one to load the kernels."""
     ev = Evaluator(platform, obj, encoding=encoding)
     state = ev.world.save()
     t0 = time.perf_counter()
@@ -38,6 +41,7 @@ def per_core_rates(platform: str, obj: str, encoding: str, n: int = 200) -> dict
     ev.world.restore(state)
     rng = np.random.default_rng(0)
     genomes = ev.space.random(rng, n)
+    ev.evaluate(genomes[0])
     t0 = time.perf_counter()
     results = [ev.evaluate(g) for g in genomes]
     dt = time.perf_counter() - t0
@@ -49,6 +53,12 @@ def per_core_rates(platform: str, obj: str, encoding: str, n: int = 200) -> dict
         "executed_fraction": len(executed) / n,
         "random_success_rate": sum(r.success for r in results) / n,
     }
+
+
+def _in_worker(fn, *args):
+    """``fn(*args)`` in a fresh process set up like an evaluation worker (this one keeps its priority)."""
+    with mp.get_context("spawn").Pool(1, initializer=worker_setup) as pool:
+        return pool.apply(fn, args)
 
 
 def main() -> None:
@@ -72,7 +82,7 @@ def main() -> None:
         "budget": args.budget,
         "workers": args.workers,
         "encoding": args.encoding,
-        **per_core_rates(args.platform, args.object, args.encoding),
+        **_in_worker(per_core_rates, args.platform, args.object, args.encoding),
     }
     histories = {}
     stem = f"{args.platform}_{args.object}" + ("" if args.encoding == "compact" else f"_{args.encoding}")
