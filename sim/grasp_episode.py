@@ -83,7 +83,6 @@ class GraspEpisode:
         g = p.gripper
         q_path = np.asarray(q_path, float)
         w.reset_robot(q_path[0], g.posture(synergy, 0.0))
-        w.detect_contacts()  # the contacts of the start pose itself, for the check below
         if self._robot_contacts(w.table) or self._gripper_object_contacts():
             return Episode(False, "start pose in contact")
         poses, qs = [w.tcp_pose()], [q_path[0]]

@@ -228,11 +228,6 @@ class World:
         ``reload_object`` first when it must not."""
         pb.restoreState(stateId=state, physicsClientId=self.client)
 
-    def detect_contacts(self) -> None:
-        """Collision detection without a step: contact queries then describe the current poses, and pairs whose
-        bodies no longer overlap are dropped with their cached points."""
-        pb.performCollisionDetection(physicsClientId=self.client)
-
     # -- cameras ------------------------------------------------------------------------------------------------
     def render(self, camera: str, noise: str | None = None) -> Frame:
         """An RGB-D frame from one of the platform's cameras (seeded noise: reproducible per world seed)."""
