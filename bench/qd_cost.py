@@ -5,12 +5,12 @@
 
 "before" is the evaluation as it was: numba's default thread count for the IK kernel (one per core) and the episode
 of ``qd_episode_before.py`` (a frozen copy); "after" is what the workers do now (``worker_setup``: one numba thread;
-the episode stops once the object lies on the table out of the hand, checks the start pose's own contacts and
-reloads the object between episodes). Both run at the workers' niceness (10).
+the episode stops once the object lies on the table out of the hand, and repeats no motor command). Both run at the
+workers' niceness (10).
 
 1. Agreement: ``--agree`` genomes (half random, half mutations of random successes) evaluated both ways: how many
    get the same success, descriptor, quality and reason, and the same again by a second "before" evaluator fed the
-   genomes in reverse order (the old episode's own disagreement with itself, which the reload removes).
+   genomes in reverse order (an episode's outcome can depend on the one before it in the same world).
 2. Per core, one process: raw steps/s at rest, then ``--rounds`` x ``--chunk`` random genomes alternately before and
    after: evaluations/s, simulated steps per evaluation and steps/s inside episodes.
 3. Two cores, the LocalPool: ME-scs to ``--cells-budget`` evaluations before, after, before, after: successful cells

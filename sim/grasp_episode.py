@@ -60,16 +60,12 @@ class GraspEpisode:
         self.rest_z = world.object_pose(object_key)[2, 3]
         self.kin = p.kinematics()
         self.start_state = world.save()
-        self._clean_time: float | None = None  # world time of the last reset; None: the object has its settle history
 
     def reset(self, state: int | None = None) -> None:
-        """Back to ``state`` (default: the start state) with the object reloaded if anything stepped since: so an
-        episode's outcome does not depend on the episodes before it in this world (nor on how many workers share a
-        search, nor on the order they run in)."""
-        if self.world.time != self._clean_time:
-            self.world.reload_object(self.key)
+        """Back to ``state`` (default: the start state). Not history-free: restoreState leaves the object's contact
+        pairs with the history of the episodes since, so an outcome can depend on the episode before it
+        (``World.reload_object`` first removes that, but changes some shipped trajectories' replays)."""
         self.world.restore(self.start_state if state is None else state)
-        self._clean_time = self.world.time
 
     def run(self, q_path: np.ndarray, synergy: str, closing_index: int = 1, start_state: int | None = None) -> Episode:
         """Follow the joint-space path ``q_path`` and grasp.

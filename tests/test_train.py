@@ -334,19 +334,3 @@ def test_shipped_repertoire_replays(path):
     finally:
         ev.close()
     assert wins / len(sample) >= 0.9
-
-
-def test_a_seed_gives_the_same_archive_with_one_worker_or_two():
-    # evaluations in one world used to depend on the episodes before them (contact history that restoreState
-    # leaves in place), so the archive depended on how genomes were dealt to workers: 42 against 37 cells
-    def run(workers):
-        return train(TrainConfig("fr3", "tomato_soup_can", budget=100, population=50, workers=workers, seed=1))
-
-    one, two = run(1), run(2)
-    a, b = one.archive.state(), two.archive.state()
-    assert one.archive.n_success >= 1  # mutations of successes: the long episodes where the history mattered
-    assert [c for c, *_ in a] == [c for c, *_ in b]
-    for (_, ga, sa, qa, da, _), (_, gb, sb, qb, db, _) in zip(a, b, strict=True):
-        np.testing.assert_array_equal(ga, gb)
-        assert sa == sb and qa == qb
-        np.testing.assert_array_equal(da, db)

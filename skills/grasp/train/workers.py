@@ -1,7 +1,7 @@
 """Parallel evaluation: persistent pybullet workers in a local process pool, or Ray actors on a cluster.
 
-Both map a list of genomes to evaluations in order; evaluations are deterministic per genome, so for a fixed seed
-the archive is identical whichever backend (and however many workers) ran it.
+Both map a list of genomes to evaluations in order. A genome's outcome can depend on the episode evaluated before it
+in the same world (see ``GraspEpisode.reset``), so for a fixed seed the archive may differ with the number of workers.
 """
 
 from __future__ import annotations
