@@ -210,6 +210,8 @@ class World:
         return pb.saveState(physicsClientId=self.client)
 
     def restore(self, state: int) -> None:
+        """Back to a saved state: poses, velocities and the saved contacts. Not everything: an object's contact pairs
+        keep history that restoreState leaves in place, so what follows can depend on what ran since the save."""
         pb.restoreState(stateId=state, physicsClientId=self.client)
 
     # -- cameras ------------------------------------------------------------------------------------------------
