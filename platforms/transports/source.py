@@ -10,8 +10,9 @@ joint status, the kernel's receive stamp of a CAN frame), and between two consec
   (two robots with the same clock and the same state: twice the rate).
 
 A violation is latched as the link's ``fault`` until the driver reconnects: it cannot tell which of the two is the
-robot, so it stops (see transport_driver). Silence longer than ``lost_after`` on both clocks ends the source; the next
-status latches a new one (a restarted robot) and increments ``epoch``: the driver then replays no old target.
+robot, so it stops (see transport_driver). A restart ends the source: after a silence, a clock that began again, or a
+silence longer than ``RESTART_SILENCE`` on both clocks; the next status latches a new one and increments ``epoch``:
+the driver then replays no old target.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from collections import deque
 import numpy as np
 
 RATE_FACTOR = 1.6
+RESTART_SILENCE = 1.0  # s: no robot side restarts faster; a shorter gap on a clock that runs on is the same robot
 
 
 class StatusGuard:
@@ -51,9 +53,16 @@ class StatusGuard:
         """Admit a status stamped ``t`` (robot clock, s) with positions ``q``, received at ``now``; else the fault."""
         if self.fault is not None:
             return self.fault
-        if self._t is None or (now - self._rx > self.lost_after and not 0 < t - self._t <= self.lost_after):
-            # first status, or silence on both clocks (a restarted robot): a new source. Silence on ours only
-            # (this process starved, statuses queued in the socket) continues the source.
+        silence = now - self._rx
+        if (
+            self._t is None
+            or (silence > self.lost_after and t < self._t)
+            or (silence > RESTART_SILENCE and not 0 < t - self._t <= RESTART_SILENCE)
+        ):
+            # first status, or a restarted robot: its clock began again after a silence, or both clocks show a
+            # silence longer than a restart takes. Silence on ours only (this process starved, statuses queued in
+            # the socket) continues the source, and so does a shorter silence on both (a robot side that was itself
+            # starved: the freshness check, not this one, judges a robot that went quiet).
             self.epoch += 1
             self._times.clear()
         else:

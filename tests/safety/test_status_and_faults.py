@@ -185,6 +185,12 @@ def test_status_guard_catches_each_sign_of_a_second_source():
     g = fresh()
     g.check(5.0, q, now=0.0)
     assert g.check(5.001, q, now=1.0) is None and g.epoch == 1, "we were starved: the robot's clock ran on"
+    g = fresh()
+    g.check(5.0, q, now=0.0)
+    assert g.check(5.4, q, now=0.4) is None and g.epoch == 1, "a starved robot side (both clocks ran on) is no restart"
+    g = fresh()
+    g.check(5.0, q, now=0.0)
+    assert g.check(7.0, q, now=2.0) is None and g.epoch == 2, "a silence longer than any restart: a new source"
 
 
 # -- item 3: every transport's fault stops the robot ---------------------------------------------------------------
