@@ -120,7 +120,7 @@ class RobotDescription(Strict):
 
 
 class JointLimit(Strict):
-    """Overrides of one joint's limits; they may only narrow the URDF's (see ``Arm.limits_replace_urdf``)."""
+    """Overrides of one joint's limits; they may only narrow the URDF's."""
 
     lower: float | None = Field(None, ge=-MAX_ANGLE, le=MAX_ANGLE, description="rad or m")
     upper: float | None = Field(None, ge=-MAX_ANGLE, le=MAX_ANGLE, description="rad or m")
@@ -145,12 +145,6 @@ class Arm(Strict):
     tcp: Tcp
     limits: dict[Name, JointLimit] = Field(
         {}, description="overrides of the URDF where the real robot differs: they may only narrow its limits"
-    )
-    limits_replace_urdf: bool = Field(
-        False,
-        description="true only where the URDF is a kinematic stand-in for another robot (fr3: the Panda's "
-        "description): 'limits' then replace its limits instead of narrowing them, within the physical ranges "
-        "and one turn per revolute joint",
     )
     default_acceleration: float = Field(
         5.0, gt=0, le=MAX_ACCELERATION, description="rad/s^2 for joints without an acceleration limit, in (0, 500]"

@@ -9,7 +9,6 @@ what ``qdgrasp platform new`` copies and is not itself a platform.
 from __future__ import annotations
 
 import importlib.metadata
-import math
 import os
 import xml.etree.ElementTree as ET
 from functools import lru_cache
@@ -159,8 +158,8 @@ def _urdf_joints(cfg: PlatformConfig, folder: Path) -> dict[str, tuple[str, ET.E
 
 
 def _check_limit_overrides(cfg: PlatformConfig, folder: Path, lines: LineMap) -> None:
-    """``arm.limits`` may only narrow the URDF's limits (unless ``limits_replace_urdf``); a range over one turn of a
-    revolute joint must come from the URDF itself."""
+    """``arm.limits`` may only narrow the URDF's limits: a robot whose limits are wider than its description's ships
+    its own URDF (fr3.urdf), so that no file can widen what the description says the joints can do."""
     joints = _urdf_joints(cfg, folder)
     for name, o in cfg.arm.limits.items():
         if name not in joints:
@@ -168,23 +167,13 @@ def _check_limit_overrides(cfg: PlatformConfig, folder: Path, lines: LineMap) ->
         kind, lim, urdf = joints[name]
         keys = ("velocity",) if kind == "continuous" else ("lower", "upper", "velocity")
         urdf_value = {k: float(lim.get(k)) for k in keys if lim is not None and lim.get(k) is not None}
-        for key in () if cfg.arm.limits_replace_urdf else urdf_value:
+        for key in urdf_value:
             value, limit = getattr(o, key), urdf_value[key]
             if value is not None and (value < limit - 1e-9 if key == "lower" else value > limit + 1e-9):
                 raise lines.error(
                     ("arm", "limits", name, key),
                     f"joint '{name}': {key} {value} is wider than the URDF's {limit} ({urdf}); "
                     "an override may only narrow the URDF's limits",
-                )
-        if kind in ("revolute", "continuous") and (o.lower is not None or o.upper is not None):
-            lo = o.lower if o.lower is not None else urdf_value.get("lower", -math.inf)
-            hi = o.upper if o.upper is not None else urdf_value.get("upper", math.inf)
-            from_urdf = urdf_value.get("lower", math.inf) <= lo and hi <= urdf_value.get("upper", -math.inf)
-            if hi - lo > 2 * math.pi + 1e-9 and not from_urdf:
-                raise lines.error(
-                    ("arm", "limits", name, "lower" if o.lower is not None else "upper"),
-                    f"joint '{name}': range [{lo}, {hi}] spans more than one turn (2 pi); "
-                    "give both lower and upper, within one turn (a wider range must come from the URDF)",
                 )
 
 

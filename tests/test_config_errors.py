@@ -24,7 +24,7 @@ CASES = [
     ),
     (
         "missing_urdf",
-        "  urdf: package://example-robot-data/robots/panda_description/urdf/panda.urdf",
+        "  urdf: fr3.urdf",
         "  urdf: no_such_robot.urdf",
         "robot.urdf",
         "not found",

@@ -43,10 +43,15 @@ def test_fr3_limits_reach_the_kinematic_model():
     np.testing.assert_allclose(kin.model.upperPositionLimit, FR3_LIMITS["upper"])
     np.testing.assert_allclose(kin.model.velocityLimit, FR3_LIMITS["velocity"])
     np.testing.assert_allclose(p.limits.acceleration, 10.0)
-    # the Panda URDF underneath has different limits; the merged URDF every consumer reads (pybullet too) has FR3's
+    # the platform's own URDF carries them (the Panda's it derives from has other limits), and so does the merged
+    # URDF every consumer reads (pybullet too)
     from qdgrasp.platforms.description import resolve
 
-    panda = pin.buildModelFromUrdf(str(resolve(p.config.robot.urdf, p.folder)))
+    own = pin.buildModelFromUrdf(str(resolve(p.config.robot.urdf, p.folder)))
+    np.testing.assert_allclose(own.upperPositionLimit[:7], FR3_LIMITS["upper"])
+    panda = pin.buildModelFromUrdf(
+        str(resolve("package://example-robot-data/robots/panda_description/urdf/panda.urdf", p.folder))
+    )
     assert not np.allclose(panda.upperPositionLimit[:7], FR3_LIMITS["upper"])
     merged = pin.buildModelFromUrdf(str(p.description.urdf_path))
     np.testing.assert_allclose(merged.upperPositionLimit[:7], FR3_LIMITS["upper"])

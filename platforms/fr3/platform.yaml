@@ -1,11 +1,11 @@
 # Franka Research 3 + Franka Hand.
-# Kinematics: the Panda description of example-robot-data (same chain and link lengths as the FR3) with the FR3's
-# own joint limits below, which override the Panda's in the kinematic model (they are not interchangeable).
+# Kinematics: fr3.urdf, the Panda description of example-robot-data (same chain, link lengths and meshes as the FR3)
+# with the FR3's own joint limits written in; the overrides below repeat them (and add acceleration and jerk).
 name: fr3
 description: Franka Research 3 arm (7 DoF) with the Franka Hand parallel gripper (80 mm opening)
 
 robot:
-  urdf: package://example-robot-data/robots/panda_description/urdf/panda.urdf
+  urdf: fr3.urdf
   srdf: package://example-robot-data/robots/panda_description/srdf/panda.srdf
   base_pose: {xyz: [0.0, 0.0, 0.0], rpy: [0.0, 0.0, 0.0]}
   base_links: [panda_link0]
@@ -15,7 +15,6 @@ arm:
   tcp:
     link: panda_hand
     offset: {xyz: [0.0, 0.0, 0.1034]}   # between the fingertips
-  limits_replace_urdf: true   # the Panda URDF stands in for the FR3's kinematics: its limits are not the FR3's
   limits:   # FR3 datasheet: position (rad), velocity (rad/s), acceleration (rad/s^2), jerk (rad/s^3)
     panda_joint1: {lower: -2.7437, upper: 2.7437, velocity: 2.62, acceleration: 10.0, jerk: 5000.0}
     panda_joint2: {lower: -1.7837, upper: 1.7837, velocity: 2.62, acceleration: 10.0, jerk: 5000.0}

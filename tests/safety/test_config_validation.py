@@ -115,8 +115,8 @@ PLATFORM_NUMBERS = [  # (id, change to the data, raw YAML for __RAW__, field ({j
     ("lower_as_text", lambda d: override(d, lower="__RAW__"), "'-2.7437'", "arm.limits.{joint}.lower", "valid number"),
     ("acceleration_nan", lambda d: override(d, acceleration="__RAW__"), ".nan", "arm.limits.{joint}.acceleration",
      "finite"),
-    ("yes_is_not_true", lambda d: d["arm"].update(limits_replace_urdf="__RAW__"), "yes", "arm.limits_replace_urdf",
-     "boolean"),
+    ("yes_is_not_true", lambda d: d["driver"]["transports"]["arm"].update(allow_network="__RAW__"), "yes",
+     "driver.transports.arm.allow_network", "boolean"),
     ("camera_fx_inf", lambda d: d.update(cameras={"c": {**next(iter(d["cameras"].values())), "fx": "__RAW__"}}),
      ".inf", "cameras.c.fx", "finite"),
 ]  # fmt: skip
@@ -136,14 +136,8 @@ def test_platform_numbers_are_strict_finite_and_in_range(tmp_path, platform, cas
     located(info, path, line_of(path, f"{field.rsplit('.', 1)[-1]}: {raw}"), field, words)
 
 
-def narrowing(platform: Platform) -> Platform:
-    if platform.config.arm.limits_replace_urdf:
-        pytest.skip("this platform's overrides replace its stand-in URDF's limits")
-    return platform
-
-
 def test_a_limit_override_wider_than_the_urdf_names_joint_file_and_line(tmp_path, platform):
-    p = narrowing(platform)
+    p = platform
     path = copy_platform(tmp_path, p)
     joint = p.arm_joints[0]
     urdf_velocity = float(_urdf_joints(p.config, p.folder)[joint][1].get("velocity"))
@@ -155,24 +149,12 @@ def test_a_limit_override_wider_than_the_urdf_names_joint_file_and_line(tmp_path
 
 
 def test_a_position_override_wider_than_the_urdf_is_refused(tmp_path, platform):
-    path = copy_platform(tmp_path, narrowing(platform))
+    path = copy_platform(tmp_path, platform)
     joint = platform.arm_joints[0]
     rewrite(path, lambda d: override(d, lower=-12.0, upper=12.0))
     with pytest.raises(ConfigError) as info:
         load_platform(path.parent)
     located(info, path, line_of(path, "lower: -12.0"), f"arm.limits.{joint}.lower", "wider than the URDF")
-
-
-def test_fr3_replaces_the_panda_limits_but_not_beyond_one_turn(tmp_path):
-    """fr3 declares limits_replace_urdf (the Panda URDF stands in): a revolute range over 2 pi is still refused."""
-    path = copy_platform(tmp_path, "fr3")
-    old = "panda_joint1: {lower: -2.7437, upper: 2.7437,"
-    text = path.read_text()
-    assert old in text
-    path.write_text(text.replace(old, "panda_joint1: {lower: -3.5, upper: 3.5,"))
-    with pytest.raises(ConfigError) as info:
-        load_platform(path.parent)
-    located(info, path, line_of(path, "lower: -3.5"), "arm.limits.panda_joint1.lower", "one turn")
 
 
 def test_a_duplicate_joint_limit_line_names_both_lines(tmp_path):
