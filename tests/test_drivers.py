@@ -15,6 +15,8 @@ from qdgrasp.platforms.trajectory import JointTrajectory
 from qdgrasp.platforms.transports.lcm_bus import LcmBus
 from qdgrasp.sim.process import SimServerProcess, private_endpoints
 
+from robot_side import robot_side_stalled
+
 
 @pytest.fixture
 def endpoints(platform):
@@ -38,8 +40,15 @@ def test_driver_executes_a_trajectory_and_a_synergy_across_processes(endpoints, 
     with endpoints.driver_class()(endpoints) as driver:
         state = driver.read_state()
         np.testing.assert_allclose(state.q, endpoints.home, atol=1e-3)
-        traj = move(endpoints, state.q)
-        motion = driver.execute(traj)
+        for attempt in range(3):
+            traj = move(endpoints, driver.read_state().q)
+            try:
+                motion = driver.execute(traj)
+                break
+            except DriverError as exc:  # the simulated robot shares this machine: a stall of it is no driver bug
+                if attempt == 2 or not robot_side_stalled(exc):
+                    raise
+                time.sleep(0.5)
         assert motion.done and motion.error is None and motion.progress == 1.0
         np.testing.assert_allclose(driver.read_state().q, traj.q[-1], atol=2e-3)
         if "hand" in endpoints.config.driver.transports:

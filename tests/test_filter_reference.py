@@ -6,11 +6,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from filter_oracle import Judge, compare
 
 from qdgrasp.skills.grasp.experiment import grid_filter, grid_pairs
 from qdgrasp.skills.grasp.feasibility import FilterConfig
 from qdgrasp.skills.grasp.repertoire import Repertoire
+
+from filter_oracle import Judge, compare
 
 PAIRS = 14  # per grid: half drawn among what one IK branch rejects (the hard cases), half at random
 

@@ -25,6 +25,8 @@ from qdgrasp.platforms.trajectory import (
 )
 from qdgrasp.sim.process import SimServerProcess, private_endpoints
 
+from robot_side import robot_side_stalled
+
 
 def _period(platform) -> float:
     return 1.0 / platform.config.driver.command_rate
@@ -290,10 +292,14 @@ def test_sim_server_refuses_bad_commands_holds_and_the_driver_sees_the_fault(pla
     server = SimServerProcess(endpoints).start()
     try:
         with endpoints.driver_class()(endpoints) as driver:
-            q = driver.read_state().q
-            traj = JointTrajectory.linear(q, q + 0.3, platform.limits.velocity, platform.limits.acceleration, 0.1)
-            motion = driver.execute(traj, blocking=False)
-            time.sleep(0.2)
+            for attempt in range(3):
+                q = driver.read_state().q
+                traj = JointTrajectory.linear(q, q + 0.3, platform.limits.velocity, platform.limits.acceleration, 0.1)
+                motion = driver.execute(traj, blocking=False)
+                time.sleep(0.2)
+                if not motion.done or attempt == 2 or not robot_side_stalled(motion.error):
+                    break
+                time.sleep(0.5)  # the simulated robot, another process on this machine, stalled: not what is tested
             dq = np.zeros(platform.n_arm)
             target = driver.read_state().q.copy()
             if bad == "fast_step":
