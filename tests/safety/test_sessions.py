@@ -363,7 +363,7 @@ def test_executes_fallback_plans_in_the_scene_plan_used(tmp_path):
     T = rest_pose(mug, xy=tuple(POSE[:2]), yaw=POSE[2])
     world = World(platform)
     world.add_object("mug", T, key="mug")
-    driver = SimDriver(platform, world=world)
+    driver = SimDriver(platform, world=world, realtime=True)  # the motion spans wall time: the ticks sample it
     driver.connect()
     try:
         ctx = SkillContext(platform, driver, camera=None, world=world)
