@@ -328,7 +328,31 @@ def _monitors(args) -> list:
         host, port = parse_endpoint(args.groot)
         monitors.append(Groot2Publisher(port=port, host=host))
         print(f"Groot2: connect its monitor to {host}:{monitors[-1].port} (and {monitors[-1].port + 1})")
+    if args.monitor is not None:
+        from qdgrasp.skills.monitor.web import WebMonitor, parse_endpoint
+
+        host, port = parse_endpoint(args.monitor)
+        monitors.append(WebMonitor(port=port, host=host, source=str(args.mission)))
+        print(f"web monitor: {monitors[-1].url}")
     return monitors
+
+
+def _monitor(args) -> int:
+    import time
+
+    from qdgrasp.skills.monitor.web import Server, latest_run, load_run, parse_endpoint
+
+    run = Path(args.run) if args.run else latest_run(Path(args.runs))
+    host, port = parse_endpoint(args.port)
+    server = Server(load_run(run), port, host)
+    print(f"{run}: {server.url} (Ctrl-C to stop)", flush=True)
+    try:
+        time.sleep(args.duration or 1e9)  # Ctrl-C ends it
+    except KeyboardInterrupt:
+        pass
+    finally:
+        server.close()
+    return 0
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -448,7 +472,21 @@ def build_parser() -> argparse.ArgumentParser:
         help="serve the running tree to Groot2's live monitor (default 127.0.0.1:1667; needs qdgrasp[monitor])",
     )
     run.add_argument("--rerun", metavar="OUT.rrd", help="record the run for the Rerun viewer (needs qdgrasp[rerun])")
+    run.add_argument(
+        "--monitor",
+        nargs="?",
+        const="8765",
+        metavar="[HOST:]PORT",
+        help="serve the web monitor while the mission runs (default 127.0.0.1:8765; 0: a free port)",
+    )
     run.set_defaults(func=_run)
+
+    mon = sub.add_parser("monitor", help="the web monitor of a finished run (tree, camera, trajectories, report)")
+    mon.add_argument("run", nargs="?", help="run folder or taskN_ticks.jsonl (default: the newest under --runs)")
+    mon.add_argument("--port", default="8765", metavar="[HOST:]PORT", help="default 127.0.0.1:8765 (0: a free port)")
+    mon.add_argument("--runs", default="runs", help="where to look for the newest run")
+    mon.add_argument("--duration", type=float, help="stop after this many seconds (default: until Ctrl-C)")
+    mon.set_defaults(func=_monitor)
 
     from qdgrasp.skills.tree.cli import add_commands
 

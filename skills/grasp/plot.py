@@ -81,8 +81,16 @@ def plot_history(runs: dict[str, list], out: str | Path, title: str) -> Path:
 
 
 def draw_estimate(frame, est, out: str | Path) -> Path:
-    """The camera frame with the object's region tinted, the best pose's model points translucent (the object and
-    its handle stay visible), the other hypotheses faint, the best pose's axes, and a caption on a dark band."""
+    """``annotate_estimate`` written to ``out`` (PNG)."""
+    import cv2
+
+    cv2.imwrite(str(out), annotate_estimate(frame, est)[..., ::-1])
+    return Path(out)
+
+
+def annotate_estimate(frame, est) -> np.ndarray:
+    """The camera frame (RGB) with the object's region tinted, the best pose's model points translucent (the object
+    and its handle stay visible), the other hypotheses faint, the best pose's axes, and a caption on a dark band."""
     import cv2
 
     from qdgrasp.perception.camera import project
@@ -118,8 +126,7 @@ def draw_estimate(frame, est, out: str | Path) -> Path:
     (_, h), base = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, scale, 1)
     img[: h + base + 10] = (0.35 * img[: h + base + 10]).astype(np.uint8)  # a dark band: white text reads on it
     cv2.putText(img, text, (8, h + 5), cv2.FONT_HERSHEY_SIMPLEX, scale, (255, 255, 255), 1, cv2.LINE_AA)
-    cv2.imwrite(str(out), img[..., ::-1])
-    return Path(out)
+    return img
 
 
 def plot_plan(plan, platform, out: str | Path) -> Path:
