@@ -300,7 +300,7 @@ class WebMonitor:
     def detach(self, tree: py_trees.trees.BehaviourTree) -> None:
         if self._statuses is None or self._statuses.tree is not tree:
             return
-        self._record(self._statuses.detach())
+        self._record(self._statuses.detach(), halt=True)
         if self._ticked in tree.post_tick_handlers:
             tree.post_tick_handlers.remove(self._ticked)
         root = tree.root.status.name
@@ -337,11 +337,14 @@ class WebMonitor:
         if self._statuses is not None and self._statuses.tree is tree:
             self._record(self._statuses.step())
 
-    def _record(self, changes: list[tuple[int, int]]) -> None:
+    def _record(self, changes: list[tuple[int, int]], halt: bool = False) -> None:
+        """One step; after the last tick (``halt``) only if a halt changed something, as the tick log does."""
         feedback = {}
         for uid, node in self._nodes:
             if node.feedback_message != self._feedback.get(uid, ""):
                 feedback[uid] = self._feedback[uid] = node.feedback_message
+        if halt and not changes and not feedback:
+            return
         task = self._task
         with self.record.lock:
             task.steps.append(Step(time.time(), changes, feedback))
