@@ -1,17 +1,20 @@
 """Cost of Groot2 live monitoring: the time a tree tick takes at 50 Hz with the publisher attached and a client in
 another process polling it at 20 Hz (statuses every poll, the blackboards every 4th), against the same tree and
 tick log without the publisher, in the same run. Phases alternate (baseline, monitored, baseline, ...) so that load
-from elsewhere on the machine falls on both alike.
+from elsewhere on the machine falls on both alike. ``--monitor web``: the web monitor instead
+(qdgrasp.skills.monitor.web), polled as its page does (the run and the task's state every 0.3 s) by another process.
 
 The tree: ``--copies`` instances of a subtree of builtin behaviours (Waits of one tick, blackboard writes, a guard),
 under a parallel, restarted when it ends: its statuses change every tick or two, the publisher's worst case.
 
 ``--missions N``: instead, N pairs of the demo mission (simulation, the real grasp tree), without monitors and with
 both (the Groot2 publisher polled at 20 Hz by a client process, and the Rerun recorder), comparing the executive's
-mean tick time (TaskResult.tick_ms).
+mean tick time (TaskResult.tick_ms); ``--only web``: the web monitor alone, polled as its page does.
 
     python bench/monitor.py [--seconds 10] [--phases 4] [--copies 6]
     python bench/monitor.py --missions 3
+    python bench/monitor.py --monitor web
+    python bench/monitor.py --missions 3 --only web
 """
 
 from __future__ import annotations
@@ -29,6 +32,7 @@ from pathlib import Path
 import py_trees
 
 from qdgrasp.skills.monitor.groot2 import Groot2Publisher
+from qdgrasp.skills.monitor.web import WebMonitor
 from qdgrasp.skills.tree import TickLogger, build, load_tree
 
 PERIOD = 0.02  # 50 Hz, the executive's tick period
@@ -70,6 +74,32 @@ print(replies, worst, timeouts)
 """
 
 
+WEB_CLIENT = """
+import json, sys, time, urllib.request
+url, seconds = sys.argv[1], float(sys.argv[2])
+end, replies, worst = time.monotonic() + seconds, 0, 0.0
+while time.monotonic() < end:
+    start = time.monotonic()
+    try:
+        run = json.load(urllib.request.urlopen(url + "api/run", timeout=5))
+        if run["tasks"]:
+            json.load(urllib.request.urlopen(url + f"api/task/{len(run['tasks']) - 1}", timeout=5))
+            replies += 1
+    except OSError:
+        pass
+    worst = max(worst, time.monotonic() - start)
+    time.sleep(max(0.0, 0.3 - (time.monotonic() - start)))
+    if seconds > 100:  # the mission mode: report as we go, the bench kills this client
+        print(replies, worst, 0, flush=True)
+print(replies, worst, 0)
+"""
+
+
+def web_client(url: str, seconds: float) -> subprocess.Popen:
+    """A process that polls the web monitor as its page does."""
+    return subprocess.Popen([sys.executable, "-c", WEB_CLIENT, url, str(seconds)], stdout=subprocess.PIPE, text=True)
+
+
 def tree_file(folder: Path, copies: int) -> Path:
     instances = "\n".join(
         f"""          - subtree: work
@@ -108,13 +138,18 @@ def tree_file(folder: Path, copies: int) -> Path:
     return path
 
 
-def phase(spec, folder: Path, seconds: float, monitored: bool) -> tuple[list[float], int]:
-    """Tick times (s) of one phase and the replies the client got (0 without the publisher)."""
+def phase(spec, folder: Path, seconds: float, monitored: bool, kind: str = "groot") -> tuple[list[float], int]:
+    """Tick times (s) of one phase and the replies the client got (0 without the monitor)."""
     py_trees.blackboard.Blackboard.clear()
     tree = py_trees.trees.BehaviourTree(build(spec))
     tree.setup()
     publisher = client = None
-    if monitored:
+    if monitored and kind == "web":
+        publisher = WebMonitor(port=0)
+        publisher.attach(tree, spec)
+        client = web_client(publisher.url, seconds)
+        time.sleep(0.3)
+    elif monitored:
         publisher = Groot2Publisher(tree, spec, port=0)
         names = ";".join([spec.id, *(f"w{i}" for i in range(len(spec.root.children)))])
         client = subprocess.Popen(
@@ -135,6 +170,8 @@ def phase(spec, folder: Path, seconds: float, monitored: bool) -> tuple[list[flo
     if client is not None:
         out, _ = client.communicate(timeout=seconds + 10)
         replies = int(out.split()[0]) if out.strip() else 0
+        if kind == "web":
+            publisher.detach(tree)
         publisher.close()
     return times, replies
 
@@ -179,6 +216,9 @@ def missions(pairs: int, only: str = "both") -> None:
                 if monitored:
                     if only in ("both", "rerun"):
                         monitors.append(Timed(RerunRecorder(Path(tmp) / f"demo{i}.rrd")))
+                    if only == "web":
+                        monitors.append(Timed(WebMonitor(port=0)))
+                        client = web_client(monitors[-1].inner.url, 600)
                     if only in ("both", "groot"):
                         monitors.append(Timed(Groot2Publisher(port=0)))
                         client = subprocess.Popen(
@@ -224,7 +264,10 @@ def main() -> None:
     parser.add_argument("--phases", type=int, default=4, help="pairs of (baseline, monitored) phases")
     parser.add_argument("--copies", type=int, default=6, help="subtree instances (7 nodes each with the guard)")
     parser.add_argument("--missions", type=int, default=0, help="pairs of demo missions instead (see above)")
-    parser.add_argument("--only", choices=("both", "groot", "rerun"), default="both", help="monitors (--missions)")
+    parser.add_argument(
+        "--only", choices=("both", "groot", "rerun", "web"), default="both", help="monitors (--missions)"
+    )
+    parser.add_argument("--monitor", choices=("groot", "web"), default="groot", help="the monitor of the tree phases")
     args = parser.parse_args()
     if args.missions:
         return missions(args.missions, args.only)
@@ -235,7 +278,7 @@ def main() -> None:
         base, mon, replies = [], [], 0
         for i in range(args.phases):
             b, _ = phase(spec, folder, args.seconds, monitored=False)
-            m, r = phase(spec, folder, args.seconds, monitored=True)
+            m, r = phase(spec, folder, args.seconds, monitored=True, kind=args.monitor)
             base += b
             mon += m
             replies += r
@@ -251,7 +294,8 @@ def main() -> None:
 
     print(f"tree: {nodes} nodes; {len(base)} + {len(mon)} ticks at 50 Hz; load {os.getloadavg()[0]:.1f}")
     print(f"baseline : {stats(base)}")
-    print(f"monitored: {stats(mon)}  ({replies} replies to the 20 Hz client)")
+    client = "20 Hz client" if args.monitor == "groot" else "page-like client (every 0.3 s)"
+    print(f"monitored ({args.monitor}): {stats(mon)}  ({replies} replies to the {client})")
     print(
         f"added per tick: {1e3 * (statistics.mean(mon) - statistics.mean(base)):+.3f} ms (mean), "
         f"{1e3 * (statistics.median(mon) - statistics.median(base)):+.3f} ms (median); goal <= 1 ms"
