@@ -92,7 +92,7 @@ def _tick_through(tmp_path: Path, monitors=()) -> tuple:
 @pytest.fixture
 def live(tmp_path):
     with WebMonitor(port=0) as monitor:
-        spec, tree, log = _tick_through(tmp_path, [monitor])
+        spec, _, _ = _tick_through(tmp_path, [monitor])
         yield monitor, spec, tmp_path
 
 
@@ -105,7 +105,7 @@ def test_the_api_shows_the_tree_its_statuses_over_time_and_why_nodes_failed(live
     status, run = _json(monitor.url + "api/run")
     assert status == 200 and run["live"] is True
     (task,) = run["tasks"]
-    xml, uids = monitor_xml(spec)
+    _, uids = monitor_xml(spec)
     assert [n["uid"] for n in task["nodes"]] == [u.uid for u in uids]
     labels = {n["name"]: n["label"] for n in task["nodes"]}
     assert labels["root"] == "Sequence" and labels["broken"] == "Fail" and labels["either"] == "Fallback"
@@ -138,21 +138,22 @@ def test_the_api_answers_bad_requests_with_an_error(live):
     assert _json(monitor.url + "api/nothing")[0] == 404
     assert _json(monitor.url + "api/task/0?tick=100000")[1]["tick"] == _json(monitor.url + "api/task/0")[1]["ticks"]
     status, page = _get(monitor.url)
-    assert status == 200 and b"<svg id=\"tree\"" in page
+    assert status == 200 and b'<svg id="tree"' in page
 
 
 def test_a_finished_run_shows_the_same_states_as_the_live_view(live):
-    monitor, spec, folder = live
+    monitor, _, folder = live
     offline = Server(load_run(folder), 0)
     try:
         _, run = _json(offline.url + "api/run")
         assert run["live"] is False and run["done"] is True
         ticks = run["tasks"][0]["ticks"]
         assert ticks == _json(monitor.url + "api/run")[1]["tasks"][0]["ticks"]
-        for tick in range(ticks + 1):
-            a = _json(monitor.url + f"api/task/0?tick={tick}")[1]
-            b = _json(offline.url + f"api/task/0?tick={tick}")[1]
+        forward = [_json(monitor.url + f"api/task/0?tick={tick}")[1] for tick in range(ticks + 1)]
+        backward = [_json(offline.url + f"api/task/0?tick={tick}")[1] for tick in reversed(range(ticks + 1))][::-1]
+        for tick, (a, b) in enumerate(zip(forward, backward, strict=True)):  # the other order: the replay restarts
             assert (a["status"], a["last"], a["feedback"]) == (b["status"], b["last"], b["feedback"]), tick
+            assert a["stages"].keys() == b["stages"].keys(), tick
     finally:
         offline.close()
 

@@ -99,6 +99,24 @@ class Step:
 
 
 @dataclass
+class _Cursor:
+    """The replayed state of a task at ``tick``: what ``Task.state`` continues from."""
+
+    tick: int
+    now: float
+    status: dict[int, int]
+    last: dict[int, int]
+    feedback: dict[int, str] = field(default_factory=dict)
+    running: dict[int, float] = field(default_factory=dict)  # leaf uid -> time it started RUNNING
+    stages: dict[str, float] = field(default_factory=dict)
+
+    @classmethod
+    def start(cls, task: Task) -> _Cursor:
+        idle = {node["uid"]: 0 for node in task.nodes}
+        return cls(0, task.start, idle, dict(idle))
+
+
+@dataclass
 class Task:
     """One tree of a run, as recorded: the steps, the images and the planning state, each keyed by the tick (the
     index into ``steps`` + 1) from which it holds."""
@@ -111,31 +129,32 @@ class Task:
     images: list[tuple[int, str, bytes]] = field(default_factory=list)  # (tick, "camera" | "plan", PNG)
     planning: list[tuple[int, dict]] = field(default_factory=list)  # (tick, {"candidates", "choice", "paths"...})
     result: dict | None = None
+    _cursor: _Cursor | None = field(default=None, repr=False)
 
     def state(self, tick: int | None = None) -> dict:
-        """Everything at ``tick`` (clamped to 0..len(steps); None: the last)."""
+        """Everything at ``tick`` (clamped to 0..len(steps); None: the last). Steps are replayed from the state last
+        asked for when it is not later (the page asks for the newest tick, again and again, while a run goes on)."""
         n = len(self.steps)
         tick = n if tick is None else max(0, min(int(tick), n))
-        status = {node["uid"]: 0 for node in self.nodes}
-        last = dict(status)
-        feedback: dict[int, str] = {}
-        running: dict[int, float] = {}
-        stages: dict[str, float] = {}
+        cursor = self._cursor if self._cursor is not None and self._cursor.tick <= tick else _Cursor.start(self)
         labels = {node["uid"]: node["label"] for node in self.nodes if node["leaf"]}
-        now = self.start
-        for step in self.steps[:tick]:
-            now = step.time
+        for step in self.steps[cursor.tick : tick]:
+            cursor.now = step.time
             for uid, code in step.changes:
                 if uid in labels:  # a leaf's time RUNNING: the per-stage breakdown, as the executive reports it
                     if code == RUNNING:
-                        running.setdefault(uid, now)
-                    elif uid in running:
-                        stages[labels[uid]] = stages.get(labels[uid], 0.0) + now - running.pop(uid)
-                status[uid] = code
+                        cursor.running.setdefault(uid, cursor.now)
+                    elif uid in cursor.running:
+                        kind = labels[uid]
+                        cursor.stages[kind] = cursor.stages.get(kind, 0.0) + cursor.now - cursor.running.pop(uid)
+                cursor.status[uid] = code
                 if code:
-                    last[uid] = code
-            feedback.update(step.feedback)
-        for uid, since in running.items():
+                    cursor.last[uid] = code
+            cursor.feedback.update(step.feedback)
+        cursor.tick = tick
+        self._cursor = cursor
+        now, stages = cursor.now, dict(cursor.stages)
+        for uid, since in cursor.running.items():
             stages[labels[uid]] = stages.get(labels[uid], 0.0) + now - since
         image = {kind: None for kind in ("camera", "plan")}
         for k, (at, kind, _) in enumerate(self.images):
@@ -146,9 +165,9 @@ class Task:
             "tick": tick,
             "ticks": n,
             "elapsed": round(now - self.start, 3),
-            "status": status,
-            "last": last,
-            "feedback": {uid: text for uid, text in feedback.items() if text},
+            "status": dict(cursor.status),
+            "last": dict(cursor.last),
+            "feedback": {uid: text for uid, text in cursor.feedback.items() if text},
             "stages": {k: round(v, 3) for k, v in stages.items()},
             "image": image,
             "planning": planning,
