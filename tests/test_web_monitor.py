@@ -175,6 +175,18 @@ def test_bad_runs_and_endpoints_are_clear_errors(tmp_path):
         WebMonitor(port=taken.server.port)
 
 
+def test_the_server_listens_on_loopback_and_only_reads(live):
+    monitor = live[0]
+    assert monitor.server.httpd.server_address[0] == "127.0.0.1"
+    before = _json(monitor.url + "api/task/0")[1]
+    for method in ("POST", "PUT", "DELETE"):
+        request = urllib.request.Request(monitor.url + "api/task/0", data=b"{}", method=method)
+        with pytest.raises(urllib.error.HTTPError) as err:
+            urllib.request.urlopen(request, timeout=10)
+        assert err.value.code == 501, method
+    assert _json(monitor.url + "api/task/0")[1] == before
+
+
 def test_tree_nodes_follow_subtree_instances():
     spec = load_tree("grasp", {"object": "mug"})
     xml, uids = monitor_xml(spec)
