@@ -187,6 +187,18 @@ def test_the_server_listens_on_loopback_and_only_reads(live):
     assert _json(monitor.url + "api/task/0")[1] == before
 
 
+def test_the_commands(live, capsys):
+    from qdgrasp.skills.cli import build_parser, main
+
+    folder = live[2]
+    assert build_parser().parse_args(["run", "demo", "--monitor"]).monitor == "8765"
+    assert build_parser().parse_args(["run", "demo", "--monitor", "0.0.0.0:9000"]).monitor == "0.0.0.0:9000"
+    assert main(["monitor", str(folder), "--port", "0", "--duration", "0.1"]) == 0
+    assert f"{folder}: http://127.0.0.1:" in capsys.readouterr().out
+    assert main(["monitor", "--runs", str(folder / "none"), "--port", "0", "--duration", "0.1"]) == 2
+    assert "no run folder" in capsys.readouterr().err
+
+
 def test_tree_nodes_follow_subtree_instances():
     spec = load_tree("grasp", {"object": "mug"})
     xml, uids = monitor_xml(spec)
