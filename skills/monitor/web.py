@@ -48,7 +48,7 @@ from qdgrasp.skills.tree.spec import TreeSpec
 _log = logging.getLogger("qdgrasp.monitor")
 PAGE = Path(__file__).with_name("web") / "index.html"
 DEFAULT_PORT = 8765
-MAX_IMAGES = 200  # per task: camera frames are drawn when the tree reads a new one (a few per look)
+MAX_IMAGES = 100  # per task: a frame is drawn when a look reads one and when its estimate is made
 MAX_CANDIDATES = 10  # candidate paths sent to the page
 
 
@@ -386,11 +386,16 @@ class WebMonitor:
                     continue
                 if view.get("task") is not task:
                     view = {"task": task}
-                view[key.rsplit("/", 1)[-1]] = value
-                if key.endswith(("/frame", "/detection", "/estimate")):
+                name = key.rsplit("/", 1)[-1]
+                if name in ("frame", "detection"):  # a new look: the last estimate was of another frame
+                    view.pop("estimate", None)
+                view[name] = value
+                if name in ("frame", "detection", "estimate"):
                     png = _camera_png(view)
-                    if png is not None and len(task.images) < MAX_IMAGES:
-                        with self.record.lock:
+                    with self.record.lock:
+                        if task.images and task.images[-1][:2] == (tick, "camera"):  # frame and detection: one tick
+                            task.images.pop()
+                        if png is not None and len(task.images) < MAX_IMAGES:
                             task.images.append((tick, "camera", png))
                 else:
                     info = candidates_info(view.get("candidates"), view.get("choice"))
@@ -415,7 +420,7 @@ def _camera_png(view: dict) -> bytes | None:
     if not isinstance(frame, Frame) or frame.rgb is None:
         return None
     estimate, detection = view.get("estimate"), view.get("detection")
-    if estimate is not None and getattr(estimate, "segment", None) is not None and _same_frame(frame, estimate):
+    if estimate is not None and getattr(estimate.segment, "mask", np.zeros(0)).shape == frame.depth.shape:
         from qdgrasp.skills.grasp.plot import annotate_estimate
 
         img = annotate_estimate(frame, estimate)
@@ -426,11 +431,6 @@ def _camera_png(view: dict) -> bytes | None:
             img[mask] = (0.5 * img[mask] + [0, 90, 0]).astype(np.uint8)
     ok, data = cv2.imencode(".png", np.ascontiguousarray(img[..., ::-1]))
     return data.tobytes() if ok else None
-
-
-def _same_frame(frame, estimate) -> bool:
-    mask = getattr(estimate.segment, "mask", None)
-    return mask is not None and mask.shape == frame.depth.shape
 
 
 def _paths(view: dict, info: dict, kinematics) -> dict:
@@ -512,7 +512,7 @@ class _Handler(BaseHTTPRequestHandler):
                 k = int(match[2])
                 if k >= len(images):
                     raise KeyError(f"no image {k} (task {match[1]} has {len(images)})")
-                return self._send(images[k][2], "image/png", cache=True)
+                return self._send(images[k][2], "image/png")
             return self._json({"error": f"no such page: {url.path}"}, HTTPStatus.NOT_FOUND)
         except KeyError as exc:
             return self._json({"error": exc.args[0]}, HTTPStatus.NOT_FOUND)
@@ -522,11 +522,11 @@ class _Handler(BaseHTTPRequestHandler):
     def _json(self, data: Any, status: HTTPStatus = HTTPStatus.OK) -> None:
         self._send(json.dumps(data, default=str).encode(), "application/json", status)
 
-    def _send(self, body: bytes, kind: str, status: HTTPStatus = HTTPStatus.OK, cache: bool = False) -> None:
+    def _send(self, body: bytes, kind: str, status: HTTPStatus = HTTPStatus.OK) -> None:
         self.send_response(status)
         self.send_header("Content-Type", kind)
         self.send_header("Content-Length", str(len(body)))
-        self.send_header("Cache-Control", "max-age=3600" if cache else "no-store")
+        self.send_header("Cache-Control", "no-store")  # live, an image number's picture may still be redrawn
         self.end_headers()
         self.wfile.write(body)
 
