@@ -333,7 +333,7 @@ def _monitors(args) -> list:
 
         host, port = parse_endpoint(args.monitor)
         monitors.append(WebMonitor(port=port, host=host, source=str(args.mission)))
-        print(f"web monitor: {monitors[-1].url}")
+        print(f"web monitor: {monitors[-1].url} (until the mission ends; then: qdgrasp monitor RUN_DIR)")
     return monitors
 
 
