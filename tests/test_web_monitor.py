@@ -129,6 +129,25 @@ def test_the_api_shows_the_tree_its_statuses_over_time_and_why_nodes_failed(live
     assert again["tasks"][0]["result"]["status"] == "FAILURE" and again["tasks"][0]["result"]["reason"] == "no_plan"
 
 
+def test_a_halted_task_shows_what_the_halt_left(tmp_path):
+    (tmp_path / "t.yaml").write_text(textwrap.dedent(TREE))
+    spec = load_tree(tmp_path / "t.yaml")
+    py_trees.blackboard.Blackboard.clear()
+    tree = py_trees.trees.BehaviourTree(build(spec))
+    tree.setup()
+    with WebMonitor(port=0) as monitor:
+        monitor.attach(tree, spec)
+        tree.tick()
+        tree.root.stop(py_trees.common.Status.INVALID)  # what the executive does on a stop or a timeout
+        monitor.detach(tree)
+        _, end = _json(monitor.url + "api/task/0")
+        nodes = _json(monitor.url + "api/run")[1]["tasks"][0]["nodes"]
+        assert end["ticks"] == 2, "the tick and the halt"
+        assert end["status"][_uid(nodes, "first")] == IDLE and end["last"][_uid(nodes, "first")] == RUNNING
+        result = _json(monitor.url + "api/run")[1]["tasks"][0]["result"]
+        assert result["status"] == "STOPPED" and result["reason"] == "" and "halted" in result["message"]
+
+
 def test_the_api_answers_bad_requests_with_an_error(live):
     monitor = live[0]
     assert _json(monitor.url + "api/task/0?tick=abc")[0] == 400

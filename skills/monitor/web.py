@@ -323,17 +323,20 @@ class WebMonitor:
         if self._ticked in tree.post_tick_handlers:
             tree.post_tick_handlers.remove(self._ticked)
         root = tree.root.status.name
-        failure = py_trees.blackboard.Blackboard.storage.get("/failure") if root != "SUCCESS" else None
+        failure = py_trees.blackboard.Blackboard.storage.get("/failure") if root == "FAILURE" else None
+        stopped = root not in ("SUCCESS", "FAILURE")  # the executive halted it: a stop or its timeout
+        message = "halted or timed out (the mission report says which)" if stopped else ""
         result = {
             "task": self._task.name,
             "tree": self._task.tree,
-            "status": root if root in ("SUCCESS", "FAILURE") else "HALTED",
+            "status": "STOPPED" if stopped else root,
             "reason": (failure or {}).get("code", ""),
-            "message": (failure or {}).get("message", ""),
+            "message": (failure or {}).get("message", message),
             "seconds": round(time.perf_counter() - self._started, 3),
             "ticks": len(self._task.steps),
         }
-        self._queue.put((self._task, None, "result", result))
+        with self.record.lock:
+            self._task.result = result
         self._statuses = None
 
     def close(self) -> None:
@@ -381,9 +384,6 @@ class WebMonitor:
         while (item := self._queue.get()) is not None:
             task, tick, key, value = item
             try:
-                if key == "result":
-                    task.result = value
-                    continue
                 if view.get("task") is not task:
                     view = {"task": task}
                 name = key.rsplit("/", 1)[-1]
