@@ -187,6 +187,9 @@ def test_bad_runs_and_endpoints_are_clear_errors(tmp_path):
     (tmp_path / "task1_ticks.jsonl").write_text('{"tick": 1, "nodes": []}\n')
     with pytest.raises(ConfigError, match="tree record"):
         load_run(tmp_path)
+    (tmp_path / "report.json").write_text("{not json")
+    with pytest.raises(ConfigError, match=r"report.json: not JSON"):
+        load_run(tmp_path)
     assert parse_endpoint("9000") == ("127.0.0.1", 9000) and parse_endpoint("0.0.0.0:80") == ("0.0.0.0", 80)
     with pytest.raises(QDGraspError, match="HOST:PORT"):
         parse_endpoint("port")
