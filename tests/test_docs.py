@@ -247,10 +247,12 @@ def test_data_blocks_parse(block):
         assert set(json.loads(block.code)) == {"tick", "time", "root", "nodes", "blackboard"}
     else:
         data = tomllib.loads(block.code)
+        from qdgrasp.skills.tree.codes import ENTRY_POINT_GROUP as CODES_GROUP
         from qdgrasp.skills.tree.registry import ENTRY_POINT_GROUP
 
         groups = data.get("project", {}).get("entry-points", {})
-        assert not groups or set(groups) <= {ENTRY_POINT_GROUP, "qdgrasp.platforms", "qdgrasp.detectors"}, groups
+        known = {ENTRY_POINT_GROUP, CODES_GROUP, "qdgrasp.platforms", "qdgrasp.detectors"}
+        assert not groups or set(groups) <= known, groups
 
 
 def test_tree_validation_example_is_what_load_tree_prints(tmp_path):

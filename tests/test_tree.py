@@ -33,6 +33,19 @@ from qdgrasp.skills.tree import (
     replay,
 )
 from qdgrasp.skills.tree.cli import add_commands
+from qdgrasp.skills.tree.codes import register_codes
+
+register_codes(  # the codes this file's trees fail with, registered as a skill would (the registry refuses others)
+    {
+        "scripted": "TestScript's default failure",
+        "no_detection": "a test code: nothing detected",
+        "transient": "a test code worth retrying",
+        "fatal": "a test code not worth retrying",
+        "nope": "a test code",
+        "collision": "a test code: the table is in the way",
+    },
+    __name__,
+)
 
 CALLS: Counter = Counter()
 EVENTS: list = []

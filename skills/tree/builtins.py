@@ -9,6 +9,7 @@ from typing import Any, ClassVar
 
 from py_trees.common import Status
 
+from qdgrasp.skills.tree import codes
 from qdgrasp.skills.tree.leaf import Leaf
 from qdgrasp.skills.tree.ports import Key, Port
 from qdgrasp.skills.tree.registry import register
@@ -93,6 +94,13 @@ class Fail(Leaf):
         "code": Port(str, default="failed", doc="reason code"),
         "message": Port(str, default="", doc="what happened, for people"),
     }
+
+    @classmethod
+    def check(cls, bindings: Mapping[str, Any]) -> list[str]:
+        code = bindings.get("code", "failed")
+        if isinstance(code, str) and not codes.is_registered(code):
+            return [f"input 'code': {codes.unknown(code)}"]
+        return []
 
     def update(self) -> Status:
         return self.fail(self.read("code"), self.read("message"))

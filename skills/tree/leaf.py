@@ -2,7 +2,7 @@
 
 A ``Leaf`` follows the py_trees lifecycle: ``__init__`` does only what offline rendering needs, ``setup`` connects to
 middleware, ``initialise`` runs on the first tick of an activity, ``update`` never blocks, and a halt
-(``stop(INVALID)`` while RUNNING: a higher priority took over, a timeout fired, the mission was aborted) calls
+(``terminate(INVALID)`` while RUNNING: a higher priority took over, a timeout fired, the mission was aborted) calls
 ``cancel()``, where a subclass stops the robot. Long work goes to ``start_work``, which runs it in a thread and is
 polled with ``work_status()``.
 
@@ -13,10 +13,11 @@ policies and the mission executive can act on the reason.
 
 from __future__ import annotations
 
+import functools
 import inspect
 import logging
 import threading
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Mapping
 from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Any, ClassVar
 
@@ -24,6 +25,7 @@ import py_trees
 from py_trees.common import Access, Status
 
 from qdgrasp.errors import QDGraspError
+from qdgrasp.skills.tree import codes
 from qdgrasp.skills.tree.ports import Key, Port, as_binding
 
 FAILURE_KEY = "/failure"
@@ -93,6 +95,34 @@ class Work:
         self.future.cancel()
 
 
+def _guarded(hook: Callable[[Leaf], Any]) -> Callable[[Leaf], Any]:
+    """``initialise``/``update`` with a qdgrasp error recorded as the failure's reason (other exceptions are bugs).
+
+    Only the outermost call catches (a subclass's hook calling ``super()``'s keeps plain exception semantics). A
+    failed ``initialise`` makes the ``update`` py_trees calls next return FAILURE without running.
+    """
+
+    @functools.wraps(hook)
+    def guarded(self: Leaf) -> Any:
+        if self._in_hook:
+            return hook(self)
+        if hook.__name__ == "update" and self._failed_early:
+            self._failed_early = False
+            return Status.FAILURE
+        self._in_hook = True
+        try:
+            return hook(self)
+        except QDGraspError as exc:
+            status = self.fail(*failure_reason(exc))
+            self._failed_early = hook.__name__ == "initialise"
+            return status
+        finally:
+            self._in_hook = False
+
+    guarded._guarded = True  # type: ignore[attr-defined]
+    return guarded
+
+
 class Leaf(py_trees.behaviour.Behaviour):
     """Base class of registered behaviours (register one with ``@register("Name")``).
 
@@ -117,6 +147,8 @@ class Leaf(py_trees.behaviour.Behaviour):
         self.blackboard.register_key(FAILURE_KEY, Access.WRITE)
         self.blackboard.register_key(FAILURES_KEY, Access.WRITE)
         self._work: Work | None = None
+        self._in_hook = False  # inside a guarded initialise/update (see _guarded)
+        self._failed_early = False  # initialise failed: the next update returns FAILURE
 
     # ---- declaration ----------------------------------------------------------------------------------------------
 
@@ -155,32 +187,31 @@ class Leaf(py_trees.behaviour.Behaviour):
         if self.context is None and "context" in kwargs:
             self.context = kwargs["context"]
 
-    def tick(self) -> Iterator[py_trees.behaviour.Behaviour]:
-        """py_trees' tick, with a Failure (or any qdgrasp error) from initialise/update recorded as the reason.
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        """Guard the hooks a subclass defines, so a Failure raised in them fails the behaviour with its reason.
 
-        Other exceptions are bugs and propagate.
+        py_trees' ``tick()`` and ``stop()`` are not to be overridden: the guard lives in the hooks instead.
         """
-        status: Status | None = None
-        if self.status != Status.RUNNING:
-            status = self._guarded(self.initialise)
-        if status is None:
-            status = self._guarded(self.update)
-        if status not in list(Status):
-            self.logger.error(f"update() returned {status!r}, not a Status [{self.name}]")
-            status = Status.INVALID
-        if status != Status.RUNNING:
-            self.stop(status)
-        self.status = status
-        yield self
+        super().__init_subclass__(**kwargs)
+        for hook in ("initialise", "update"):
+            fn = cls.__dict__.get(hook)
+            if fn is not None and not getattr(fn, "_guarded", False):
+                setattr(cls, hook, _guarded(fn))
 
-    def _guarded(self, fn: Callable[[], Any]) -> Any:
-        try:
-            return fn()
-        except QDGraspError as exc:
-            return self.fail(*failure_reason(exc))
+    @_guarded
+    def initialise(self) -> None:
+        """Start an activity (first tick after not RUNNING); raise Failure to fail with a reason."""
 
-    def stop(self, new_status: Status = Status.INVALID) -> None:
-        """Abandon work still in flight and call ``cancel()`` on a halt; then py_trees' stop (-> terminate)."""
+    @_guarded
+    def update(self) -> Status:
+        """One non-blocking step: RUNNING, SUCCESS or FAILURE (``fail(...)``); raise Failure to fail with a reason."""
+        return Status.INVALID
+
+    def terminate(self, new_status: Status) -> None:
+        """Abandon work still in flight; on a halt (INVALID while RUNNING) call ``cancel()`` and say so.
+
+        A subclass extending ``terminate`` calls ``super().terminate(new_status)``.
+        """
         halted = new_status == Status.INVALID and self.status == Status.RUNNING
         work, self._work = self._work, None
         in_flight = work is not None and not work.future.done()
@@ -190,7 +221,6 @@ class Leaf(py_trees.behaviour.Behaviour):
             self.cancel()
             if halted:
                 self.feedback_message = "halted"
-        super().stop(new_status)
 
     def cancel(self) -> None:
         """Override to stop what this behaviour started (robot motion, a planner) when it is halted."""
@@ -244,7 +274,12 @@ class Leaf(py_trees.behaviour.Behaviour):
     # ---- failure --------------------------------------------------------------------------------------------------
 
     def fail(self, code: str, message: str) -> Status:
-        """Record why this behaviour fails (feedback, ``/failure``, ``/failures``) and return FAILURE."""
+        """Record why this behaviour fails (feedback, ``/failure``, ``/failures``) and return FAILURE.
+
+        ``code`` must be registered (skills/tree/codes.py): an unknown one is a bug and raises ValueError.
+        """
+        if not codes.is_registered(code):
+            raise ValueError(f"{self.kind()} '{self.name}' fails with {codes.unknown(code)}")
         self.feedback_message = f"{code}: {message}"
         record_failure(self.blackboard, self.name, code, message)
         return Status.FAILURE

@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from qdgrasp.errors import ConfigError, NotFoundError
+from qdgrasp.skills.tree import codes as failure_codes
 from qdgrasp.skills.tree import registry
 from qdgrasp.skills.tree.leaf import FAILURE_KEY, FAILURES_KEY
 from qdgrasp.skills.tree.paths import TREE_PATH_ENV, available_trees, find_tree, search_path
@@ -656,10 +657,14 @@ class _Loader:
         codes = self.sub(st.get("codes"), (*sloc, "codes"), s)
         if isinstance(codes, str):
             codes = [codes]
-        valid = isinstance(codes, list) and codes and all(isinstance(c, str) for c in codes)
+        valid = isinstance(codes, list) and codes and all(isinstance(c, str | Param) for c in codes)
         if codes is not None and codes is not _BAD and not isinstance(codes, Param) and not valid:
             self.err(s.lines, (*sloc, "codes"), f"expected a list of failure codes to retry; found {describe(codes)}")
             codes = None
+        elif valid:
+            for i, code in enumerate(codes):
+                if isinstance(code, str) and not failure_codes.is_registered(code):
+                    self.err(s.lines, (*sloc, "codes", i), failure_codes.unknown(code))
         return Retry(
             **common,
             attempts=1 if attempts is _BAD else attempts,
