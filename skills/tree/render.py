@@ -270,7 +270,12 @@ class _Exporter:
                 return
             case Subtree():
                 attrs = {"ID": node.tree_id, "name": node.name}
-                attrs |= {k: _xml_value(v) for k, v in node.params.items()}
+                defaults = {  # written out: BT.CPP versions differ on model defaults (a key default is local)
+                    d.name: d.default
+                    for d in self.tree.templates[node.tree_id].params.values()
+                    if d.default is not None and d.type != "key"
+                }
+                attrs |= {k: _xml_value(v) for k, v in {**defaults, **node.params}.items()}
                 element = self.numbered(ET.SubElement(parent, "SubTree", attrs), node)
                 if node.tree_id not in self.subtrees:
                     self.subtrees.append(node.tree_id)
