@@ -38,7 +38,6 @@ from typing import Any
 import numpy as np
 
 from qdgrasp.skills.tree import registry
-from qdgrasp.skills.tree.parse import PARAM_RE
 from qdgrasp.skills.tree.ports import Key, Port
 from qdgrasp.skills.tree.spec import (
     Action,
@@ -54,6 +53,7 @@ from qdgrasp.skills.tree.spec import (
     Timeout,
     TreeSpec,
 )
+from qdgrasp.skills.tree.substitute import PARAM_RE
 
 # ---- text ----------------------------------------------------------------------------------------------------------
 
