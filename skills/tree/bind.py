@@ -15,6 +15,7 @@ import numpy as np
 from qdgrasp.errors import ConfigError, NotFoundError
 from qdgrasp.skills.tree import codes as failure_codes
 from qdgrasp.skills.tree import nodes, registry
+from qdgrasp.skills.tree.nodes import Shaped
 from qdgrasp.skills.tree.ports import Key, describe, is_key_text, parse_key
 from qdgrasp.skills.tree.spec import (
     Action,
@@ -31,7 +32,7 @@ from qdgrasp.skills.tree.spec import (
     Timeout,
     Where,
 )
-from qdgrasp.skills.tree.substitute import BAD, Shaped
+from qdgrasp.skills.tree.substitute import BAD
 from qdgrasp.yamlio import Loc, dotted
 
 if TYPE_CHECKING:

@@ -2,13 +2,15 @@
 
 A shape is structure only: values that ``${param}`` substitution may still change (port bindings, attempts,
 seconds, codes, a condition's key and value, subtree parameters) are ``Any`` here and checked once substituted.
-``shape(data)`` validates one node (its children stay raw: the loader walks them with their locations) and says
-what is wrong in the loader's words, located by the path into the file (``sequence.children``).
+``shape(data)`` validates one node and says what is wrong in the loader's words, located by the path into the file
+(``sequence.children``); ``shape_tree`` shapes a definition's whole body, once, for every parse of it.
 """
 
 from __future__ import annotations
 
 import re
+from collections.abc import Iterator
+from dataclasses import dataclass, field
 from typing import Any, ClassVar, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, create_model, field_validator, model_validator
@@ -311,3 +313,75 @@ def shape(data: Any, problems: Problems, loc: Loc) -> tuple[str, Any] | None:
     if node is None:
         return None
     return kind, getattr(node, kind) if kind in SETTINGS else node
+
+
+# ---- a definition's body -------------------------------------------------------------------------------------------
+
+
+@dataclass(eq=False)
+class Shaped:
+    """One node of a definition, shaped (``nodes.shape``), with its location and its children shaped too.
+
+    ``shape`` None: the node is malformed (reported); its children are kept to be checked.
+    """
+
+    kind: str
+    shape: Any
+    loc: Loc
+    children: list[Shaped] = field(default_factory=list)
+
+    def walk(self) -> Iterator[Shaped]:
+        yield self
+        for child in self.children:
+            yield from child.walk()
+
+    def values(self) -> Iterator[tuple[Loc, Any]]:
+        """``(location, raw value)`` of every value of this node that substitution may change."""
+        s, at = self.shape, (*self.loc, self.kind)
+        if s is None:  # malformed: only its children are bound
+            return
+        if self.kind == "behaviour":
+            for section in ("inputs", "outputs"):
+                for port, value in (getattr(s, section) or {}).items():
+                    yield (*self.loc, section, port), value
+        elif self.kind == "subtree":
+            for name, value in (s.params or {}).items():
+                yield (*self.loc, "params", name), value
+        elif self.kind == "retry":
+            yield (*at, "attempts"), s.attempts
+            yield (*at, "codes"), s.codes
+        elif self.kind == "timeout":
+            yield (*at, "seconds"), s.seconds
+        elif self.kind == "guard":
+            yield (*at, "condition", "key"), s.condition.key
+            for op in s.condition.ops():
+                yield (*at, "condition", op), getattr(s.condition, op)
+
+
+def shape_tree(data: Any, loc: Loc, problems: Problems) -> Shaped | None:
+    """The shaped nodes of a definition's body; malformed nodes are reported and left out."""
+    found = shape(data, problems, loc)
+    if found is None:  # a malformed node's children are still checked (every problem is reported at once)
+        kept = [shape_tree(child, at, problems) for child, at in _raw_children(data, loc)]
+        kept = [c for c in kept if c is not None]
+        return Shaped("", None, loc, kept) if kept else None
+    kind, settings = found
+    node = Shaped(kind, settings, loc)
+    if isinstance(settings, Composite):
+        items = [shape_tree(c, (*loc, kind, "children", i), problems) for i, c in enumerate(settings.children)]
+        node.children = [c for c in items if c is not None]
+    elif isinstance(settings, Decorator):
+        child = shape_tree(settings.child, (*loc, kind, "child"), problems)
+        node.children = [child] if child is not None else []
+    return node
+
+
+def _raw_children(data: Any, loc: Loc) -> Iterator[tuple[Any, Loc]]:
+    """The children of a malformed node, as far as they can be found."""
+    if not isinstance(data, dict):
+        return
+    for kind, st in [(k, v) for k, v in data.items() if k in SETTINGS and isinstance(v, dict)][:1]:
+        if isinstance(st.get("children"), list):
+            yield from ((c, (*loc, kind, "children", i)) for i, c in enumerate(st["children"]))
+        elif isinstance(st.get("child"), dict):
+            yield st["child"], (*loc, kind, "child")

@@ -27,7 +27,7 @@ from qdgrasp.skills.tree.paths import TREE_PATH_ENV, available_trees, find_tree,
 from qdgrasp.skills.tree.ports import Key, Port, describe, is_key_text, parse_key
 from qdgrasp.skills.tree.problems import Problem, Problems, TreeValidationError
 from qdgrasp.skills.tree.spec import Node, Param, ParamDecl, Template, TreeSpec
-from qdgrasp.skills.tree.substitute import BAD, PARAM_RE, shape_tree, substitute
+from qdgrasp.skills.tree.substitute import BAD, PARAM_RE, substitute
 from qdgrasp.yamlio import LineMap, Loc, load_yaml, parse_yaml
 
 __all__ = ["MAX_NODES", "MAX_SUBTREE_DEPTH", "PARAM_RE", "Problem", "TreeValidationError", "instance_namespace"]
@@ -221,7 +221,7 @@ class _Loader(Problems, Binder, Expander):
             return None  # reported by the file's shape
         if defn.shaped is _UNSHAPED:
             found: nodes.Problems = []
-            defn.shaped = shape_tree(defn.body, (*defn.loc, "tree"), found)
+            defn.shaped = nodes.shape_tree(defn.body, (*defn.loc, "tree"), found)
             for at, message in found:
                 self.err(s.lines, at, message)
         if defn.shaped is None:
