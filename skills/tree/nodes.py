@@ -330,11 +330,6 @@ class Shaped:
     loc: Loc
     children: list[Shaped] = field(default_factory=list)
 
-    def walk(self) -> Iterator[Shaped]:
-        yield self
-        for child in self.children:
-            yield from child.walk()
-
     def values(self) -> Iterator[tuple[Loc, Any]]:
         """``(location, raw value)`` of every value of this node that substitution may change."""
         s, at = self.shape, (*self.loc, self.kind)

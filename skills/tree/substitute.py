@@ -28,9 +28,12 @@ def substitute(
 ) -> dict[Loc, Any]:
     """Every value of the tree under ``root`` with its parameters substituted (``values`` None: a template)."""
     out: dict[Loc, Any] = {}
-    for node in root.walk():
+    todo = [root]
+    while todo:
+        node = todo.pop()
         for loc, raw in node.values():
             out[loc] = sub(raw, loc, declared, values, report)
+        todo += node.children
     return out
 
 
