@@ -144,3 +144,11 @@ def test_the_docs_list_exactly_the_registered_codes_with_their_meaning():
     rows = re.findall(r"^\| `([a-z_0-9]+)` \| (framework|grasp skill) \| (.+?) \|$", section, re.M)
     assert {code: meaning for code, _, meaning in rows} == installed()
     assert all((who == "framework") == (origin(code) == codes.__name__) for code, who, _ in rows)
+
+
+def test_the_codes_the_mission_docs_say_behaviours_fail_with_are_registered():
+    text = (ROOT / "docs" / "missions.md").read_text()
+    rows = [line.split("|") for line in text.splitlines() if line.startswith("| `")]
+    said = {code for row in rows if len(row) > 4 for code in re.findall(r"`([a-z_]+)`", row[3])}
+    assert {"track_lost", "no_plan", "grasp_failed"} <= said  # the table is found
+    assert said <= set(installed())
