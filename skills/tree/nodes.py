@@ -13,11 +13,11 @@ from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import Any, ClassVar, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, create_model, field_validator, model_validator
+from pydantic import BaseModel, Field, ValidationError, create_model, field_validator, model_validator
 from pydantic_core import PydanticCustomError
 
 from qdgrasp.skills.tree.ports import describe
-from qdgrasp.yamlio import Loc, _data_loc
+from qdgrasp.yamlio import STRICT, Loc, _data_loc
 
 POLICIES = ("success_on_all", "success_on_one", "success_on_selected")
 PARAM_TYPE_NAMES = ("str", "int", "float", "bool", "list", "dict", "any", "key")
@@ -32,7 +32,7 @@ ORDER += ("children", "inputs", "outputs", "key", *CONDITION_OPS)
 class Shape(BaseModel):
     """A mapping of the file with known keys. ``UNKNOWN`` words an unknown key; ``MISSING`` a missing one."""
 
-    model_config = ConfigDict(extra="forbid", strict=True, frozen=True)
+    model_config = STRICT
     UNKNOWN: ClassVar[str] = "unknown key '{key}'; expected: {keys}"
     MISSING: ClassVar[dict[str, str]] = {}
     WHAT: ClassVar[str] = "a mapping"  # what the whole shape is, when something else is found

@@ -8,6 +8,11 @@ directory of that file, in the built-in ``trees/`` folder, and in the directorie
 (os.pathsep-separated). Each use of a subtree is an *instance*: its ``${param}`` references are substituted, its
 relative keys ``{key}`` live in the instance's own namespace (``/<instance name>/key``), and its node names are
 qualified with the instance name. Parameters of type ``key`` are how a subtree reads and writes its caller's keys.
+
+Each parse of a definition (an instance, or its template for the XML export) runs the same passes: its body is
+*shaped* (``nodes``: pydantic models of each node kind, once per definition), *substituted* (``substitute``),
+*bound* (``bind``: behaviours, ports, keys, numbers, codes), named, then *expanded* (``expand``: the instances of the
+subtrees it uses). This module reads the files, their parameters, and runs the passes.
 """
 
 from __future__ import annotations
