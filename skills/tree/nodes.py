@@ -13,7 +13,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import Any, ClassVar, Literal
 
-from pydantic import BaseModel, Field, ValidationError, create_model, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 from pydantic_core import PydanticCustomError
 
 from qdgrasp.skills.tree.ports import describe
@@ -32,7 +32,7 @@ ORDER += ("children", "inputs", "outputs", "key", *CONDITION_OPS)
 class Shape(BaseModel):
     """A mapping of the file with known keys. ``UNKNOWN`` words an unknown key; ``MISSING`` a missing one."""
 
-    model_config = STRICT
+    model_config = ConfigDict(**STRICT, defer_build=True)  # built when first used: importing stays light
     UNKNOWN: ClassVar[str] = "unknown key '{key}'; expected: {keys}"
     MISSING: ClassVar[dict[str, str]] = {}
     WHAT: ClassVar[str] = "a mapping"  # what the whole shape is, when something else is found
@@ -222,17 +222,7 @@ KINDS = (*SETTINGS, *LEAVES)
 # ---- validating ----------------------------------------------------------------------------------------------------
 
 
-def _control(settings: type[Settings]) -> type[Shape]:
-    """The model of a whole control node, ``{kind: settings}``: any other key belongs inside the settings."""
-    kind = settings.KIND
-    what = f"the {kind}'s settings ({settings.keys()}) as a mapping"
-    model = create_model(f"{kind.title()}Node", __base__=Shape, **{kind: (settings, Field(description=what))})
-    inside = f"({kind}: {{{{{{key}}: ...}}}})"
-    model.UNKNOWN = f"unexpected key '{{key}}' next to '{kind}': the settings of a {kind} go inside it {inside}"
-    return model
-
-
-NODES: dict[str, type[Shape]] = {kind: _control(settings) for kind, settings in SETTINGS.items()} | LEAVES
+NEXT_TO = "unexpected key '{key}' next to '{kind}': the settings of a {kind} go inside it ({kind}: {{{key}: ...}})"
 CUSTOM = ("no_tree", "a_list", "no_child", "one_test", "default")  # our own sentences (PydanticCustomError)
 Problems = list[tuple[Loc, str]]
 
@@ -307,12 +297,18 @@ def shape(data: Any, problems: Problems, loc: Loc) -> tuple[str, Any] | None:
         problems.append((loc, f"a node has one kind; found {' and '.join(kinds)} (nest one inside the other)"))
         return None
     kind = kinds[0]
-    if kind in SETTINGS and data[kind] is None:
-        data = {**data, kind: {}}
-    node = validate(NODES[kind], data, problems, loc)
-    if node is None:
+    if kind in LEAVES:
+        node = validate(LEAVES[kind], data, problems, loc)
+        return None if node is None else (kind, node)
+    extra = [(*loc, key) for key in data if key != kind]
+    problems += [(at, NEXT_TO.format(key=at[-1], kind=kind)) for at in extra]
+    settings = {} if data[kind] is None else data[kind]
+    if not isinstance(settings, dict):
+        what = f"the {kind}'s settings ({SETTINGS[kind].keys()}) as a mapping"
+        problems.append(((*loc, kind), f"expected {what}; found {describe(settings)}"))
         return None
-    return kind, getattr(node, kind) if kind in SETTINGS else node
+    node = validate(SETTINGS[kind], settings, problems, (*loc, kind))
+    return None if node is None or extra else (kind, node)
 
 
 # ---- a definition's body -------------------------------------------------------------------------------------------
