@@ -259,7 +259,7 @@ def test_tree_validation_example_is_what_load_tree_prints(tmp_path):
     written = _write_named(page, tmp_path)
     pick, detect = written["trees/pick.yaml"], written["trees/detect.yaml"]
     pick.write_text(
-        pick.read_text().replace('candidates: "{candidates}", pose:', 'candidates: "{candidates}", object_pose:')
+        pick.read_text().replace('candidates: "{candidates}", previous: "{tried}"', 'candidates: "{candidates}"')
     )
     detect.write_text("".join(line for line in detect.read_text().splitlines(True) if "memory: false" not in line))
     shown = next(b.code for b in blocks(page) if b.lang == "text" and b.code.startswith("trees/pick.yaml:"))

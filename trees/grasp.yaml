@@ -64,7 +64,7 @@ tree:
                             outputs: {adapted: "{adapted}"}
                 - behaviour: Filter
                   inputs: {repertoire: "{repertoire}", adapted: "{adapted}", strategy: "${strategy}",
-                           previous: "{candidates}"}
+                           previous: "{tried}"}
                   outputs: {candidates: "{candidates}"}
                 - retry:
                     name: next_trajectory
@@ -75,8 +75,8 @@ tree:
                         memory: true
                         children:
                           - behaviour: Plan
-                            inputs: {repertoire: "{repertoire}", candidates: "{candidates}", pose: "{pose}"}
-                            outputs: {plan: "{plan}", choice: "{choice}"}
+                            inputs: {repertoire: "{repertoire}", candidates: "{candidates}", previous: "{tried}"}
+                            outputs: {plan: "{plan}", choice: "{choice}", tried: "{tried}"}
                           - behaviour: Execute
                             inputs: {plan: "{plan}"}
                           - behaviour: CloseGripper

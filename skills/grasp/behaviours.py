@@ -17,33 +17,34 @@ import numpy as np
 from py_trees.common import Status
 
 from qdgrasp.errors import DriverError, NotFoundError, PerceptionError
-from qdgrasp.skills.grasp.adapt import AdaptError, adapt, check_object_pose, nearest_symmetric
+from qdgrasp.skills.grasp.adapt import AdaptError
+from qdgrasp.skills.grasp.flow import AdaptedSet, Candidates, Located, Tried
 from qdgrasp.skills.grasp.repertoire import Repertoire, RepertoireError
-from qdgrasp.skills.grasp.select import SelectionError, rank
 from qdgrasp.skills.tree import Failure, Leaf, Port, register
 
 if TYPE_CHECKING:  # the leaves import what they compute with when they run: loading a tree stays light (no torch)
+    from qdgrasp.perception.camera import Frame
     from qdgrasp.perception.pose import PoseEstimate
     from qdgrasp.platforms.trajectory import JointTrajectory
     from qdgrasp.skills.grasp.context import SkillContext
     from qdgrasp.skills.grasp.execution import GraspPlan
-    from qdgrasp.skills.grasp.feasibility import Verdict
 
 DETECTION = "qdgrasp.perception.detect:Detection"
-POSE_ESTIMATE = "qdgrasp.perception.pose:PoseEstimate"
+FRAME = "qdgrasp.perception.camera:Frame"
 GRASP_PLAN = "qdgrasp.skills.grasp.execution:GraspPlan"
 
 HOME_TOLERANCE = 0.02  # rad: already home
-SEEN = 0.35  # depth agreement from which the camera's verdict on a grasp counts
 MAX_BEND = 0.1  # rad: a motion may be bent this far to start where the arm is (start_from); beyond, it is refused
 
 
 class SkillLeaf(Leaf):
-    """A leaf whose ``work(progress, cancelled)`` runs in a worker and returns its outputs as a dict."""
+    """A leaf whose ``work(progress, cancelled)`` runs in a worker and returns its outputs as a dict; an output the
+    work ``keep``s is written however the work ends (a record of what was attempted)."""
 
     def initialise(self) -> None:
         from qdgrasp.skills.grasp.context import SkillContext
 
+        self._kept: dict[str, Any] = {}
         if not isinstance(self.context, SkillContext):
             raise Failure("no_context", f"{self.kind()} needs a SkillContext (run it from the mission executive)")
         self.start_work(self._run)
@@ -57,8 +58,15 @@ class SkillLeaf(Leaf):
     def work(self, progress, cancelled: threading.Event) -> dict[str, Any] | None:
         raise NotImplementedError
 
+    def keep(self, port: str, value: Any) -> None:
+        """From the work: write output ``port`` when the work ends, in success or failure (the tick thread writes)."""
+        self._kept[port] = value
+
     def update(self) -> Status:
         status = self.work_status()
+        if status != Status.RUNNING:
+            for port, value in self._kept.items():
+                self.write(port, value)
         if status == Status.SUCCESS:
             for port, value in self.work_result().items():
                 self.write(port, value)
@@ -82,14 +90,14 @@ class MotionLeaf(SkillLeaf):
     def run_motion(self, traj: JointTrajectory, what: str, progress, cancelled: threading.Event) -> None:
         """Execute ``traj`` (bent to start where the arm is, when contact moved it a little), polling for a halt."""
         from qdgrasp.platforms.trajectory import TrajectoryError
-        from qdgrasp.skills.grasp.execution import start_from
+        from qdgrasp.skills.grasp.execution import deviation, start_from
 
         progress(f"{what}: {traj.duration:.1f} s")
         q = self.ctx.driver.read_state().q
-        deviation = float(np.abs(q - traj.q[0]).max())
-        if deviation > MAX_BEND:
-            raise Failure("bad_trajectory", f"{what}: the arm is {deviation:.3f} rad from the start of the motion")
-        if deviation > 1e-4:
+        off = deviation(traj, q)
+        if off > MAX_BEND:
+            raise Failure("bad_trajectory", f"{what}: the arm is {off:.3f} rad from the start of the motion")
+        if off > 1e-4:
             traj = start_from(traj, q)
         try:
             motion = self.ctx.driver.execute(traj, blocking=False)
@@ -118,7 +126,7 @@ class Detect(SkillLeaf):
     """Find the named object in a fresh camera frame (name resolution, segmentation, ranking of the regions)."""
 
     inputs: ClassVar = {"object": Port(str, required=True, doc="object name, alias or phrase ('the red mug')")}
-    outputs: ClassVar = {"detection": Port(DETECTION, required=True), "frame": Port()}
+    outputs: ClassVar = {"detection": Port(DETECTION, required=True), "frame": Port(FRAME)}
 
     def work(self, progress, cancelled):
         from qdgrasp.perception.names import AmbiguousNameError
@@ -141,22 +149,23 @@ class Detect(SkillLeaf):
 class EstimatePose(SkillLeaf):
     """Ranked 6-DoF pose hypotheses of the detected object (depth agreement against its mesh)."""
 
-    inputs: ClassVar = {"detection": Port(DETECTION, required=True), "frame": Port(required=True)}
-    outputs: ClassVar = {"estimate": Port(POSE_ESTIMATE, required=True)}
+    inputs: ClassVar = {"detection": Port(DETECTION, required=True), "frame": Port(FRAME, required=True)}
+    outputs: ClassVar = {"estimate": Port(Located, required=True)}
 
     def work(self, progress, cancelled):
         from qdgrasp.perception.locate import estimate
         from qdgrasp.perception.presence import AbsentError
 
+        frame, det = self.read("frame"), self.read("detection")
         try:
-            est = estimate(self.read("frame"), self.read("detection"))
+            est = estimate(frame, det)
         except AbsentError as exc:  # the presence decision: the best region is not the object
             raise Failure("not_found", str(exc)) from None
         except PerceptionError as exc:
             raise Failure("no_pose", str(exc)) from None
         progress(f"{len(est.hypotheses)} hypotheses, best agreement {est.best.score:.2f}")
-        _save_frame(self.ctx, self.read("frame"), est)
-        return {"estimate": est}
+        _save_frame(self.ctx, frame, est)
+        return {"estimate": Located(est, det.table)}
 
 
 @register("Track")
@@ -166,7 +175,7 @@ class Track(SkillLeaf):
     alternatives carried along with it."""
 
     inputs: ClassVar = {
-        "estimate": Port(POSE_ESTIMATE, required=True),
+        "estimate": Port(Located, required=True),
         "frames": Port(int, default=5, doc="frames the track must hold"),
         "ambiguity": Port(float, default=0.06, doc="alternatives within this agreement of the best are kept"),
     }
@@ -175,8 +184,9 @@ class Track(SkillLeaf):
     def work(self, progress, cancelled):
         from qdgrasp.perception.track import Tracker
 
-        est: PoseEstimate = self.read("estimate")
-        tracker = Tracker(est.object, est.best.T_W_O, est.stats.get("table"))
+        located: Located = self.read("estimate")
+        est = located.estimate
+        tracker = Tracker(est.object, est.best.T_W_O, located.table)
         state = None
         for k in range(self.read("frames")):
             if cancelled.is_set():
@@ -229,23 +239,20 @@ class Adapt(SkillLeaf):
         "pose": Port(np.ndarray, required=True),
         "hypotheses": Port(np.ndarray),
     }
-    outputs: ClassVar = {"adapted": Port(dict, required=True)}
+    outputs: ClassVar = {"adapted": Port(AdaptedSet, required=True)}
 
     def work(self, progress, cancelled):
-        from qdgrasp.objects import load_object
+        from qdgrasp.skills.grasp.feasible import adapt_to_hypotheses
 
         rep: Repertoire = self.read("repertoire")
         poses = self.read("hypotheses")
         poses = np.asarray(self.read("pose"))[None] if poses is None else np.asarray(poses)
-        obj = load_object(rep.object)
         try:
-            poses = check_object_pose(poses, self.ctx.table_height)
-            poses = nearest_symmetric(poses, obj.symmetry.transforms(), rep.T_W_Osim)
-            tcp = [[adapt(t.tcp_poses, rep.T_W_Osim, T) for t in rep.trajectories] for T in poses]
+            adapted = adapt_to_hypotheses(rep, poses, self.ctx.table_height)
         except AdaptError as exc:
             raise Failure("bad_pose", str(exc)) from None
-        progress(f"{len(rep)} trajectories x {len(poses)} pose hypotheses")
-        return {"adapted": {"poses": poses, "tcp": tcp}}
+        progress(f"{len(rep)} trajectories x {len(adapted)} pose hypotheses")
+        return {"adapted": adapted}
 
 
 @register("Filter")
@@ -255,57 +262,34 @@ class Filter(SkillLeaf):
 
     inputs: ClassVar = {
         "repertoire": Port(Repertoire, required=True),
-        "adapted": Port(dict, required=True),
+        "adapted": Port(AdaptedSet, required=True),
         "strategy": Port(str, default="quality"),
         "keep": Port(int, default=10, doc="candidates handed to planning"),
-        "previous": Port(list, doc="the last candidate list: trajectories tried already go last (a regrasp)"),
+        "previous": Port(Tried, doc="Plan's record for the last candidates: trajectories tried already go last"),
     }
-    outputs: ClassVar = {"candidates": Port(list, required=True)}
+    outputs: ClassVar = {"candidates": Port(Candidates, required=True)}
 
     def work(self, progress, cancelled):
-        from qdgrasp.skills.grasp.feasibility import FeasibilityFilter, FilterConfig
+        from qdgrasp.skills.grasp.feasible import NoFeasibleTrajectory, find_candidates
+        from qdgrasp.skills.grasp.select import SelectionError
 
         rep: Repertoire = self.read("repertoire")
-        adapted = self.read("adapted")
-        checker = self.ctx.collision_scene(rep.object, adapted["poses"][0])
-        filt = FeasibilityFilter(self.ctx.platform, checker, object_body="object", cfg=FilterConfig(search=False))
-        q_now = self.ctx.driver.read_state().q
-        closing = [t.closing_index for t in rep.trajectories]
-        synergies = [t.synergy for t in rep.trajectories]
-        # every trajectory under the best hypothesis; the alternatives only re-check those feasible under it
-        verdicts = filt.filter_batch(adapted["tcp"][0], closing, synergies, q_seed=q_now)
-        rejected = [i for i, v in enumerate(verdicts) if not v.feasible]
-        if len(verdicts) - len(rejected) < self.read("keep"):  # too few to rank and retry: search the IK branches
-            search = FeasibilityFilter(self.ctx.platform, checker, object_body="object")
-            found = search.filter_batch(
-                [adapted["tcp"][0][i] for i in rejected],
-                [closing[i] for i in rejected],
-                [synergies[i] for i in rejected],
-                q_seed=q_now,
-            )
-            for i, v in zip(rejected, found, strict=True):
-                verdicts[i] = v
-        feasible = np.zeros((len(adapted["tcp"]), len(rep)), bool)
-        feasible[0] = [v.feasible for v in verdicts]
-        alive = np.flatnonzero(feasible[0])
-        progress(f"{alive.size} of {len(rep)} trajectories feasible")
-        for h in range(1, len(adapted["tcp"])):
-            checker.move("object", adapted["poses"][h])
-            vs = filt.filter_batch(
-                [adapted["tcp"][h][i] for i in alive],
-                [closing[i] for i in alive],
-                [synergies[i] for i in alive],
-                q_seed=q_now,
-            )
-            feasible[h, alive] = [v.feasible for v in vs]
         try:
-            order = rank(rep, feasible, self.read("strategy"), k=self.read("keep"))
-        except SelectionError:
-            reasons = _count_reasons(verdicts)
-            raise Failure("no_feasible_trajectory", f"no feasible trajectory for {rep.object} ({reasons})") from None
-        tried = {c["index"] for c in (self.read("previous") or []) if c.get("tried")}
-        order = [i for i in order if i not in tried] + [i for i in order if i in tried]
-        cands = [{"index": i, "verdict": verdicts[i]} for i in order]  # planned for the best hypothesis
+            cands = find_candidates(
+                self.ctx.platform,
+                rep,
+                self.read("adapted"),
+                self.ctx.driver.read_state().q,
+                self.ctx.table_height,
+                self.read("strategy"),
+                self.read("keep"),
+                self.read("previous"),
+                progress,
+            )
+        except NoFeasibleTrajectory as exc:
+            raise Failure("no_feasible_trajectory", str(exc)) from None
+        except SelectionError as exc:
+            raise Failure("bad_input", str(exc)) from None
         return {"candidates": cands}
 
 
@@ -316,34 +300,48 @@ class Plan(SkillLeaf):
 
     inputs: ClassVar = {
         "repertoire": Port(Repertoire, required=True),
-        "candidates": Port(list, required=True),
-        "pose": Port(np.ndarray, doc="the object's pose: the approach keeps clear of it"),
+        "candidates": Port(Candidates, required=True),
+        "previous": Port(Tried, doc="this behaviour's own 'tried' output: the candidates planned already"),
     }
-    outputs: ClassVar = {"plan": Port(GRASP_PLAN, required=True), "choice": Port(int)}
+    outputs: ClassVar = {
+        "plan": Port(GRASP_PLAN, required=True),
+        "choice": Port(int),
+        "tried": Port(Tried, required=True, doc="the candidates planned so far, this one included"),
+    }
+
+    @classmethod
+    def check(cls, bindings):
+        read, written = bindings.get("previous"), bindings.get("tried")
+        if read != written:
+            found = "it is unbound" if read is None else f"it reads {read}"
+            return [
+                f"input 'previous' must read {written}, the key output 'tried' writes ({found}): "
+                "else every attempt plans the same candidate"
+            ]
+        return []
 
     def work(self, progress, cancelled):
         from qdgrasp.skills.grasp.execution import make_plan
         from qdgrasp.skills.grasp.plan import PlanningError
 
         rep: Repertoire = self.read("repertoire")
-        cands = self.read("candidates")
-        while cands and cands[0].get("tried"):
-            cands = cands[1:]
-        if not cands:
+        cands: Candidates = self.read("candidates")
+        previous: Tried | None = self.read("previous")
+        cand = cands.next(previous)
+        if cand is None:
             raise Failure("no_more_candidates", "every feasible trajectory was tried")
-        cand = cands[0]
-        cand["tried"] = True
-        t = rep.trajectories[cand["index"]]
-        verdict: Verdict = cand["verdict"]
-        checker = self.ctx.grasp_scene(rep.object, self.read("pose"), t.synergy)
+        tried = (previous if previous is not None and previous.candidates is cands else Tried(cands)).plus(cand.index)
+        self.keep("tried", tried)  # a trajectory that fails to plan counts as tried too
+        t = rep.trajectories[cand.index]
+        checker = self.ctx.grasp_scene(rep.object, cands.pose, t.synergy)
         try:
             q_now = self.ctx.driver.read_state().q
-            plan = make_plan(checker, verdict, t.closing_index, t.synergy, q_now, self.ctx.scale)
+            plan = make_plan(checker, cand.verdict, t.closing_index, t.synergy, q_now, self.ctx.scale)
         except PlanningError as exc:
-            raise Failure("no_plan", f"trajectory {cand['index']}: {exc}") from None
-        progress(f"trajectory {cand['index']} ({t.synergy}): {plan.duration:.1f} s")
-        _save_plan(self.ctx, plan, cand["index"])
-        return {"plan": plan, "choice": cand["index"]}
+            raise Failure("no_plan", f"trajectory {cand.index}: {exc}") from None
+        progress(f"trajectory {cand.index} ({t.synergy}): {plan.duration:.1f} s")
+        _save_plan(self.ctx, plan, cand.index)
+        return {"plan": plan, "choice": cand.index}
 
 
 # -- motion ------------------------------------------------------------------------------------------------------
@@ -354,6 +352,7 @@ class Execute(MotionLeaf):
     inputs: ClassVar = {"plan": Port(GRASP_PLAN, required=True)}
 
     def work(self, progress, cancelled):
+        from qdgrasp.skills.grasp.execution import deviation
         from qdgrasp.skills.grasp.plan import PlanningError, plan_approach
 
         plan: GraspPlan = self.read("plan")
@@ -361,7 +360,7 @@ class Execute(MotionLeaf):
             self.gripper(plan.synergy, 0.0, 0.3)
             approach = plan.approach
             q = self.ctx.driver.read_state().q
-            if np.abs(q - approach.q[0]).max() > MAX_BEND:  # the arm is elsewhere: plan the approach from here
+            if deviation(approach, q) > MAX_BEND:  # the arm is elsewhere: plan the approach from here
                 scene = plan.scene if plan.scene is not None else self.ctx.collision_scene()  # the scene Plan used
                 try:
                     approach = plan_approach(scene, q, approach.q[-1], scale=self.ctx.scale)
@@ -415,37 +414,25 @@ class VerifyGrasp(SkillLeaf):
     }
 
     def work(self, progress, cancelled):
+        from qdgrasp.skills.grasp.holding import finger_shortfall, judge_hold
+
         plan: GraspPlan = self.read("plan")
-        p = self.ctx.platform
-        g = p.gripper
         state = self.ctx.driver.read_state()
-        target = g.actuated_targets(plan.synergy, "close")
-        limits = p.description.joint_limits
-        lower, upper = (np.array([limits[j][i] for j in g.actuated]) for i in (0, 1))
-        measured = np.array([state.gripper[j] for j in g.actuated])
-        shortfall = np.abs(np.array([target[j] for j in g.actuated]) - measured) / np.maximum(upper - lower, 1e-6)
-        blocked = shortfall.max() >= self.read("margin")
+        shortfall = finger_shortfall(self.ctx.platform, plan.synergy, state.gripper)
         looks = self.ctx.live_camera and self.has("pose") and self.has("object")
-        seen = self._seen(plan, state.q) if looks else None
-        if seen is not None:
-            in_hand, on_table = seen
-            if in_hand >= SEEN or on_table >= SEEN:
-                if in_hand > on_table:
-                    progress(f"holding: seen moving with the hand (agreement {in_hand:.2f})")
-                    return
-                raise Failure("grasp_failed", f"the object is still where it was (agreement {on_table:.2f})")
-        if not blocked:
-            raise Failure("grasp_failed", "the fingers closed on nothing: the object slipped or was missed")
-        progress(f"holding (fingers stopped {shortfall.max():.0%} of their range short)")
+        held, why = judge_hold(shortfall, self.read("margin"), self._seen(plan, state.q) if looks else None)
+        if not held:
+            raise Failure("grasp_failed", why)
+        progress(why)
 
     def _seen(self, plan: GraspPlan, q_now: np.ndarray) -> tuple[float, float]:
         """Depth agreement of the object moved with the hand, and left where it was."""
         from qdgrasp.perception.names import resolve_name
         from qdgrasp.perception.track import Tracker
+        from qdgrasp.skills.grasp.holding import moved_with_hand
 
-        kin = self.ctx.platform.kinematics()
         T_was = np.asarray(self.read("pose"))
-        T_moved = kin.fk(q_now) @ np.linalg.inv(kin.fk(plan.reach.q[-1])) @ T_was
+        T_moved = moved_with_hand(T_was, _grasp_tcp(self.ctx, plan), self.ctx.platform.kinematics().fk(q_now))
         with self.ctx.lock:
             frame = self.ctx.camera.read()
         name = resolve_name(self.read("object"))
@@ -491,26 +478,21 @@ class MoveObject(MotionLeaf):
 
     def work(self, progress, cancelled):
         from qdgrasp.platforms.trajectory import JointTrajectory
+        from qdgrasp.skills.grasp.holding import place_targets
         from qdgrasp.skills.grasp.plan import PlanningError, plan_approach
 
         p, plan = self.ctx.platform, self.read("plan")
         kin = p.kinematics()
-        T_grasp_tcp = kin.fk(plan.reach.q[-1])  # the TCP when the fingers closed
-        T_W_O = np.asarray(self.read("pose"))
-        T_O_tcp = np.linalg.inv(T_W_O) @ T_grasp_tcp
-        place = [float(v) for v in self.read("place")]
-        yaw = place[2] if len(place) > 2 else 0.0
-        c, s = np.cos(yaw), np.sin(yaw)
-        T_place = T_W_O.copy()
-        T_place[:3, :3] = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]]) @ T_W_O[:3, :3]
-        T_place[:2, 3] = place[:2]
-        T_place[2, 3] += 0.005  # set it down, do not press it in
-        above = T_place.copy()
-        above[2, 3] += self.read("clearance")
+        try:
+            above, at = place_targets(
+                self.read("pose"), _grasp_tcp(self.ctx, plan), self.read("place"), self.read("clearance")
+            )
+        except ValueError as exc:
+            raise Failure("bad_input", str(exc)) from None
         with self.ctx.lock:
             q = self.ctx.driver.read_state().q
-            q_above = _ik(kin, above @ T_O_tcp, q, "above the place pose")
-            q_place = _ik(kin, T_place @ T_O_tcp, q_above, "the place pose")
+            q_above = _ik(kin, above, q, "above the place pose")
+            q_place = _ik(kin, at, q_above, "the place pose")
             checker = self.ctx.collision_scene()
             try:
                 carry = plan_approach(checker, q, q_above, scale=self.ctx.scale)
@@ -540,14 +522,12 @@ def _ik(kin, T: np.ndarray, seed: np.ndarray, what: str) -> np.ndarray:
     return res.q
 
 
-def _count_reasons(verdicts: list[Verdict]) -> str:
-    counts: dict[str, int] = {}
-    for v in verdicts:
-        counts[v.check or "feasible"] = counts.get(v.check or "feasible", 0) + 1
-    return ", ".join(f"{n} {k}" for k, n in sorted(counts.items(), key=lambda kv: -kv[1]))
+def _grasp_tcp(ctx: SkillContext, plan: GraspPlan) -> np.ndarray:
+    """The TCP when the fingers closed: Plan computed it; a plan made elsewhere without it gets it from FK."""
+    return plan.grasp_tcp if plan.grasp_tcp is not None else ctx.platform.kinematics().fk(plan.reach.q[-1])
 
 
-def _save_frame(ctx: SkillContext, frame, est: PoseEstimate) -> None:
+def _save_frame(ctx: SkillContext, frame: Frame, est: PoseEstimate) -> None:
     path = ctx.save(f"frame_{est.object}.png")
     if path is None:
         return

@@ -11,9 +11,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
-from qdgrasp.objects import load_object
 from qdgrasp.perception.camera import FrameSource
 from qdgrasp.perception.detect import Detector, GeometricDetector
 from qdgrasp.platforms import Platform
@@ -42,19 +39,16 @@ class SkillContext:
 
     def collision_scene(self, obj: str | None = None, T_W_O=None):
         """A fresh collision checker with the table, and catalogue object ``obj`` (body "object") at ``T_W_O``."""
-        checker = self.platform.collision()
-        checker.add_table(self.table_height)
-        if obj is not None and T_W_O is not None:
-            model = load_object(obj)
-            checker.add_mesh("object", model.mesh.vertices, model.mesh.faces, np.asarray(T_W_O))
-        return checker
+        from qdgrasp.skills.grasp.scene import collision_scene
+
+        return collision_scene(self.platform, self.table_height, obj, T_W_O)
 
     def grasp_scene(self, obj: str, T_W_O, synergy: str):
         """The scene a grasp's approach is planned in: the table, the object at ``T_W_O``, the hand pre-shaped for
         ``synergy`` (it approaches open)."""
-        checker = self.collision_scene(obj, T_W_O)
-        checker.set_gripper(self.platform.gripper.posture(synergy, 0.0))
-        return checker
+        from qdgrasp.skills.grasp.scene import collision_scene
+
+        return collision_scene(self.platform, self.table_height, obj, T_W_O, synergy)
 
     def save(self, name: str) -> Path | None:
         """A path for an artefact, or None when the mission keeps none."""

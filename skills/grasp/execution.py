@@ -15,14 +15,17 @@ from qdgrasp.skills.grasp.feasibility import Verdict
 from qdgrasp.skills.grasp.plan import plan_approach
 
 
-@dataclass
+@dataclass(frozen=True, eq=False)
 class GraspPlan:
+    """Plan's result: the motions of one grasp, and where the TCP is when the fingers close."""
+
     approach: JointTrajectory  # from the current configuration to the first waypoint (OMPL + toppra)
     reach: JointTrajectory  # first waypoint to the closing waypoint, smoothly through the waypoints
     lift: JointTrajectory  # closing waypoint to the end
     synergy: str
     events: list[tuple[str, str]]  # (after which segment, what): [("reach", "close <synergy>")]
     scene: CollisionChecker | None = None  # where the approach was planned: a re-plan of it uses the same scene
+    grasp_tcp: np.ndarray | None = None  # T_W_tcp at the closing waypoint (FK of the reach's end): verify and carry
 
     @property
     def duration(self) -> float:
@@ -47,7 +50,14 @@ def make_plan(
     approach = plan_approach(checker, q_now, q[0], limits, scale=scale, **plan_kw)
     reach = JointTrajectory.through(q[: c + 1], limits, scale)
     lift = JointTrajectory.through(q[c:], limits, scale)
-    return GraspPlan(approach, reach, lift, synergy, [("reach", f"close {synergy}")], checker)
+    grasp_tcp = checker.platform.kinematics().fk(reach.q[-1])
+    return GraspPlan(approach, reach, lift, synergy, [("reach", f"close {synergy}")], checker, grasp_tcp)
+
+
+def deviation(traj: JointTrajectory, q_now: np.ndarray) -> float:
+    """How far (rad, largest joint) the arm at ``q_now`` is from the start of ``traj``: the one measure behind
+    bending a motion to start there (``start_from``) or planning it again (the limit is the behaviours' MAX_BEND)."""
+    return float(np.abs(np.asarray(q_now, float) - traj.q[0]).max())
 
 
 def start_from(traj: JointTrajectory, q_now: np.ndarray) -> JointTrajectory:

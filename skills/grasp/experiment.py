@@ -30,7 +30,9 @@ from scipy.spatial.transform import Rotation
 from qdgrasp.platforms import load_platform
 from qdgrasp.skills.grasp.adapt import adapt
 from qdgrasp.skills.grasp.feasibility import FeasibilityFilter, FilterConfig
+from qdgrasp.skills.grasp.feasible import adapt_set, feasible_at
 from qdgrasp.skills.grasp.repertoire import Repertoire
+from qdgrasp.skills.grasp.scene import collision_scene
 
 X_RANGE, Y_RANGE = (-0.4, 0.4), (0.2, 0.9)  # paper frame: x lateral, y away from the robot
 # paper axes as base-frame vectors (columns): paper x -> base -y, paper y -> base +x, z -> z; base = M @ paper
@@ -86,12 +88,13 @@ class GridPairs:
     keys: list  # (pose index, pick index)
 
 
-def grid_pairs(
-    rep: Repertoire, kind: str, grid: int, height: float, picks: np.ndarray, T_W_B=None, seed: int = 0
-) -> GridPairs:
-    """``kind``: "translation", "rotation" (the paper's 6 rotations at half the positions per axis) or
-    "random_rotation" (every position with its own random yaw and a tilt of up to 30 degrees about a random
-    horizontal axis: the rotated grid the filter is verified on)."""
+def grid_poses(
+    rep: Repertoire, kind: str, grid: int, height: float, T_W_B=None, seed: int = 0
+) -> tuple[np.ndarray, int, int]:
+    """The object poses of a grid (P,4,4), positions per axis and rotations per position. ``kind``: "translation",
+    "rotation" (the paper's 6 rotations at half the positions per axis) or "random_rotation" (every position with
+    its own random yaw and a tilt of up to 30 degrees about a random horizontal axis: the rotated grid the filter is
+    verified on)."""
     T_W_B = np.eye(4) if T_W_B is None else np.asarray(T_W_B, float)
     if kind in ("translation", "random_rotation"):
         n = grid
@@ -113,12 +116,20 @@ def grid_pairs(
         )
         R = (Rotation.from_euler("z", rng.uniform(0, 2 * np.pi, len(poses))[:, None]) * tilt).as_matrix()
         poses[:, :3, :3] = T_W_B[:3, :3] @ R @ T_W_B[:3, :3].T @ poses[:, :3, :3]
-    out = GridPairs(poses, n, len(rotations), [], [], [], [])
-    for j, k in enumerate(picks):
+    return poses, n, len(rotations)
+
+
+def grid_pairs(
+    rep: Repertoire, kind: str, grid: int, height: float, picks: np.ndarray, T_W_B=None, seed: int = 0
+) -> GridPairs:
+    """The picked trajectories adapted to every pose of a grid (``grid_poses``), as the filter's batch input."""
+    poses, n, rotations = grid_poses(rep, kind, grid, height, T_W_B, seed)
+    adapted = adapt_set(rep, poses, picks)
+    out = GridPairs(poses, n, rotations, [], [], [], [])
+    for j, k in enumerate(adapted.indices):
         t = rep.trajectories[k]
-        adapted = adapt(t.tcp_poses, rep.T_W_Osim, poses)  # (P, M, 4, 4)
         for p in range(len(poses)):
-            out.trajectories.append(adapted[p])
+            out.trajectories.append(adapted.tcp[p][j])
             out.closing.append(t.closing_index)
             out.synergies.append(t.synergy)
             out.keys.append((p, j))
@@ -127,27 +138,25 @@ def grid_pairs(
 
 def grid_filter(platform, cfg: FilterConfig | None = None) -> FeasibilityFilter:
     """The filter of the experiment: the robot and the table."""
-    checker = platform.collision()
-    checker.add_table(0.0)
-    return FeasibilityFilter(platform, checker, cfg=cfg or FilterConfig())
+    return FeasibilityFilter(platform, collision_scene(platform, 0.0), cfg=cfg or FilterConfig())
 
 
 def run_grid(platform, rep: Repertoire, kind: str, grid: int, height: float, picks: np.ndarray) -> GridResult:
     filt = grid_filter(platform)
     t0 = time.perf_counter()
-    pairs = grid_pairs(rep, kind, grid, height, picks, platform.T_W_B)
-    verdicts = filt.filter_batch(pairs.trajectories, pairs.closing, pairs.synergies)
+    poses, n, rotations = grid_poses(rep, kind, grid, height, platform.T_W_B)
+    verdicts = feasible_at(filt, rep, poses, picks)  # [pose][pick]
     seconds = time.perf_counter() - t0
-    counts = np.zeros(len(pairs.poses), int)
-    examples = []
-    for (p, j), v in zip(pairs.keys, verdicts, strict=True):
-        if v.feasible:
-            counts[p] += 1
-            examples.append((pairs.poses[p], int(picks[j]), v))
-    n = pairs.n
-    per_position = counts.reshape(n, n, pairs.rotations).sum(axis=2)
+    counts = np.array([sum(v.feasible for v in per_pose) for per_pose in verdicts], int)
+    examples = [
+        (poses[p], int(picks[j]), verdicts[p][j])
+        for j in range(len(picks))
+        for p in range(len(poses))
+        if verdicts[p][j].feasible
+    ]
+    per_position = counts.reshape(n, n, rotations).sum(axis=2)
     xs, ys = np.linspace(*X_RANGE, n), np.linspace(*Y_RANGE, n)
-    return GridResult(rep.object, kind, height, xs, ys, per_position, len(picks) * pairs.rotations, seconds, examples)
+    return GridResult(rep.object, kind, height, xs, ys, per_position, len(picks) * rotations, seconds, examples)
 
 
 def plot_grid(res: GridResult, out: Path) -> Path:

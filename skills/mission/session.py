@@ -12,10 +12,11 @@ import numpy as np
 from qdgrasp.errors import QDGraspError
 from qdgrasp.objects import load_object
 from qdgrasp.platforms import Platform, load_platform
-from qdgrasp.skills.grasp.adapt import adapt
 from qdgrasp.skills.grasp.context import SkillContext
 from qdgrasp.skills.grasp.feasibility import FeasibilityFilter
+from qdgrasp.skills.grasp.feasible import feasible_at
 from qdgrasp.skills.grasp.repertoire import find_repertoire
+from qdgrasp.skills.grasp.scene import OBJECT, collision_scene
 from qdgrasp.skills.mission.schema import Mission
 from qdgrasp.skills.mission.stop import StopRequest
 
@@ -73,23 +74,14 @@ def reachable_pose(
     rep = find_repertoire(platform, obj_name)
     obj = load_object(obj_name)
     stance = rep.meta.get("stance", "mesh")
-    checker = platform.collision()
-    checker.add_table(0.0)
-    checker.add_mesh("object", obj.mesh.vertices, obj.mesh.faces, rep.T_W_Osim)
-    filt = FeasibilityFilter(platform, checker, object_body="object")
-    picks = range(len(rep))
+    filt = FeasibilityFilter(platform, collision_scene(platform, 0.0, obj_name, rep.T_W_Osim), object_body=OBJECT)
     for _ in range(tries):
         if stop is not None:
             stop.check(f"the search for a pose of {obj_name}")
         xy = rep.T_W_Osim[:2, 3] + rng.uniform([-REACH_X, -REACH_Y], [REACH_X, REACH_Y])
         base_yaw = np.arctan2(rep.T_W_Osim[1, 0], rep.T_W_Osim[0, 0])
         T = rest_pose(obj, xy=tuple(xy), yaw=float(base_yaw + rng.uniform(-np.pi, np.pi)), stance=stance)
-        checker.move("object", T)
-        tcp = [adapt(rep.trajectories[k].tcp_poses, rep.T_W_Osim, T) for k in picks]
-        verdicts = filt.filter_batch(
-            tcp, [rep.trajectories[k].closing_index for k in picks], [rep.trajectories[k].synergy for k in picks]
-        )
-        if sum(v.feasible for v in verdicts) >= MIN_FEASIBLE:
+        if sum(v.feasible for v in feasible_at(filt, rep, T)[0]) >= MIN_FEASIBLE:
             return T
     raise QDGraspError(f"no reachable pose for {obj_name} found in {tries} tries around the training pose")
 

@@ -1,0 +1,70 @@
+"""The geometry of a held object: is it in the hand (VerifyGrasp), and where must the TCP go to set it down
+(MoveObject). Plain functions of poses and joint readings; the behaviours only read the robot and act."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+SEEN = 0.35  # depth agreement from which the camera's verdict on a grasp counts
+SET_DOWN = 0.005  # m above the resting height the object is released at: set it down, do not press it in
+
+
+def finger_shortfall(platform, synergy: str, gripper: dict[str, float]) -> float:
+    """How far the actuated finger joints stopped short of ``synergy``'s closing target: the largest share of a
+    joint's range (0: closed fully, on nothing)."""
+    g = platform.gripper
+    target = g.actuated_targets(synergy, "close")
+    limits = platform.description.joint_limits
+    lower, upper = (np.array([limits[j][i] for j in g.actuated]) for i in (0, 1))
+    measured = np.array([gripper[j] for j in g.actuated])
+    return float((np.abs(np.array([target[j] for j in g.actuated]) - measured) / np.maximum(upper - lower, 1e-6)).max())
+
+
+def moved_with_hand(T_W_O: np.ndarray, T_tcp_grasp: np.ndarray, T_tcp_now: np.ndarray) -> np.ndarray:
+    """Where an object grasped at ``T_W_O`` with the TCP at ``T_tcp_grasp`` is now, had it moved with the hand."""
+    return T_tcp_now @ np.linalg.inv(T_tcp_grasp) @ np.asarray(T_W_O, float)
+
+
+def judge_hold(shortfall: float, margin: float, seen: tuple[float, float] | None) -> tuple[bool, str]:
+    """(held, why) from the two witnesses: the fingers (blocked by at least ``margin`` of their range) and, when
+    there is a look (``seen``: depth agreement of the object moved with the hand, and left where it rested), the
+    camera, which decides when it is conclusive (either agreement reaches ``SEEN``)."""
+    if seen is not None:
+        in_hand, on_table = seen
+        if in_hand >= SEEN or on_table >= SEEN:
+            if in_hand > on_table:
+                return True, f"holding: seen moving with the hand (agreement {in_hand:.2f})"
+            return False, f"the object is still where it was (agreement {on_table:.2f})"
+    if shortfall < margin:
+        return False, "the fingers closed on nothing: the object slipped or was missed"
+    return True, f"holding (fingers stopped {shortfall:.0%} of their range short)"
+
+
+def place_pose(T_W_O: np.ndarray, place: Sequence[float]) -> np.ndarray:
+    """The object's pose set down at ``place`` = [x, y] or [x, y, yaw] (yaw turns it about the world z axis from
+    how it was grasped): the height and tilt it had on the table, ``SET_DOWN`` higher."""
+    T_W_O = np.asarray(T_W_O, float)
+    place = [float(v) for v in place]
+    if len(place) not in (2, 3):
+        raise ValueError(f"place must be [x, y] or [x, y, yaw]; found {place}")
+    yaw = place[2] if len(place) > 2 else 0.0
+    c, s = np.cos(yaw), np.sin(yaw)
+    T = T_W_O.copy()
+    T[:3, :3] = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]]) @ T_W_O[:3, :3]
+    T[:2, 3] = place[:2]
+    T[2, 3] += SET_DOWN
+    return T
+
+
+def place_targets(
+    T_W_O: np.ndarray, T_tcp_grasp: np.ndarray, place: Sequence[float], clearance: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """TCP poses (above, at) the place pose, ``clearance`` m apart vertically, keeping the grasp's offset between
+    the TCP and the object (grasped at ``T_W_O`` with the TCP at ``T_tcp_grasp``)."""
+    T_O_tcp = np.linalg.inv(np.asarray(T_W_O, float)) @ T_tcp_grasp
+    at = place_pose(T_W_O, place)
+    above = at.copy()
+    above[2, 3] += clearance
+    return above @ T_O_tcp, at @ T_O_tcp
