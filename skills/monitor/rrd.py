@@ -229,6 +229,7 @@ class RerunRecorder:
         from qdgrasp.perception.detect import Detection
         from qdgrasp.perception.pose import PoseEstimate
         from qdgrasp.skills.grasp.execution import GraspPlan
+        from qdgrasp.skills.grasp.flow import Located
 
         rr, rec = self.rr, self.rec
         if isinstance(value, Frame):
@@ -242,8 +243,8 @@ class RerunRecorder:
         elif isinstance(value, Detection):
             points = np.asarray(value.best.points, float)
             rec.log("world/detection", rr.Points3D(points, colors=[255, 160, 0], radii=0.002))
-        elif isinstance(value, PoseEstimate):
-            self._hypotheses(value.poses)
+        elif isinstance(value, PoseEstimate | Located):
+            self._hypotheses((value.estimate if isinstance(value, Located) else value).poses)
         elif key.endswith("hypotheses") and isinstance(value, np.ndarray) and value.ndim == 3:
             self._hypotheses(value)
         elif isinstance(value, GraspPlan) and kinematics is not None:
