@@ -336,6 +336,17 @@ def test_verify_grasp_fails_when_the_fingers_closed_on_nothing(bench):
     assert "closed on nothing" in leaf.feedback_message
 
 
+def test_close_gripper_closes_the_named_synergy_and_needs_one(bench):
+    home(bench)
+    g = bench.platform.gripper
+    synergy = g.synergy_names[-1]
+    assert run(b.CloseGripper, bench.ctx, {"synergy": synergy})[0] == Status.SUCCESS
+    want, got = g.posture(synergy, 1.0), bench.driver.read_state().gripper
+    assert max(abs(got[j] - want[j]) for j in g.actuated) < 0.03, "closed in free air"
+    status, _, leaf = run(b.CloseGripper, bench.ctx)
+    assert status == Status.FAILURE and failure_code(leaf) == "bad_input"
+
+
 def test_return_home_goes_home_and_is_a_no_op_there(bench):
     home(bench)
     p = bench.platform
