@@ -18,7 +18,7 @@ from py_trees.common import Status
 
 from qdgrasp.errors import DriverError, NotFoundError, PerceptionError
 from qdgrasp.skills.grasp.adapt import AdaptError
-from qdgrasp.skills.grasp.flow import AdaptedSet, Candidates, Located, Tried
+from qdgrasp.skills.grasp.flow import AdaptedSet, Candidates, Located, Tried, frozen
 from qdgrasp.skills.grasp.repertoire import Repertoire, RepertoireError
 from qdgrasp.skills.tree import Failure, Leaf, Port, register
 
@@ -200,7 +200,7 @@ class Track(SkillLeaf):
         T = state.T_W_O
         moved = T @ np.linalg.inv(est.best.T_W_O)
         close = [h.T_W_O for h in est.hypotheses if h.score >= est.best.score - self.read("ambiguity")]
-        return {"pose": T, "hypotheses": np.stack([moved @ h for h in close])}
+        return {"pose": frozen(T), "hypotheses": frozen(np.stack([moved @ h for h in close]))}  # read-only
 
 
 # -- grasp planning ----------------------------------------------------------------------------------------------
