@@ -17,7 +17,7 @@ from qdgrasp.skills.grasp.feasibility import FeasibilityFilter, FilterConfig, Ve
 from qdgrasp.skills.grasp.flow import AdaptedSet, Candidate, Candidates, Tried
 from qdgrasp.skills.grasp.repertoire import Repertoire
 from qdgrasp.skills.grasp.scene import OBJECT, collision_scene
-from qdgrasp.skills.grasp.select import STRATEGIES, SelectionError, rank
+from qdgrasp.skills.grasp.select import SelectionError, check_strategy, rank
 
 
 def adapt_set(rep: Repertoire, poses: np.ndarray, indices: Sequence[int] | None = None) -> AdaptedSet:
@@ -79,7 +79,7 @@ def feasible_at(
     return [[flat[j * P + p] for j in range(len(ks))] for p in range(P)]
 
 
-class NoFeasibleTrajectory(ValueError):
+class NoFeasibleTrajectory(SelectionError):
     """No trajectory is feasible under any hypothesis; ``verdicts`` says why, per trajectory (best hypothesis)."""
 
     def __init__(self, message: str, verdicts: list[Verdict]):
@@ -102,8 +102,7 @@ def find_candidates(
     rejects when fewer than ``keep`` remain), the alternatives re-checking only those feasible under it; ranked by
     support over the hypotheses, then ``strategy``; the trajectories ``previous`` records as tried go last.
     SelectionError for an unknown strategy; NoFeasibleTrajectory when none is feasible."""
-    if strategy not in STRATEGIES:  # before the work, not mistaken for "nothing feasible" after it
-        raise SelectionError(f"unknown selection strategy '{strategy}'; choose one of {', '.join(STRATEGIES)}")
+    check_strategy(strategy)  # before the work, not mistaken for "nothing feasible" after it
     checker = collision_scene(platform, table_height, rep.object, adapted.best)
     fast = FeasibilityFilter(platform, checker, object_body=OBJECT, cfg=FilterConfig(search=False))
     best = adapted.hypothesis(0)

@@ -15,6 +15,13 @@ class SelectionError(QDGraspError):
     """Nothing to select (no feasible trajectory, an empty region) or an unknown strategy."""
 
 
+def check_strategy(strategy: str) -> str:
+    """``strategy`` when it is one of ``STRATEGIES``; else a SelectionError listing them."""
+    if strategy not in STRATEGIES:
+        raise SelectionError(f"unknown selection strategy '{strategy}'; choose one of {', '.join(STRATEGIES)}")
+    return strategy
+
+
 def rank(
     rep: Repertoire,
     feasible: np.ndarray,
@@ -28,8 +35,7 @@ def rank(
     feasible under more hypotheses come first (ambiguity-aware), the strategy ordering the ties.
     ``region``: (lower, upper) corners of a box in the object frame; only first touches inside it qualify.
     """
-    if strategy not in STRATEGIES:
-        raise SelectionError(f"unknown selection strategy '{strategy}'; choose one of {', '.join(STRATEGIES)}")
+    check_strategy(strategy)
     F = np.atleast_2d(np.asarray(feasible, bool))
     if F.shape[1] != len(rep):
         raise SelectionError(f"{F.shape[1]} verdicts for a repertoire of {len(rep)} trajectories")
