@@ -421,10 +421,13 @@ def test_feasible_at_gives_the_same_verdicts_in_one_batch_as_pose_by_pose(platfo
         assert [v.feasible for v in one] == [v.feasible for v in grid[i]]
 
 
-def test_collision_scene_holds_the_table_the_object_and_the_pre_shape():
-    p = load_platform(available()[0])
-    at_hand = p.kinematics().fk(p.home)  # the mug where the hand is
-    assert collision_scene(p, 0.0, "mug", at_hand).in_collision(p.home)
+def test_collision_scene_holds_the_table_the_object_and_the_pre_shape(platform):
+    p = platform
+    at_hand = p.kinematics().fk(p.home)
+    box = load_object("cracker_box")  # 21 cm tall: centred on the TCP, it cannot fit between open fingers
+    centred = at_hand.copy()
+    centred[:3, 3] -= at_hand[:3, :3] @ box.mesh.vertices.mean(axis=0)
+    assert collision_scene(p, 0.0, "cracker_box", centred).in_collision(p.home)
     assert not collision_scene(p, 0.0).in_collision(p.home)
     assert not collision_scene(p, 0.0, "mug", _yaw(0.0, (0.5, 0.0, 0.0))).in_collision(p.home)
     assert collision_scene(p, float(at_hand[2, 3])).in_collision(p.home)  # the table top through the hand
