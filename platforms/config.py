@@ -11,11 +11,20 @@ robot. docs/platforms.md lists the ranges with their reasons.
 from __future__ import annotations
 
 import math
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 from urllib.parse import parse_qs
 
 import numpy as np
-from pydantic import BaseModel, Field, ValidationInfo, field_validator, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    PlainValidator,
+    ValidationInfo,
+    create_model,
+    field_validator,
+    model_validator,
+)
 
 from qdgrasp.yamlio import STRICT
 
@@ -175,9 +184,55 @@ class IkParams(Strict):
     seed: int = Field(0, ge=0, lt=2**32)
 
 
+def _registered(registry_name: str, field: str, value: Any, loc_model: str) -> str:
+    """``value`` if it is a name of the registry (``qdgrasp.platforms.registry``); else a located error listing
+    the names there are. A one-field model whose ``Literal`` holds them gives pydantic's own message and location."""
+    from qdgrasp.platforms import registry
+
+    names = tuple(getattr(registry, registry_name).names())
+    head = create_model(loc_model, __config__=ConfigDict(extra="ignore"), **{field: (Literal[names], ...)})
+    return getattr(head.model_validate({field: value}), field)
+
+
+def _by_registry(value: Any, registry_name: str, key: str, model_of) -> BaseModel:
+    """Validate a mapping by the model its ``key`` names in a registry (``model_of(entry)``)."""
+    if isinstance(value, BaseModel):  # a model_copy of a validated platform
+        return value
+    if not isinstance(value, dict):
+        raise ValueError(f"expected a mapping; found {type(value).__name__}")
+    from qdgrasp.platforms import registry
+
+    name = _registered(registry_name, key, value.get(key), "Entry")
+    return model_of(getattr(registry, registry_name).get(name)).model_validate(value)
+
+
 class Ik(Strict):
-    backend: Literal["pinocchio", "placo", "pybullet"] = "pinocchio"
-    params: IkParams = IkParams()
+    backend: Name = Field("pinocchio", description="a registered IK backend: pinocchio, placo, pybullet or a plugin's")
+    params: Annotated[
+        IkParams,
+        Field(validate_default=True, description="solver parameters: the backend's own model (a subclass of IkParams)"),
+    ] = IkParams()
+
+    @field_validator("backend")
+    @classmethod
+    def _known(cls, backend: str) -> str:
+        from qdgrasp.platforms.registry import IK_BACKENDS
+
+        if backend not in IK_BACKENDS.names():
+            raise ValueError(f"unknown IK backend '{backend}'; available: {', '.join(IK_BACKENDS.names())}")
+        return backend
+
+    @field_validator("params", mode="wrap")
+    @classmethod
+    def _backend_params(cls, value: Any, handler, info: ValidationInfo) -> IkParams:
+        """The parameters by the backend's own model (the built-ins: IkParams itself)."""
+        from qdgrasp.platforms.registry import IK_BACKENDS
+
+        backend = info.data.get("backend")
+        model = IK_BACKENDS.get(backend).params if backend is not None else IkParams
+        if model is IkParams or isinstance(value, model):
+            return handler(value)
+        return model.model_validate(value.model_dump() if isinstance(value, BaseModel) else value)
 
 
 class Synergy(Strict):
@@ -196,17 +251,55 @@ class Parallel(Strict):
 
 
 class Gripper(Strict):
-    kind: Literal["parallel", "synergy"]
+    kind: Name = Field(description="a registered gripper kind: parallel, synergy or a plugin's")
     joints: list[Name] = Field(min_length=1, description="actuated gripper joints; URDF mimic joints follow them")
-    parallel: Parallel | None = None
+    parallel: Parallel | None = Field(None, description="the options of a parallel gripper (its name for 'options')")
+    options: Any = Field(None, description="the gripper kind's own options, validated by the kind's model")
     synergies: dict[Name, Synergy] = Field(min_length=1)
     default_synergy: Name | None = None
+
+    @field_validator("kind")
+    @classmethod
+    def _known(cls, kind: str) -> str:
+        from qdgrasp.platforms.registry import GRIPPER_KINDS
+
+        if kind not in GRIPPER_KINDS.names():
+            raise ValueError(f"unknown gripper kind '{kind}'; available: {', '.join(GRIPPER_KINDS.names())}")
+        return kind
+
+    @field_validator("options")
+    @classmethod
+    def _kind_options(cls, value: Any, info: ValidationInfo) -> Any:
+        from qdgrasp.platforms.registry import GRIPPER_KINDS
+
+        kind = info.data.get("kind")
+        if value is None or kind is None:
+            return value
+        model = GRIPPER_KINDS.get(kind).Options
+        if model is None:
+            raise ValueError(f"gripper kind '{kind}' takes no options")
+        return value if isinstance(value, model) else model.model_validate(value)
+
+    @model_validator(mode="after")
+    def _parallel_is_options(self) -> Gripper:
+        if self.parallel is not None:
+            if self.kind != "parallel":
+                raise ValueError(f"a 'parallel' block belongs to a parallel gripper; this one is '{self.kind}'")
+            if self.options is not None:
+                raise ValueError("give the parallel gripper's options once: 'parallel' or 'options', not both")
+        return self
+
+    @property
+    def kind_options(self) -> BaseModel | None:
+        """The options of the gripper kind (a parallel gripper's are written ``parallel:``)."""
+        return self.parallel if self.parallel is not None else self.options
 
 
 class LcmTransport(Strict):
     kind: Literal["lcm"]
-    protocol: Literal["drake_panda", "joint"] = Field(
-        description="drake_panda: drake's lcmt_panda_command/status; joint: qdgrasp_lcm.lcmt_joint_command/status"
+    protocol: Name = Field(
+        description="drake_panda: drake's lcmt_panda_command/status; joint: qdgrasp_lcm.lcmt_joint_command/status; "
+        "or an LCM protocol a plugin registers"
     )
     allow_network: AllowNetwork = False  # before url: the url's check reads it
     url: Name = Field("udpm://239.255.76.67:7667?ttl=0", description="LCM URL; ttl must be 0 unless allow_network")
@@ -225,7 +318,9 @@ class LcmTransport(Strict):
 
 class CanTransport(Strict):
     kind: Literal["can"]
-    protocol: Literal["sih"] = Field(description="sih: the SIH hand frames (see platforms/ur5_sih/README.md)")
+    protocol: Name = Field(
+        description="sih: the SIH hand frames (see platforms/ur5_sih/README.md), or a CAN protocol a plugin registers"
+    )
     interface: CanInterface = "udp_multicast"
     channel: Name
     bitrate: int = Field(1_000_000, ge=10_000, le=8_000_000, description="bit/s (CAN FD data phase: up to 8 M)")
@@ -243,7 +338,14 @@ class CanTransport(Strict):
         return self
 
 
-Transport = Annotated[LcmTransport | CanTransport, Field(discriminator="kind")]
+Transport = Annotated[
+    BaseModel,
+    PlainValidator(
+        lambda v: _by_registry(v, "PROTOCOLS", "protocol", lambda spec: spec.config),
+        json_schema_input_type=Annotated[LcmTransport | CanTransport, Field(discriminator="kind")],
+    ),
+]
+"""One ``driver.transports`` entry, validated by the model of the protocol it names (``registry.PROTOCOLS``)."""
 
 
 class Driver(Strict):
@@ -259,6 +361,18 @@ class Driver(Strict):
         description="Hz at which arm commands are streamed, in [50, 2000]",
     )
     transports: dict[Name, Transport] = Field({}, description="named endpoints: 'arm' and 'hand'")
+    options: dict[Name, Any] = Field(
+        {}, description="settings of the driver class, validated by its own pydantic model `Options` if it has one"
+    )
+
+
+class Training(Strict):
+    """Where the object rests while a repertoire is trained (``qdgrasp train``), in the world frame."""
+
+    object_xy: Annotated[
+        list[Annotated[float, Field(ge=-MAX_POSITION, le=MAX_POSITION)]], Field(min_length=2, max_length=2)
+    ] = Field([0.55, 0.0], description="m: the object's position on the table (x, y)")
+    object_yaw: float = Field(0.0, ge=-MAX_ANGLE, le=MAX_ANGLE, description="rad about the vertical")
 
 
 class Camera(Strict):
@@ -281,3 +395,4 @@ class PlatformConfig(Strict):
     gripper: Gripper
     driver: Driver
     cameras: dict[Name, Camera] = {}
+    training: Training = Field(Training(), description="the training scene: where the object rests")

@@ -15,12 +15,14 @@ from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
+from pydantic import BaseModel, ConfigDict, create_model
 
 from qdgrasp.errors import ConfigError, NotFoundError
 from qdgrasp.platforms.config import PlatformConfig
 from qdgrasp.platforms.description import build_description, resolve
 from qdgrasp.platforms.driver import Driver
 from qdgrasp.platforms.platform import Platform
+from qdgrasp.platforms.registry import GRIPPER_KINDS
 from qdgrasp.yamlio import LineMap, load_yaml, validate
 
 BUILTIN_DIR = Path(__file__).resolve().parent
@@ -119,11 +121,13 @@ def _check_consistency(cfg: PlatformConfig, lines: LineMap) -> None:
                 ("arm", "configurations", name),
                 f"expected {len(arm.joints)} values (one per arm joint); found {len(q)}",
             )
-    if g.kind == "parallel" and g.parallel is None:
-        raise lines.error(
-            ("gripper", "kind"), "a parallel gripper needs a 'parallel' block (max_width, joint_per_width); found none"
-        )
-    allowed = set(g.joints) | ({"width"} if g.kind == "parallel" else set())
+    kind = GRIPPER_KINDS.get(g.kind)
+    if kind.needs_options and g.kind_options is None:
+        block = "parallel" if g.kind == "parallel" else "options"
+        fields = ", ".join(kind.Options.model_fields) if kind.Options is not None else ""
+        raise lines.error(("gripper", "kind"), f"a {g.kind} gripper needs a '{block}' block ({fields}); found none")
+    behaviour = kind(g.kind_options, list(g.joints))
+    allowed = set(g.joints) | behaviour.keys()
     for name, syn in g.synergies.items():
         for phase in ("preshape", "close"):
             targets = getattr(syn, phase)
@@ -133,10 +137,9 @@ def _check_consistency(cfg: PlatformConfig, lines: LineMap) -> None:
                         ("gripper", "synergies", name, phase, key),
                         f"expected a gripper joint {sorted(allowed)}; found '{key}'",
                     )
-            if "width" in targets and len(targets) > 1:
-                raise lines.error(
-                    ("gripper", "synergies", name, phase), "expected 'width' alone or joint values, not both"
-                )
+            problem = behaviour.problem(targets)
+            if problem:
+                raise lines.error(("gripper", "synergies", name, phase), problem)
     if g.default_synergy is not None and g.default_synergy not in g.synergies:
         raise lines.error(
             ("gripper", "default_synergy"), f"expected one of {sorted(g.synergies)}; found '{g.default_synergy}'"
@@ -260,3 +263,22 @@ def _check_against_description(p: Platform, lines: LineMap) -> None:
         raise lines.error(
             ("driver", "class"), f"expected a subclass of qdgrasp.platforms.driver.Driver; found {driver_cls!r}"
         )
+    _check_driver_options(p, driver_cls, lines)
+
+
+def _check_driver_options(p: Platform, driver_cls: type, lines: LineMap) -> None:
+    """``driver.options`` by the driver class's own ``Options`` model (pydantic), located in the file; a class
+    without one takes its options as they are."""
+    model = getattr(driver_cls, "Options", None)
+    if model is None:
+        return
+    if not (isinstance(model, type) and issubclass(model, BaseModel)):
+        raise lines.error(
+            ("driver", "class"), f"{driver_cls.__name__}.Options must be a pydantic model; found {model!r}"
+        )
+    located = create_model(
+        "Options",
+        __config__=ConfigDict(extra="ignore"),
+        driver=(create_model("Driver", __config__=ConfigDict(extra="ignore"), options=(model, {})), ...),
+    )
+    validate(located, {"driver": {"options": p.config.driver.options}}, lines)

@@ -102,7 +102,8 @@ class Platform:
                 update["url"] = lcm_url
             if t.kind == "can":
                 update.update({k: v for k, v in (("channel", can_channel), ("interface", can_interface)) if v})
-            transports[name] = t.model_copy(update=update)
+            # a plugin's transport takes what its model has
+            transports[name] = t.model_copy(update={k: v for k, v in update.items() if k in type(t).model_fields})
         driver = self.config.driver.model_copy(update={"transports": transports})
         config = self.config.model_copy(update={"driver": driver})
         return Platform(config, self.folder, self.lines, self.description)
@@ -117,6 +118,13 @@ class Platform:
         sys.modules[module_name] = module
         spec.loader.exec_module(module)
         return getattr(module, cls)
+
+    @cached_property
+    def driver_options(self):
+        """``driver.options``, validated by the driver class's ``Options`` model if it has one (else the mapping)."""
+        model = getattr(self.driver_class(), "Options", None)
+        options = self.config.driver.options
+        return options if model is None else model.model_validate(options)
 
     @cached_property
     def model_key(self) -> tuple:

@@ -1,29 +1,29 @@
-"""Kinematics backends behind one interface (``Kinematics``): pinocchio (default), placo, pybullet.
+"""Kinematics backends behind one interface (``Kinematics``): pinocchio (default), placo, pybullet, or a plugin's.
 
-pybullet is for simulation only: its IK is imprecise (millimetres) and ignores limits unless verified, so its
+Backends are names of ``registry.IK_BACKENDS`` (a plugin adds one through the ``qdgrasp.ik_backends`` entry-point
+group). pybullet is for simulation only: its IK is imprecise (millimetres) and ignores limits unless verified, so its
 backend re-checks every answer with pybullet's own FK and the limits, and it is never the deployment default.
 """
 
 from __future__ import annotations
 
-from qdgrasp.errors import NotFoundError
 from qdgrasp.platforms.kinematics.base import Kinematics
 from qdgrasp.platforms.kinematics.solver import IKResult
+from qdgrasp.platforms.registry import IK_BACKENDS, load_ref
 
-BACKENDS = ("pinocchio", "placo", "pybullet")
+
+def backends() -> list[str]:
+    """Every registered IK backend."""
+    return IK_BACKENDS.names()
 
 
 def make_kinematics(platform, backend: str | None = None) -> Kinematics:
-    backend = backend or platform.config.ik.backend
-    if backend == "pinocchio":
-        from qdgrasp.platforms.kinematics.pinocchio_backend import PinocchioKinematics as cls
-    elif backend == "placo":
-        from qdgrasp.platforms.kinematics.placo_backend import PlacoKinematics as cls
-    elif backend == "pybullet":
-        from qdgrasp.platforms.kinematics.pybullet_backend import PybulletKinematics as cls
-    else:
-        raise NotFoundError(f"unknown IK backend '{backend}'; available: {', '.join(BACKENDS)}")
+    """The kinematics of ``platform`` by ``backend`` (default: its ``ik.backend``); NotFoundError lists the names."""
+    name = backend or platform.config.ik.backend
+    cls = load_ref(IK_BACKENDS.get(name).kinematics)
+    if not (isinstance(cls, type) and issubclass(cls, Kinematics)):
+        raise TypeError(f"IK backend '{name}': {cls!r} is not a subclass of Kinematics")
     return cls(platform)
 
 
-__all__ = ["BACKENDS", "IKResult", "Kinematics", "make_kinematics"]
+__all__ = ["IKResult", "Kinematics", "backends", "make_kinematics"]

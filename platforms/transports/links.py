@@ -7,6 +7,9 @@ classes run in the drivers and in ``qdgrasp sim-server``, so a test of one again
 - ``joint`` (LCM): qdgrasp_lcm.lcmt_joint_command / lcmt_joint_status.
 - ``sih`` (CAN): the SIH hand frames of ``sih_can``.
 
+Protocols are names of ``registry.PROTOCOLS``: another package adds one (its config model and both ends, each a
+``Link``) through the ``qdgrasp.transports`` entry-point group, and ``open_link`` opens it like these.
+
 Every client checks that its statuses come from one robot (``source.StatusGuard``, latched on connect) and says
 what is wrong with its link in ``trouble()``; every socket is opened host-only unless allowed (``network``).
 """
@@ -21,7 +24,9 @@ from dataclasses import dataclass
 import can
 import numpy as np
 
+from qdgrasp.errors import NotFoundError
 from qdgrasp.platforms.config import CanTransport, LcmTransport
+from qdgrasp.platforms.registry import PROTOCOLS, load_ref
 from qdgrasp.platforms.transports import sih_can
 from qdgrasp.platforms.transports.lcm_bus import LcmBus
 from qdgrasp.platforms.transports.lcmtypes.drake import lcmt_panda_command, lcmt_panda_status
@@ -48,7 +53,11 @@ def _utime() -> int:
     return int(time.time() * 1e6)
 
 
-class _Link:
+class Link:
+    """What both ends of every protocol share: the latest sample, the one-robot guard, ``trouble()``. A subclass
+    is built as ``cls(config, n, lower, upper)`` and adds ``send(q, dq)`` (client) or ``publish(q, dq, q_des, dq_des,
+    moving, healthy, **_)`` (server), ``close()`` and a ``where`` string naming its endpoint."""
+
     #: statuses per second a robot of this protocol sends at most (clients: a second publisher doubles it)
     STATUS_RATE = 1000.0
 
@@ -101,8 +110,8 @@ class _Link:
 
 
 # -- LCM ------------------------------------------------------------------------------------------------------------
-class _LcmLink(_Link):
-    def __init__(self, cfg: LcmTransport, n: int):
+class _LcmLink(Link):
+    def __init__(self, cfg: LcmTransport, n: int, lower=None, upper=None):
         super().__init__(n)
         self.cfg = cfg
         self.bus = LcmBus(cfg.url, cfg.allow_network)
@@ -114,7 +123,7 @@ class _LcmLink(_Link):
 
 
 class DrakePandaClient(_LcmLink):
-    def __init__(self, cfg: LcmTransport, n: int):
+    def __init__(self, cfg: LcmTransport, n: int, lower=None, upper=None):
         super().__init__(cfg, n)
         self.bus.subscribe(cfg.status_channel, lcmt_panda_status, self._on_status)
         self.bus.start()
@@ -143,7 +152,7 @@ class DrakePandaClient(_LcmLink):
 
 
 class DrakePandaServer(_LcmLink):
-    def __init__(self, cfg: LcmTransport, n: int):
+    def __init__(self, cfg: LcmTransport, n: int, lower=None, upper=None):
         super().__init__(cfg, n)
         self.bus.subscribe(cfg.command_channel, lcmt_panda_command, self._on_command)
         self.bus.start()
@@ -175,7 +184,7 @@ class DrakePandaServer(_LcmLink):
 
 
 class JointLcmClient(_LcmLink):
-    def __init__(self, cfg: LcmTransport, n: int):
+    def __init__(self, cfg: LcmTransport, n: int, lower=None, upper=None):
         super().__init__(cfg, n)
         self.bus.subscribe(cfg.status_channel, lcmt_joint_status, self._on_status)
         self.bus.start()
@@ -203,7 +212,7 @@ class JointLcmClient(_LcmLink):
 
 
 class JointLcmServer(_LcmLink):
-    def __init__(self, cfg: LcmTransport, n: int):
+    def __init__(self, cfg: LcmTransport, n: int, lower=None, upper=None):
         super().__init__(cfg, n)
         self.bus.subscribe(cfg.command_channel, lcmt_joint_command, self._on_command)
         self.bus.start()
@@ -222,7 +231,7 @@ class JointLcmServer(_LcmLink):
 
 
 # -- CAN ------------------------------------------------------------------------------------------------------------
-class _SihLink(_Link):
+class _SihLink(Link):
     """Shared by both ends: a python-can bus and a reader thread that dispatches on the arbitration id."""
 
     STATUS_RATE = 100.0
@@ -319,15 +328,15 @@ class SihCanServer(_SihLink):
         self._send(self.ids["heartbeat"], bytes([state]))
 
 
-CLIENTS = {"drake_panda": DrakePandaClient, "joint": JointLcmClient, "sih": SihCanClient}
-SERVERS = {"drake_panda": DrakePandaServer, "joint": JointLcmServer, "sih": SihCanServer}
-
-
 def open_link(cfg, n: int, lower=None, upper=None, server: bool = False, v_max=None):
     """The client (driver side) or server (robot side) end of ``cfg``'s protocol for ``n`` joints; ``v_max``
     (rad/s per joint) bounds the jump between two statuses that the client accepts from one robot."""
-    cls = (SERVERS if server else CLIENTS)[cfg.protocol]
-    link = cls(cfg, n, lower, upper) if cfg.kind == "can" else cls(cfg, n)
+    spec = PROTOCOLS.get(cfg.protocol)
+    ref = spec.server if server else spec.client
+    if ref is None:
+        raise NotFoundError(f"protocol '{cfg.protocol}' has no robot side (server) to simulate it")
+    cls = load_ref(ref)
+    link = cls(cfg, n, lower, upper)
     if not server:
         v = np.full(n, np.inf) if v_max is None else np.asarray(v_max, float)
         link.guard = StatusGuard(link.where, v, cls.STATUS_RATE, cfg.status_timeout)
@@ -336,7 +345,10 @@ def open_link(cfg, n: int, lower=None, upper=None, server: bool = False, v_max=N
 
 def someone_publishing(cfg, seconds: float = 0.3) -> int:
     """Statuses heard on ``cfg``'s status channel (LCM) or status/heartbeat ids (CAN) within ``seconds``: another
-    robot side already serving these endpoints, before a simulator starts on them."""
+    robot side already serving these endpoints, before a simulator starts on them. A plugin's transport kind
+    (neither LCM nor CAN) is not listened to: 0."""
+    if cfg.kind not in ("lcm", "can"):
+        return 0
     deadline, heard = time.monotonic() + seconds, 0
     if cfg.kind == "lcm":
         bus = LcmBus(cfg.url, cfg.allow_network)
