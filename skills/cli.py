@@ -170,6 +170,8 @@ def _train(args) -> int:
         stance=args.stance,
         init=args.init,
         encoding=args.encoding,
+        object_xy=args.object_xy,
+        object_yaw=args.object_yaw,
     )
     result = train(cfg, resume=args.resume, progress=print_progress)
     print(file=sys.stderr)
@@ -331,6 +333,14 @@ def _monitors(args) -> list:
     return monitors
 
 
+def _xy(text: str) -> tuple[float, float]:
+    try:
+        x, y = (float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected X,Y in metres (e.g. 0.5,0.1); found {text!r}") from None
+    return x, y
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="qdgrasp", description="Plug-and-play vision-based grasping.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -391,6 +401,12 @@ def build_parser() -> argparse.ArgumentParser:
         choices=["compact", "published"],
         help="genome: compact (non-redundant, one orientation) or published (18 genes, 3 Euler angles per via-point)",
     )
+    tr.add_argument(
+        "--object-xy",
+        type=_xy,
+        help="X,Y (m): where the object rests while training (default: the platform's training.object_xy)",
+    )
+    tr.add_argument("--object-yaw", type=float, help="rad: its yaw (default: the platform's training.object_yaw)")
     tr.add_argument("--target-cells", type=int, help="stop early once this many successful cells are filled")
     tr.add_argument("--robustness", type=int, default=0, help="noisy replays per kept trajectory (0: skip)")
     tr.add_argument("--out", help="repertoire file (default: runs/repertoires/PLATFORM/OBJECT.npz)")

@@ -20,7 +20,8 @@ def build_repertoire(
     result: TrainResult, robustness_trials: int = 0, progress: Callable[[str], None] | None = None
 ) -> tuple[Repertoire, dict]:
     cfg = result.config
-    fresh = Evaluator(cfg.platform, cfg.object, stance=cfg.stance)
+    fresh = Evaluator(cfg.platform, cfg.object, stance=cfg.stance, o_sim_xy=cfg.object_xy, o_sim_yaw=cfg.object_yaw)
+    o_sim = {"object_xy": list(fresh.o_sim_xy), "object_yaw": fresh.o_sim_yaw}
     rng = np.random.default_rng(cfg.seed + 1)
     kept, dropped = [], 0
     elites = result.archive.successes()
@@ -53,6 +54,7 @@ def build_repertoire(
         "seed": cfg.seed,
         "cell_size": cfg.cell_size,
         "stance": cfg.stance,
+        **o_sim,
         "init": cfg.init,
         "encoding": cfg.encoding,
         "archive_shape": list(result.archive.shape),
@@ -70,7 +72,13 @@ def build_repertoire(
 def verify_repertoire(rep: Repertoire, progress: Callable[[str], None] | None = None) -> tuple[Repertoire, list[int]]:
     """Replay every trajectory of ``rep`` in a fresh simulation at ``O_sim``; the repertoire of those that succeed,
     and the indices of those that failed."""
-    fresh = Evaluator(rep.platform, rep.object, stance=rep.meta.get("stance", "mesh"))
+    fresh = Evaluator(
+        rep.platform,
+        rep.object,
+        stance=rep.meta.get("stance", "mesh"),
+        o_sim_xy=rep.meta.get("object_xy"),  # older files: the platform's training pose (then fixed at 0.55, 0)
+        o_sim_yaw=rep.meta.get("object_yaw"),
+    )
     failed: list[int] = []
     try:
         if not np.allclose(fresh.T_W_Osim, rep.T_W_Osim, atol=1e-6):

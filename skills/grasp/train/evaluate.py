@@ -16,7 +16,6 @@ from qdgrasp.sim.grasp_episode import GraspEpisode, rest_pose
 from qdgrasp.sim.world import World
 from qdgrasp.skills.grasp.train.genome import genome_space
 
-O_SIM_XY = (0.55, 0.0)  # where the object rests during training, in the robot's world frame
 ENERGY_REF = 400.0  # N m s: the energy that scores 0 in the quality's energy term
 
 
@@ -72,8 +71,8 @@ class Evaluator:
         self,
         platform: str,
         obj: str,
-        o_sim_xy=O_SIM_XY,
-        o_sim_yaw: float = 0.0,
+        o_sim_xy=None,
+        o_sim_yaw: float | None = None,
         stance: str = "mesh",
         encoding: str = "compact",
     ):
@@ -81,7 +80,10 @@ class Evaluator:
         self.obj = load_object(obj)
         self.kin = self.platform.kinematics()
         self.world = World(self.platform)
-        T = rest_pose(self.obj, o_sim_xy, o_sim_yaw, self.world.table_height, stance)
+        training = self.platform.config.training  # where this platform trains unless told otherwise
+        self.o_sim_xy = tuple(map(float, training.object_xy if o_sim_xy is None else o_sim_xy))
+        self.o_sim_yaw = float(training.object_yaw if o_sim_yaw is None else o_sim_yaw)
+        T = rest_pose(self.obj, self.o_sim_xy, self.o_sim_yaw, self.world.table_height, stance)
         self.world.add_object(self.obj.name, T)
         self.world.step(240)  # settle, then this is O_sim
         self.T_W_Osim = self.world.object_pose(self.obj.name)

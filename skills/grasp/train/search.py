@@ -46,6 +46,18 @@ class TrainConfig:
     stance: str = "mesh"  # how the object rests at O_sim: "mesh" (its own up axis) or "edge" (flat objects on edge)
     init: str = "random"  # first population: "random" (as published) or "topdown" (orientation genes at top-down)
     encoding: str = "compact"  # the genome: "compact" (non-redundant, object-relative) or "published" (18 genes)
+    object_xy: tuple[float, float] | None = None  # where the object rests (m); None: the platform's training.object_xy
+    object_yaw: float | None = None  # its yaw (rad); None: the platform's training.object_yaw
+
+    @property
+    def scene(self) -> dict:
+        """The Evaluator's scene arguments."""
+        return {
+            "stance": self.stance,
+            "encoding": self.encoding,
+            "o_sim_xy": self.object_xy,
+            "o_sim_yaw": self.object_yaw,
+        }
 
     def __post_init__(self):
         if self.algorithm not in ALGORITHMS:
@@ -73,7 +85,7 @@ def mutate(parents: np.ndarray, rng: np.random.Generator, sigma: float, rate: fl
 
 
 def train(cfg: TrainConfig, resume: bool = False, progress: Callable[[str], None] | None = None) -> TrainResult:
-    scene = {"stance": cfg.stance, "encoding": cfg.encoding}
+    scene = cfg.scene
     local = Evaluator(cfg.platform, cfg.object, **scene)
     space, T_W_Osim = local.space, local.T_W_Osim
     local.close()
