@@ -68,7 +68,7 @@ def _platform_show(args) -> int:
 
 def _platform_validate(args) -> int:
     from qdgrasp.platforms import discover, load_platform
-    from qdgrasp.platforms.report import kinematics_report
+    from qdgrasp.platforms.report import findings, kinematics_report
 
     names = [args.name] if args.name else sorted(discover())
     failed = 0
@@ -77,6 +77,12 @@ def _platform_validate(args) -> int:
             p = load_platform(name)
         except QDGraspError as exc:
             print(f"{name}: INVALID\n  {exc}")
+            failed += 1
+            continue
+        problems = findings(p)
+        if problems:
+            print(f"{p.name}: INVALID ({p.folder / 'platform.yaml'} loads, but)")
+            print("\n".join(f"  {line}" for line in problems))
             failed += 1
             continue
         print(f"{p.name}: valid ({p.folder / 'platform.yaml'})")
