@@ -34,8 +34,14 @@ def package_dirs() -> tuple[Path, ...]:
     return tuple(dirs)
 
 
+SHIPPED = Path(__file__).resolve().parent  # qdgrasp://grippers/franka_hand.urdf: the shipped gripper descriptions
+
+
 def resolve(ref: str, folder: Path) -> Path:
-    """Resolve a description reference: ``package://pkg/rel``, absolute, or relative to ``folder``."""
+    """Resolve a description reference: ``qdgrasp://rel`` (shipped with qdgrasp, e.g. ``qdgrasp://grippers/...``),
+    ``package://pkg/rel``, absolute, or relative to ``folder``."""
+    if ref.startswith("qdgrasp://"):
+        return SHIPPED / ref[len("qdgrasp://") :]
     if ref.startswith("package://"):
         rel = ref[len("package://") :]
         for base in package_dirs():
