@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from qdgrasp.platforms import load_platform
+from qdgrasp.platforms import available, load_platform, with_repertoires
 from qdgrasp.skills.grasp.experiment import FRAME_NOTE, grid_filter, grid_pairs
 from qdgrasp.skills.grasp.feasibility import FilterConfig
 from qdgrasp.skills.grasp.repertoire import Repertoire
@@ -101,7 +101,7 @@ def bench(name: str, kind: str, args) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--platforms", default="fr3,ur5_sih")
+    ap.add_argument("--platforms", help="comma-separated (default: every discovered one with a repertoire of --object)")
     ap.add_argument("--kinds", default="translation,random_rotation")
     ap.add_argument("--object", default="mug")
     ap.add_argument("--grid", type=int, default=50)
@@ -112,6 +112,8 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out")
     args = ap.parse_args()
+    has = with_repertoires(args.object)
+    args.platforms = args.platforms or ",".join(n for n in available() if has(load_platform(n)))
     print(
         f"filter benchmark {date.today()}, {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f}; {FRAME_NOTE}"
     )

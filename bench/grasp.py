@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from qdgrasp.platforms import available, load_platform, with_repertoires
 from qdgrasp.skills.mission import Executive, Mission
 
 PAPER_SUCCESS = 0.61
@@ -75,12 +76,14 @@ def run(platform: str, obj: str, runs: int, runs_dir: Path) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--platforms", default="fr3,ur5_sih")
+    ap.add_argument("--platforms", help="comma-separated (default: every discovered one with a repertoire of --object)")
     ap.add_argument("--object", default="mug")
     ap.add_argument("--runs", type=int, default=50)
     ap.add_argument("--out", default="runs/bench_grasp.json", help="results file (published: docs/bench/grasp.json)")
     ap.add_argument("--missions", help="folder for the missions' run folders (default: a new temporary one)")
     args = ap.parse_args()
+    has = with_repertoires(args.object)
+    args.platforms = args.platforms or ",".join(n for n in available() if has(load_platform(n)))
     missions = Path(args.missions or tempfile.mkdtemp(prefix="qdgrasp-bench-grasp-"))
     print(f"missions' logs and artefacts in {missions}", flush=True)
     out = {

@@ -25,7 +25,7 @@ from datetime import date
 import numpy as np
 import pinocchio as pin
 
-from qdgrasp.platforms import load_platform
+from qdgrasp.platforms import available, load_platform
 from qdgrasp.platforms.kinematics.pinocchio_backend import build_arm_model
 
 TRAC_IK = {"fr3": "99.9% / 0.37 ms (Panda)", "ur5_sih": "99.2% / 0.37 ms (UR5)"}
@@ -152,13 +152,14 @@ def _fmt(r: dict) -> str:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--platforms", default="fr3,ur5_sih")
+    ap.add_argument("--platforms", help="comma-separated (default: every discovered platform)")
     ap.add_argument("--backends", default="pinocchio,placo,pybullet")
     ap.add_argument("--single", type=int, default=1000)
     ap.add_argument("--batch", type=int, default=10000)
     ap.add_argument("--load", action="store_true", help="run with 2 busy processes beside it")
     ap.add_argument("--out")
     args = ap.parse_args()
+    args.platforms = args.platforms or ",".join(available())
     with busy(2 if args.load else 0):
         _main(args)
 

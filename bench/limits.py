@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from qdgrasp.platforms import load_platform
+from qdgrasp.platforms import first_platform, load_platform
 from qdgrasp.platforms.trajectory import JointTrajectory, TrajectoryError, check_trajectory
 
 
@@ -96,11 +96,12 @@ def best_of(fn, repeat: int) -> tuple[float, float, str]:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--platform", default="fr3")
+    ap.add_argument("--platform", help="default: the first discovered platform")
     ap.add_argument("--repeat", type=int, default=20)
     ap.add_argument("--old-max-duration", type=float, default=100.0)
     ap.add_argument("--out")
     args = ap.parse_args()
+    args.platform = args.platform or first_platform()
     p = load_platform(args.platform)
     names, lim, period = p.arm_joints, p.limits, 1.0 / p.config.driver.command_rate
     cases = [(f"{d:g} s, 10 ms waypoints", d, round(d / 0.01) + 1) for d in (0.1, 1, 10, 100, 3600)]

@@ -19,16 +19,17 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from test_plan import _block_straight_line
 
-from qdgrasp.platforms import load_platform
+from qdgrasp.platforms import first_platform, load_platform
 from qdgrasp.skills.grasp.plan import PlanningError, plan_joint_path, time_parameterize
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--platform", help="default: the first discovered platform")
     ap.add_argument("--queries", type=int, default=10)
     ap.add_argument("--out")
     args = ap.parse_args()
-    p = load_platform("fr3")
+    p = load_platform(args.platform or first_platform())
     kin = p.kinematics()
     rng = np.random.default_rng(1)
     rows: dict[str, list] = {"free": [], "box": []}

@@ -31,7 +31,7 @@ from qdgrasp.objects import catalogue
 from qdgrasp.perception.detect import GeometricDetector
 from qdgrasp.perception.locate import estimate
 from qdgrasp.perception.presence import presence_score
-from qdgrasp.platforms import load_platform
+from qdgrasp.platforms import first_platform, load_platform
 from qdgrasp.skills.perception.scenes import SceneMaker
 
 EXPONENTS = [(a, b) for a in (0.0, 0.5, 1.0, 2.0) for b in (0.0, 0.5, 1.0, 2.0)]  # of the size fit, the fitness
@@ -47,9 +47,10 @@ def query(detector: GeometricDetector, frame, name: str) -> tuple[float, float, 
     return est.best.score, est.stats["size_fit"], est.best.fitness
 
 
-def records(seed: int, scenes: int, deadline: float) -> list[dict]:
+def records(platform: str, seed: int, scenes: int, deadline: float) -> list[dict]:
     """One record per query: kind, object asked for, scene index, (agreement, fit, fitness) or None."""
-    maker = SceneMaker(load_platform("fr3"), "front_45", seed=seed)
+    p = load_platform(platform)
+    maker = SceneMaker(p, next(iter(p.config.cameras)), seed=seed)
     detector, rng, out = GeometricDetector(), np.random.default_rng(seed), []
     try:
         for i in range(scenes):
@@ -114,12 +115,13 @@ def rates(recs: list[dict], w: tuple[float, float], t: float) -> dict:
     }
 
 
-def threads_bench(n: int, seed: int) -> dict:
+def threads_bench(platform: str, n: int, seed: int) -> dict:
     """Seconds per estimate with 1 thread and with torch's default, paired on the same frames."""
     from qdgrasp.perception.threads import torch
 
     default = os.cpu_count() or 1
-    maker = SceneMaker(load_platform("fr3"), "front_45", seed=seed)
+    p = load_platform(platform)
+    maker = SceneMaker(p, next(iter(p.config.cameras)), seed=seed)
     detector, times = GeometricDetector(), {1: [], default: []}
     try:
         for i in range(n):
@@ -142,6 +144,7 @@ def threads_bench(n: int, seed: int) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--platform", help="whose first camera sees the scenes (default: the first with a camera)")
     ap.add_argument("--scenes", type=int, default=40, help="scenes per split (each gives up to 4 queries)")
     ap.add_argument("--train-seed", type=int, default=101)
     ap.add_argument("--test-seed", type=int, default=202)
@@ -151,16 +154,17 @@ def main() -> None:
     ap.add_argument("--from-records", type=Path, help="choose and measure on the scores saved by --records")
     ap.add_argument("--threads", type=int, default=0, help="time this many estimates at 1 vs default threads")
     args = ap.parse_args()
+    platform = args.platform or first_platform("has a camera", lambda p: bool(p.config.cameras))
     if args.threads:
-        print(json.dumps(threads_bench(args.threads, args.test_seed), indent=2))
+        print(json.dumps(threads_bench(platform, args.threads, args.test_seed), indent=2))
         return
     start = time.monotonic()
     if args.from_records:
         saved = json.loads(args.from_records.read_text())
         train, test = saved["train"], saved["held_out"]
     else:
-        train = records(args.train_seed, args.scenes, start + args.budget / 2)
-        test = records(args.test_seed, args.scenes, start + args.budget)
+        train = records(platform, args.train_seed, args.scenes, start + args.budget / 2)
+        test = records(platform, args.test_seed, args.scenes, start + args.budget)
     w, t = choose(train)
     result = {
         "threshold": round(t, 4),

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 import pybullet as pb
 
+from qdgrasp.platforms import first_platform
 from qdgrasp.skills.grasp.plot import plot_history
 from qdgrasp.skills.grasp.train.evaluate import Evaluator
 from qdgrasp.skills.grasp.train.genome import ENCODINGS
@@ -63,7 +64,7 @@ def _in_worker(fn, *args):
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--platform", default="fr3")
+    ap.add_argument("--platform", help="default: the first discovered platform")
     ap.add_argument("--object", default="mug")
     ap.add_argument("--budget", type=int, default=20000)
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
@@ -72,6 +73,7 @@ def main() -> None:
     ap.add_argument("--out", default="docs/bench/qd")
     ap.add_argument("--checkpoints", default="runs/qd", help="where each algorithm's checkpoint lives")
     args = ap.parse_args()
+    args.platform = args.platform or first_platform()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     result = {

@@ -32,6 +32,7 @@ import numpy as np
 import pybullet as pb
 from qd_episode_before import GraspEpisode as EpisodeBefore
 
+from qdgrasp.platforms import first_platform
 from qdgrasp.skills.grasp.train import search, workers
 from qdgrasp.skills.grasp.train.evaluate import Evaluator
 from qdgrasp.skills.grasp.train.search import TrainConfig, mutate, train
@@ -197,7 +198,7 @@ def cells_per_minute(platform: str, obj: str, budget: int, repeats: int = 2) -> 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--platform", default="fr3")
+    ap.add_argument("--platform", help="default: the first discovered platform")
     ap.add_argument("--object", default="mug")
     ap.add_argument("--agree", type=int, default=200)
     ap.add_argument("--rounds", type=int, default=4)
@@ -206,6 +207,7 @@ def main() -> None:
     ap.add_argument("--skip", default="", help="comma-separated parts to leave out: agree, core, cells")
     ap.add_argument("--out", default="docs/bench/qd/cost.json")
     args = ap.parse_args()
+    args.platform = args.platform or first_platform()
     skip = set(filter(None, args.skip.split(",")))
     result = {
         "date": str(date.today()),

@@ -18,7 +18,7 @@ from datetime import date
 import numpy as np
 import pybullet as pb
 
-from qdgrasp.platforms import load_platform
+from qdgrasp.platforms import first_platform, load_platform
 from qdgrasp.platforms.config import Camera, Pose
 from qdgrasp.sim.camera import render
 from qdgrasp.sim.world import World
@@ -49,12 +49,13 @@ def bare_baseline(platform, steps: int) -> float:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--platform", default="fr3")
+    ap.add_argument("--platform", help="default: the first discovered platform that has a camera")
     ap.add_argument("--object", default="mug")
     ap.add_argument("--steps", type=int, default=20000)
     ap.add_argument("--frames", type=int, default=10)
     ap.add_argument("--out")
     args = ap.parse_args()
+    args.platform = args.platform or first_platform("has a camera", lambda p: bool(p.config.cameras))
     platform = load_platform(args.platform)
     world = World(platform)
     T = np.eye(4)

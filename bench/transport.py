@@ -24,7 +24,7 @@ import can
 import lcm
 import numpy as np
 
-from qdgrasp.platforms import load_platform
+from qdgrasp.platforms import first_platform, load_platform
 from qdgrasp.platforms.transports.lcm_bus import LcmBus
 from qdgrasp.platforms.transports.lcmtypes.drake import lcmt_panda_status
 from qdgrasp.sim.process import SimServerProcess, private_endpoints
@@ -32,7 +32,11 @@ from qdgrasp.sim.process import SimServerProcess, private_endpoints
 
 def lcm_stream(seconds: float) -> dict:
     """Listen for the server's whole life, so 'sent' and 'received' cover the same span."""
-    platform = private_endpoints(load_platform("fr3"))
+    name = first_platform(
+        "streams drake_panda on its arm",
+        lambda p: getattr(p.config.driver.transports.get("arm"), "protocol", None) == "drake_panda",
+    )
+    platform = private_endpoints(load_platform(name))
     arm = platform.config.driver.transports["arm"]
     latencies, received = [], 0
 

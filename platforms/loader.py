@@ -11,6 +11,7 @@ from __future__ import annotations
 import importlib.metadata
 import os
 import xml.etree.ElementTree as ET
+from collections.abc import Callable
 from functools import lru_cache
 from pathlib import Path
 
@@ -69,6 +70,27 @@ def discover() -> dict[str, Path]:
 
 def available() -> list[str]:
     return sorted(discover())
+
+
+def first_platform(need: str = "", where: Callable[[Platform], bool] | None = None) -> str:
+    """The first discovered platform (by name) that loads and satisfies ``where``: the default of commands and
+    bench scripts that need some robot but no particular one. ``need`` says what ``where`` asks, for the error."""
+    for name in available():
+        try:
+            platform = load_platform(name)
+        except ConfigError:
+            continue
+        if where is None or where(platform):
+            return name
+    raise NotFoundError(
+        f"no discovered platform {need or 'loads'}; found: {', '.join(available()) or 'none'} "
+        "(add folders with QDGRASP_PLATFORM_PATH or create one with `qdgrasp platform new`)"
+    )
+
+
+def with_repertoires(*objects: str) -> Callable[[Platform], bool]:
+    """``first_platform``'s test for a platform that ships trained repertoires of ``objects``."""
+    return lambda p: all((p.folder / "repertoires" / f"{o}.npz").is_file() for o in objects)
 
 
 def load_platform(name_or_path: str | Path) -> Platform:

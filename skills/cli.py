@@ -248,12 +248,14 @@ def _repertoire_plot(args) -> int:
 
 
 def _bench_adapt(args) -> int:
+    from qdgrasp.platforms import first_platform, with_repertoires
     from qdgrasp.skills.grasp.experiment import run_experiment
 
     heights = tuple(float(h) for h in args.heights.split(","))
+    objects = args.objects.split(",")
     run_experiment(
-        args.platform,
-        args.objects.split(","),
+        args.platform or first_platform(f"ships repertoires of {objects}", with_repertoires(*objects)),
+        objects,
         Path(args.out),
         args.grid,
         args.trajectories,
@@ -266,13 +268,14 @@ def _bench_adapt(args) -> int:
 
 
 def _bench_perception(args) -> int:
-    from qdgrasp.platforms import load_platform
+    from qdgrasp.platforms import first_platform, load_platform
     from qdgrasp.skills.perception.benchmark import run_benchmark
 
-    camera = args.camera or next(iter(load_platform(args.platform).config.cameras), None)
+    name = args.platform or first_platform("has a camera", lambda p: bool(p.config.cameras))
+    camera = args.camera or next(iter(load_platform(name).config.cameras), None)
     if camera is None:
-        raise QDGraspError(f"platform '{args.platform}' has no camera; pick one with --platform")
-    s = run_benchmark(args.scenes, Path(args.out), args.platform, camera, args.seed, args.track_frames)
+        raise QDGraspError(f"platform '{name}' has no camera; pick one with --platform")
+    s = run_benchmark(args.scenes, Path(args.out), name, camera, args.seed, args.track_frames)
     print(
         f"top-1 {s['top1']:.1%}, top-K {s['topk']:.1%}, median {s['runtime_median_s']:.2f} s per estimate "
         f"(PCA+ICP baseline top-1 {s['pca_icp_top1']:.1%}; Open3D: "
@@ -439,7 +442,7 @@ def build_parser() -> argparse.ArgumentParser:
     bench = sub.add_parser("bench", help="the paper's experiments")
     bsub = bench.add_subparsers(dest="experiment", required=True)
     ad = bsub.add_parser("adapt", help="the paper's adaptation heatmaps and an execution check")
-    ad.add_argument("--platform", default="fr3")
+    ad.add_argument("--platform", help="default: the first discovered platform with repertoires of the objects")
     ad.add_argument("--objects", default="mug,power_drill,pudding_box")
     ad.add_argument("--out", default="runs/bench_adapt")
     ad.add_argument("--grid", type=int, default=50, help="positions per axis (the rotation grid uses half)")
@@ -451,7 +454,7 @@ def build_parser() -> argparse.ArgumentParser:
     pe = bsub.add_parser("perception", help="pose estimation and tracking on synthetic RGB-D scenes")
     pe.add_argument("--scenes", type=int, default=200)
     pe.add_argument("--out", default="runs/bench_perception")
-    pe.add_argument("--platform", default="fr3", help="whose camera model (intrinsics) the scenes use")
+    pe.add_argument("--platform", help="whose camera model the scenes use (default: the first one with a camera)")
     pe.add_argument("--camera", default=None, help="camera of that platform (default: its first)")
     pe.add_argument("--track-frames", type=int, default=300, help="frames of the tracking run (0: none)")
     pe.add_argument("--seed", type=int, default=0)
