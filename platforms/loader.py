@@ -1,9 +1,9 @@
 """Discovery and loading of platform plugins.
 
-A platform is a folder with a ``platform.yaml``. Folders are found under the built-in ``platforms/`` directory,
-under every directory of ``QDGRASP_PLATFORM_PATH`` (os.pathsep-separated), and through the ``qdgrasp.platforms``
-entry-point group (each entry point names a module whose folder holds the platform). The folder ``template`` is
-what ``qdgrasp platform new`` copies and is not itself a platform.
+A platform is a folder with a ``platform.yaml``. Folders are found under the built-in ``platforms/`` directory
+(unless ``QDGRASP_BUILTIN_PLATFORMS=0``), under every directory of ``QDGRASP_PLATFORM_PATH`` (os.pathsep-separated),
+and through the ``qdgrasp.platforms`` entry-point group (each entry point names a module whose folder holds the
+platform). The folder ``template`` is what ``qdgrasp platform new`` copies and is not itself a platform.
 """
 
 from __future__ import annotations
@@ -32,7 +32,9 @@ CONFIG_FILE = "platform.yaml"
 
 
 def search_dirs() -> list[Path]:
-    dirs = [BUILTIN_DIR]
+    """The built-in folder (unless ``QDGRASP_BUILTIN_PLATFORMS=0``: a deployment with only its own robots, or a
+    check that nothing needs the shipped ones), then ``QDGRASP_PLATFORM_PATH``."""
+    dirs = [] if os.environ.get("QDGRASP_BUILTIN_PLATFORMS", "1") == "0" else [BUILTIN_DIR]
     dirs += [Path(p) for p in os.environ.get("QDGRASP_PLATFORM_PATH", "").split(os.pathsep) if p]
     return dirs
 
