@@ -111,6 +111,14 @@ class Registry(Generic[T]):
         self._loaded.pop(name, None)
         self._refs.pop(name, None)
 
+    def refresh(self) -> None:
+        """Read the entry points again: a distribution installed since the first look (tests, notebooks)."""
+        for name, ref in list(self._refs.items()):
+            if isinstance(ref, importlib.metadata.EntryPoint):
+                del self._refs[name]
+                self._loaded.pop(name, None)
+        self._scanned = False
+
 
 def _protocol(name: str, obj: object) -> None:
     if not (isinstance(obj, Protocol) and isinstance(obj.config, type) and issubclass(obj.config, BaseModel)):
