@@ -247,10 +247,13 @@ def test_data_blocks_parse(block):
         assert set(json.loads(block.code)) == {"tick", "time", "root", "nodes", "blackboard"}
     else:
         data = tomllib.loads(block.code)
+        from qdgrasp.platforms.registry import GRIPPER_KINDS, IK_BACKENDS, PROTOCOLS
         from qdgrasp.skills.tree.registry import ENTRY_POINT_GROUP
 
         groups = data.get("project", {}).get("entry-points", {})
-        assert not groups or set(groups) <= {ENTRY_POINT_GROUP, "qdgrasp.platforms", "qdgrasp.detectors"}, groups
+        known = {ENTRY_POINT_GROUP, "qdgrasp.platforms", "qdgrasp.detectors"}
+        known |= {r.group for r in (PROTOCOLS, IK_BACKENDS, GRIPPER_KINDS)}
+        assert not groups or set(groups) <= known, groups
 
 
 def test_tree_validation_example_is_what_load_tree_prints(tmp_path):

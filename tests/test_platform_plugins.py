@@ -63,14 +63,15 @@ def line_of(folder: Path, text: str) -> int:
 
 
 @pytest.mark.parametrize(
-    ("where", "value", "field", "words"),
+    ("where", "value", "field", "registry"),
     [
-        (("driver", "transports", "arm", "protocol"), "carrier_pigeon", "driver.transports.arm.protocol", "'joint'"),
-        (("ik", "backend"), "ikfast", "ik.backend", "available: pinocchio, placo, pybullet"),
-        (("gripper", "kind"), "suction", "gripper.kind", "available: parallel, synergy"),
+        (("driver", "transports", "arm", "protocol"), "carrier_pigeon", "driver.transports.arm.protocol", PROTOCOLS),
+        (("ik", "backend"), "ikfast", "ik.backend", IK_BACKENDS),
+        (("gripper", "kind"), "suction", "gripper.kind", GRIPPER_KINDS),
     ],
+    ids=["protocol", "ik_backend", "gripper_kind"],
 )
-def test_an_unknown_name_is_located_and_lists_the_registered_ones(tmp_path, where, value, field, words):
+def test_an_unknown_name_is_located_and_lists_the_registered_ones(tmp_path, where, value, field, registry):
     def change(data):
         node = data
         for key in where[:-1]:
@@ -79,7 +80,8 @@ def test_an_unknown_name_is_located_and_lists_the_registered_ones(tmp_path, wher
 
     folder = make_platform(tmp_path, "unknown_name", change)
     err = error_of(folder)
-    assert err.field == field and err.line == line_of(folder, value) and words in str(err) and value in str(err)
+    assert err.field == field and err.line == line_of(folder, value) and value in str(err)
+    assert all(f"'{name}'" in str(err) or f" {name}" in str(err) for name in registry.names())
 
 
 # ---- transports --------------------------------------------------------------------------------------------------
