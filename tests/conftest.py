@@ -35,6 +35,26 @@ def platform(request):
     return load_platform(request.param)
 
 
+def platform_where(need: str, where=None) -> str:
+    """The first discovered platform with what a test needs (``where(platform)``), else the test is skipped: tests
+    that need some robot with a camera, a repertoire or a parallel gripper name none in particular."""
+    for name in PLATFORMS:
+        if where is None or where(load_platform(name)):
+            return name
+    pytest.skip(f"no discovered platform {need}")
+
+
+def shipped_repertoire(obj: str) -> tuple[str, Path]:
+    """The first discovered platform that ships a repertoire of ``obj``, and the file (skip if none does)."""
+    name = platform_where(f"ships a repertoire of {obj}", lambda p: (p.folder / "repertoires" / f"{obj}.npz").is_file())
+    return name, load_platform(name).folder / "repertoires" / f"{obj}.npz"
+
+
+def needs_platform(name: str):
+    """For a test about one platform's own files or numbers (fr3's datasheet limits): skipped where it is absent."""
+    return pytest.mark.skipif(name not in PLATFORMS, reason=f"platform '{name}' is not discovered")
+
+
 @pytest.fixture(scope="session")
 def scaffold_root() -> Path:
     return _scaffold_root

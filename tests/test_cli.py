@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import PLATFORMS, needs_platform, shipped_repertoire
 
 from qdgrasp.platforms import load_platform
 
@@ -32,18 +33,27 @@ def test_console_script_is_installed():
 
 def test_list_shows_every_platform():
     out = run("platform", "list").stdout
-    assert "fr3" in out and "ur5_sih" in out and "INVALID" not in out
+    assert all(name in out for name in PLATFORMS) and "INVALID" not in out
 
 
-def test_show_prints_limits_and_synergies():
+def test_show_prints_limits_and_synergies(platform):
+    out = run("platform", "show", platform.name).stdout
+    last, lim = platform.arm_joints[-1], platform.limits
+    assert last in out and f"[{lim.lower[-1]:+8.4f}, {lim.upper[-1]:+8.4f}]" in out
+    assert all(f"synergy {s}:" in out for s in platform.gripper.synergy_names)
+    channels = [getattr(t, "command_channel", None) for t in platform.config.driver.transports.values()]
+    assert all(c in out for c in channels if c)
+
+
+@needs_platform("fr3")
+def test_show_prints_the_fr3_datasheet_limits():
     out = run("platform", "show", "fr3").stdout
     assert "panda_joint6" in out and "+0.5445" in out and "+4.5169" in out
-    assert "synergy close" in out and "franka_0_cmd" in out
 
 
-def test_validate_with_report():
-    out = run("platform", "validate", "ur5_sih", "--report", "--targets", "50").stdout
-    assert "ur5_sih: valid" in out and "IK on 50 random reachable targets" in out
+def test_validate_with_report(platform):
+    out = run("platform", "validate", platform.name, "--report", "--targets", "50").stdout
+    assert f"{platform.name}: valid" in out and "IK on 50 random reachable targets" in out
     assert "collision at home (with table): collision-free" in out
     assert "1 valid, 0 invalid" in out
 
@@ -51,12 +61,13 @@ def test_validate_with_report():
 def test_unknown_platform_exits_nonzero_with_the_list():
     proc = run("platform", "show", "nonesuch", check=False)
     assert proc.returncode == 2
-    assert "unknown platform 'nonesuch'" in proc.stderr and "fr3" in proc.stderr
+    assert "unknown platform 'nonesuch'" in proc.stderr and all(name in proc.stderr for name in PLATFORMS)
 
 
-@pytest.mark.parametrize("source", ["template", "fr3", "ur5_sih"])
+@pytest.mark.parametrize("source", ["template", *PLATFORMS])
 def test_new_platform_validates_and_is_discovered(tmp_path, source):
-    env = {**os.environ, "QDGRASP_PLATFORM_PATH": str(tmp_path)}
+    # the new folder goes to the first entry; the others keep every source discoverable
+    env = {**os.environ, "QDGRASP_PLATFORM_PATH": os.pathsep.join((str(tmp_path), os.environ["QDGRASP_PLATFORM_PATH"]))}
     name = f"my_{source}"
     out = run("platform", "new", name, "--from", source, env=env).stdout
     assert f"created {tmp_path / name}" in out
@@ -70,7 +81,7 @@ def test_new_platform_validates_and_is_discovered(tmp_path, source):
 
 def test_new_refuses_bad_or_taken_names(tmp_path):
     env = {**os.environ, "QDGRASP_PLATFORM_PATH": str(tmp_path)}
-    for bad in ("fr3", "Has-Caps", "template"):
+    for bad in (PLATFORMS[0], "Has-Caps", "template"):
         proc = run("platform", "new", bad, env=env, check=False)
         assert proc.returncode == 2, bad
         assert "error:" in proc.stderr
@@ -87,7 +98,7 @@ def test_invalid_platform_fails_validation(tmp_path):
     proc = run("platform", "validate", env=env, check=False)
     assert proc.returncode == 1
     assert "broken: INVALID" in proc.stdout and "ik.backend" in proc.stdout
-    assert "fr3: valid" in proc.stdout
+    assert "1 invalid" in proc.stdout and " valid, " in proc.stdout  # the others are still valid
 
 
 def test_misspelled_key_shows_every_problem(tmp_path):
@@ -189,15 +200,15 @@ def test_ros2_node_without_rclpy_says_what_to_do():
 
 def test_nothing_overwrites_a_shipped_repertoire(tmp_path):
     """Outputs go to runs/ (or --out); a file a platform ships is replaced only with --force."""
-    shipped = load_platform("fr3").folder / "repertoires" / "mug.npz"
+    name, shipped = shipped_repertoire("mug")
     before = shipped.read_bytes()
-    proc = run("train", "--platform", "fr3", "--object", "mug", "--out", str(shipped), check=False)
-    assert proc.returncode == 2 and "ships with platform 'fr3': pass --force" in proc.stderr
+    proc = run("train", "--platform", name, "--object", "mug", "--out", str(shipped), check=False)
+    assert proc.returncode == 2 and f"ships with platform '{name}': pass --force" in proc.stderr
     proc = subprocess.run(
         [*QDGRASP, "repertoire", "plot", str(shipped)], capture_output=True, text=True, cwd=tmp_path, timeout=300
     )
     assert proc.returncode == 0, proc.stderr
-    assert (tmp_path / "runs" / "repertoires" / "fr3_mug.png").stat().st_size > 0
+    assert (tmp_path / "runs" / "repertoires" / f"{name}_mug.png").stat().st_size > 0
     assert not shipped.with_suffix(".png").exists()
     assert shipped.read_bytes() == before
 
@@ -216,6 +227,7 @@ tasks:
 """
 
 
+@needs_platform("fr3")  # its camera names
 def test_mission_typos_are_found_at_once_before_the_simulation_opens(tmp_path):
     mission = tmp_path / "typos.yaml"
     mission.write_text(TYPOS)
@@ -228,6 +240,7 @@ def test_mission_typos_are_found_at_once_before_the_simulation_opens(tmp_path):
     assert "opening the sim world" not in proc.stdout + err and "pybullet" not in proc.stdout + err
 
 
+@needs_platform("fr3")
 def test_the_executive_checks_names_too(tmp_path):
     """A Mission built in Python, not read from a file, is checked the same way before its world opens."""
     from qdgrasp.errors import ConfigError
@@ -244,7 +257,7 @@ def test_the_executive_checks_names_too(tmp_path):
 def test_gui_without_a_display_fails_with_a_message(display):
     """No X server: a clear error and exit status 2, not pybullet ending the process (or a mission hanging)."""
     env = {k: v for k, v in os.environ.items() if k != "DISPLAY"} | ({"DISPLAY": display} if display else {})
-    proc = run("sim-server", "--platform", "fr3", "--gui", "--duration", "1", env=env, check=False)
+    proc = run("sim-server", "--platform", PLATFORMS[0], "--gui", "--duration", "1", env=env, check=False)
     assert proc.returncode == 2
     assert "error: --gui" in proc.stderr and "leave out --gui" in proc.stderr
 
