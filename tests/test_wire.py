@@ -13,6 +13,7 @@ from pathlib import Path
 import lcm
 import numpy as np
 import pytest
+from conftest import needs_platform
 
 from qdgrasp.platforms import load_platform
 from qdgrasp.platforms.transports import sih_can
@@ -64,10 +65,11 @@ def test_drake_fingerprints_match_drakes_definition(generated):
     assert lcmt_panda_status.kReflex == 4 and lcmt_panda_status.kIdle == 1
 
 
-@pytest.mark.parametrize("name", ["fr3", "ur5_sih"])
-def test_bytes_on_the_wire_decode_with_freshly_generated_types(generated, name):
-    platform = private_endpoints(load_platform(name))
+def test_bytes_on_the_wire_decode_with_freshly_generated_types(generated, platform):
+    platform = private_endpoints(platform)
     arm = platform.config.driver.transports["arm"]
+    if arm.protocol not in ("drake_panda", "joint"):
+        pytest.skip(f"the arm speaks {arm.protocol}, not one of the shipped LCM protocols")
     sys.path.insert(0, str(generated))
     try:
         package = "drake" if arm.protocol == "drake_panda" else "qdgrasp_lcm"
@@ -99,6 +101,7 @@ def test_bytes_on_the_wire_decode_with_freshly_generated_types(generated, name):
         assert command.position_control_expected and not command.torque_control_expected
 
 
+@needs_platform("ur5_sih")  # its synergies
 def test_sih_frames_round_trip_and_reject_corruption():
     p = load_platform("ur5_sih")
     lim = p.description.joint_limits

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pybullet as pb
 import pytest
+from conftest import platform_where
 
 from qdgrasp.errors import NotFoundError
 from qdgrasp.perception.camera import backproject
@@ -28,15 +29,17 @@ def _box_surface_distance(points: np.ndarray) -> np.ndarray:
     return np.abs(outside + inside)
 
 
+def _with_camera() -> str:
+    return platform_where("has a camera", lambda p: bool(p.config.cameras))
+
+
 @pytest.fixture
 def world():
-    with World(load_platform("fr3"), seed=3) as w:
+    with World(load_platform(_with_camera()), seed=3) as w:
         yield w
 
 
-@pytest.mark.parametrize("name", ["fr3", "ur5_sih"])
-def test_depth_backprojects_onto_the_true_surfaces(name):
-    platform = load_platform(name)
+def test_depth_backprojects_onto_the_true_surfaces(platform):
     with World(platform, seed=1) as world:
         box = _add_box(world)
         for cam_name, cam in platform.config.cameras.items():
@@ -62,12 +65,12 @@ def test_depth_backprojects_onto_the_true_surfaces(name):
 
 
 def test_frames_and_physics_are_reproducible_for_a_seed():
-    platform = load_platform("fr3")
+    platform = load_platform(_with_camera())
     out = []
     for _ in range(2):
         with World(platform, seed=7) as w:
             _add_box(w)
-            frame = w.render("front_45")
+            frame = w.render(next(iter(platform.config.cameras)))
             w.command_arm(platform.home + 0.2)
             w.step(240)
             out.append((frame.depth, w.arm_state()[0]))
@@ -89,5 +92,5 @@ def test_save_restore_and_time(world):
 
 
 def test_unknown_camera_is_named(world):
-    with pytest.raises(NotFoundError, match="front_45"):
+    with pytest.raises(NotFoundError, match=next(iter(world.platform.config.cameras))):
         world.render("periscope")
