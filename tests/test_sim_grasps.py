@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pybullet as pb
 import pytest
+from conftest import platform_where
 from scipy.spatial.transform import Rotation
 
 from qdgrasp.objects import catalogue, load_object
@@ -18,14 +19,19 @@ from qdgrasp.sim.world import World
 
 
 @pytest.fixture(scope="module")
-def fr3():
-    return load_platform("fr3")
+def arm():
+    """The first platform with a Franka Hand class gripper (parallel, 80 mm or more): the grasps below are its."""
+    return load_platform(platform_where("with a parallel gripper of 80 mm or more", _franka_class))
+
+
+def _franka_class(p) -> bool:
+    return p.config.gripper.kind == "parallel" and p.config.gripper.kind_options.max_width >= 0.08
 
 
 @pytest.mark.parametrize("name", catalogue())
-def test_object_rests_stably_on_the_table(fr3, name):
+def test_object_rests_stably_on_the_table(arm, name):
     obj = load_object(name)
-    with World(fr3) as world:
+    with World(arm) as world:
         world.add_object(name, rest_pose(obj, (0.6, 0.2), yaw=0.4))
         world.step(120)
         before = world.object_pose(name)
@@ -62,57 +68,57 @@ def _grasp(platform, name, T_W_O, p_O, approach=0.12, lift=0.15, synergy="close"
         return GraspEpisode(world, name).run(np.array([qa.q, qp.q, ql.q]), synergy)
 
 
-def test_pudding_box_is_lifted_by_its_narrow_side(fr3):
+def test_pudding_box_is_lifted_by_its_narrow_side(arm):
     obj = load_object("pudding_box")
     centre = obj.mesh.bounding_box_oriented.primitive.transform[:3, 3]
     T = rest_pose(obj, stance="edge")
-    ep = _grasp(fr3, "pudding_box", T, centre + T[:3, :3].T @ [0.0, 0.0, 0.01])
+    ep = _grasp(arm, "pudding_box", T, centre + T[:3, :3].T @ [0.0, 0.0, 0.01])
     assert ep.success, ep.reason
     assert ep.touched and ep.closing_index > 0 and ep.object_lift > 0.1
 
 
-def test_soup_can_is_lifted(fr3):
+def test_soup_can_is_lifted(arm):
     obj = load_object("tomato_soup_can")
-    ep = _grasp(fr3, "tomato_soup_can", rest_pose(obj), obj.bounds.mean(axis=0))
+    ep = _grasp(arm, "tomato_soup_can", rest_pose(obj), obj.bounds.mean(axis=0))
     assert ep.success, ep.reason
     assert len(ep.tcp_poses) > 20 and ep.contact_stability > 0
 
 
-def test_mug_is_lifted_by_its_rim(fr3):
+def test_mug_is_lifted_by_its_rim(arm):
     obj = load_object("mug")
     b = obj.bounds
     rim = np.array([b[1][0] - 0.0465, b.mean(axis=0)[1] + 0.036, b[1][2] - 0.02])  # body wall, away from the handle
-    ep = _grasp(fr3, "mug", rest_pose(obj), rim)
+    ep = _grasp(arm, "mug", rest_pose(obj), rim)
     assert ep.success, ep.reason
 
 
-def test_a_miss_fails(fr3):
+def test_a_miss_fails(arm):
     obj = load_object("tomato_soup_can")
-    ep = _grasp(fr3, "tomato_soup_can", rest_pose(obj), obj.bounds.mean(axis=0) + np.array([0.0, 0.15, 0.0]))
+    ep = _grasp(arm, "tomato_soup_can", rest_pose(obj), obj.bounds.mean(axis=0) + np.array([0.0, 0.15, 0.0]))
     assert not ep.success and not ep.touched and ep.reason == "object not held"
 
 
-def test_a_table_strike_fails(fr3):
+def test_a_table_strike_fails(arm):
     obj = load_object("tomato_soup_can")
-    ep = _grasp(fr3, "tomato_soup_can", rest_pose(obj), obj.bounds.mean(axis=0) + np.array([0.12, 0.0, -0.09]))
+    ep = _grasp(arm, "tomato_soup_can", rest_pose(obj), obj.bounds.mean(axis=0) + np.array([0.12, 0.0, -0.09]))
     assert not ep.success and ep.reason == "robot touched the table"
 
 
-def test_episodes_are_deterministic(fr3):
+def test_episodes_are_deterministic(arm):
     obj = load_object("tomato_soup_can")
-    a = _grasp(fr3, "tomato_soup_can", rest_pose(obj), obj.bounds.mean(axis=0))
-    b = _grasp(fr3, "tomato_soup_can", rest_pose(obj), obj.bounds.mean(axis=0))
+    a = _grasp(arm, "tomato_soup_can", rest_pose(obj), obj.bounds.mean(axis=0))
+    b = _grasp(arm, "tomato_soup_can", rest_pose(obj), obj.bounds.mean(axis=0))
     np.testing.assert_array_equal(a.tcp_poses, b.tcp_poses)
     assert a.energy == b.energy and a.closing_index == b.closing_index
 
 
-def test_an_object_knocked_into_the_air_fails(fr3):
+def test_an_object_knocked_into_the_air_fails(arm):
     """Closing must begin with the object on the table: a can tossed up into the open hand is caught mid-air by
     the closing fingers, and that is no grasp."""
     name = "tomato_soup_can"
     obj = load_object(name)
-    kin = fr3.kinematics()
-    with World(fr3) as world:
+    kin = arm.kinematics()
+    with World(arm) as world:
         body = world.add_object(name, rest_pose(obj))
         world.step(240)
         T_W_O = world.object_pose(name)

@@ -8,7 +8,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import platform_where
 
+from qdgrasp.platforms import discover
 from qdgrasp.skills.grasp.repertoire import Repertoire, RepertoireError, Trajectory
 from qdgrasp.skills.grasp.train.archive import Elite, GridArchive
 from qdgrasp.skills.grasp.train.evaluate import Evaluator
@@ -18,9 +20,14 @@ from qdgrasp.skills.grasp.train.search import TrainConfig, mutate, train
 ROOT = Path(__file__).resolve().parents[1]
 
 
+def arm_name() -> str:
+    """The platform these training tests use: the first with a parallel gripper (the soup can fits it)."""
+    return platform_where("with a parallel gripper", lambda p: p.config.gripper.kind == "parallel")
+
+
 @pytest.fixture(scope="module")
 def can_evaluator():
-    ev = Evaluator("fr3", "tomato_soup_can")
+    ev = Evaluator(arm_name(), "tomato_soup_can")
     yield ev
     ev.close()
 
@@ -120,8 +127,8 @@ def test_a_miss_fails(can_evaluator):
 
 def test_descriptor_is_object_relative():
     """Moving the object and the genome together (the genome lives in the object frame) keeps the descriptor."""
-    here = Evaluator("fr3", "tomato_soup_can", o_sim_xy=(0.55, 0.0), o_sim_yaw=0.0)
-    there = Evaluator("fr3", "tomato_soup_can", o_sim_xy=(0.45, 0.15), o_sim_yaw=0.6)
+    here = Evaluator(arm_name(), "tomato_soup_can", o_sim_xy=(0.55, 0.0), o_sim_yaw=0.0)
+    there = Evaluator(arm_name(), "tomato_soup_can", o_sim_xy=(0.45, 0.15), o_sim_yaw=0.6)
     try:
         g = _top_down_genome(here)
         a, b = here.evaluate(g), there.evaluate(g)
@@ -134,7 +141,7 @@ def test_descriptor_is_object_relative():
 
 
 def test_the_same_grasp_in_the_published_encoding_succeeds_alike(can_evaluator):
-    published = Evaluator("fr3", "tomato_soup_can", encoding="published")
+    published = Evaluator(arm_name(), "tomato_soup_can", encoding="published")
     try:
         P = np.eye(4)
         P[:3, :3], P[:3, 3] = TOP_DOWN, can_evaluator.obj.bounds.mean(axis=0)
@@ -219,7 +226,14 @@ def test_short_me_scs_run_finds_successes_and_resumes(tmp_path):
     # mug needed thousands; what is checked is the search and its resume, not how hard an object is
     ck = tmp_path / "run.ckpt"
     cfg = TrainConfig(
-        "fr3", "tomato_soup_can", budget=300, population=50, workers=2, seed=1, checkpoint=str(ck), checkpoint_every=100
+        arm_name(),
+        "tomato_soup_can",
+        budget=300,
+        population=50,
+        workers=2,
+        seed=1,
+        checkpoint=str(ck),
+        checkpoint_every=100,
     )
     result = train(cfg)
     assert result.archive.n_success >= 1
@@ -233,10 +247,10 @@ def test_short_me_scs_run_finds_successes_and_resumes(tmp_path):
 @pytest.mark.slow
 def test_ray_backend_gives_the_same_archive_as_the_local_pool():
     ray = pytest.importorskip("ray")
-    local = train(TrainConfig("fr3", "tomato_soup_can", budget=200, population=50, workers=2, seed=3))
+    local = train(TrainConfig(arm_name(), "tomato_soup_can", budget=200, population=50, workers=2, seed=3))
     try:
         distributed = train(
-            TrainConfig("fr3", "tomato_soup_can", budget=200, population=50, workers=2, seed=3, cluster="local")
+            TrainConfig(arm_name(), "tomato_soup_can", budget=200, population=50, workers=2, seed=3, cluster="local")
         )
     finally:
         ray.shutdown()
@@ -311,7 +325,7 @@ def test_repertoire_errors(tmp_path):
     assert zipfile.is_zipfile(path)
 
 
-SHIPPED = sorted(ROOT.glob("platforms/*/repertoires/*.npz"))
+SHIPPED = sorted(f for folder in discover().values() for f in (folder / "repertoires").glob("*.npz"))
 
 
 @pytest.mark.slow
