@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+from conftest import platform_where, shipped_repertoire
 
 from qdgrasp.skills.grasp.repertoire import Repertoire
 
@@ -56,13 +57,14 @@ def test_bench_adapt_writes_heatmaps_csv_and_the_execution_check(tmp_path):
 
 
 def test_train_then_show_and_plot(tmp_path):
+    name = platform_where("with a parallel gripper", lambda p: p.config.gripper.kind == "parallel")
     rep = tmp_path / "can.npz"
     proc = subprocess.run(
         [
             *QDGRASP,
             "train",
             "--platform",
-            "fr3",
+            name,
             "--object",
             "tomato_soup_can",
             "--budget",
@@ -80,7 +82,7 @@ def test_train_then_show_and_plot(tmp_path):
     assert "verified trajectories" in proc.stdout and rep.exists()
     assert not rep.with_suffix(".ckpt").exists()
     show = subprocess.run([*QDGRASP, "repertoire", "show", str(rep)], capture_output=True, text=True, timeout=60)
-    assert show.returncode == 0 and "platform fr3, object tomato_soup_can" in show.stdout
+    assert show.returncode == 0 and f"platform {name}, object tomato_soup_can" in show.stdout
     assert "(compact genome, seed 0)" in show.stdout
     plot = subprocess.run(
         [*QDGRASP, "repertoire", "plot", str(rep), "--out", str(tmp_path / "can.png")],
@@ -97,7 +99,7 @@ def test_train_then_show_and_plot(tmp_path):
 
 def test_repertoire_verify_drops_what_no_longer_succeeds(tmp_path):
     """Three shipped grasps and one moved 10 cm off the can: ``verify`` names the bad one, ``--write`` drops it."""
-    rep = Repertoire.load(ROOT / "platforms" / "fr3" / "repertoires" / "tomato_soup_can.npz")
+    rep = Repertoire.load(shipped_repertoire("tomato_soup_can")[1])
     good = rep.trajectories[:3]
     off = np.eye(4)
     off[1, 3] = 0.10
@@ -123,8 +125,9 @@ def test_the_grid_is_in_the_paper_frame():
     from qdgrasp.skills.grasp.experiment import grid_pairs, paper_to_base
 
     np.testing.assert_allclose(paper_to_base([0.1, 0.5, 0.2]), [0.5, -0.1, 0.2])
-    p = load_platform("fr3")
-    rep = Repertoire.load(ROOT / "platforms" / "fr3" / "repertoires" / "mug.npz")
+    name, shipped = shipped_repertoire("mug")
+    p = load_platform(name)
+    rep = Repertoire.load(shipped)
     xy = grid_pairs(rep, "translation", 11, 0.0, [0], p.T_W_B).poses[:, :2, 3]
     np.testing.assert_allclose(xy.min(axis=0), [0.2, -0.4])
     np.testing.assert_allclose(xy.max(axis=0), [0.9, 0.4])

@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
+from conftest import shipped_repertoire
 
 from qdgrasp.errors import KinematicsError
 from qdgrasp.platforms import load_platform
@@ -13,13 +12,12 @@ from qdgrasp.skills.grasp.adapt import adapt
 from qdgrasp.skills.grasp.feasibility import FeasibilityFilter, FilterConfig
 from qdgrasp.skills.grasp.repertoire import Repertoire
 
-REPERTOIRE = Path(__file__).resolve().parents[1] / "platforms" / "fr3" / "repertoires" / "mug.npz"
-
 
 @pytest.fixture(scope="module")
 def setup():
-    p = load_platform("fr3")
-    rep = Repertoire.load(REPERTOIRE, platform="fr3", obj="mug")
+    name, repertoire = shipped_repertoire("mug")
+    p = load_platform(name)
+    rep = Repertoire.load(repertoire, platform=name, obj="mug")
     checker = p.collision()
     checker.add_table(0.0)
     return p, rep, FeasibilityFilter(p, checker)

@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pybullet as pb
+from conftest import shipped_repertoire
 
 from qdgrasp.objects import load_object
 from qdgrasp.platforms import load_platform
@@ -16,12 +15,11 @@ from qdgrasp.skills.grasp.execution import make_plan
 from qdgrasp.skills.grasp.feasibility import FeasibilityFilter
 from qdgrasp.skills.grasp.repertoire import Repertoire
 
-REPERTOIRE = Path(__file__).resolve().parents[1] / "platforms" / "fr3" / "repertoires" / "mug.npz"
-
 
 def test_planned_adapted_grasp_lifts_the_mug_at_a_new_pose():
-    p = load_platform("fr3")
-    rep = Repertoire.load(REPERTOIRE, platform="fr3", obj="mug")
+    name, repertoire = shipped_repertoire("mug")
+    p = load_platform(name)
+    rep = Repertoire.load(repertoire, platform=name, obj="mug")
     T_W_O = rep.T_W_Osim.copy()
     c, s = np.cos(0.5), np.sin(0.5)
     T_W_O[:3, :3] = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]]) @ T_W_O[:3, :3]

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import platform_where
 
 from qdgrasp.errors import NotFoundError, PerceptionError
 from qdgrasp.objects import catalogue, load_object
@@ -29,7 +30,8 @@ AMBIGUOUS = {"mug", "bleach_cleanser"}
 
 @pytest.fixture(scope="module")
 def maker():
-    m = SceneMaker(load_platform("fr3"), "front_45", seed=7)
+    p = load_platform(platform_where("has a camera", lambda p: bool(p.config.cameras)))
+    m = SceneMaker(p, next(iter(p.config.cameras)), seed=7)
     yield m
     m.close()
 

@@ -7,6 +7,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from conftest import PLATFORMS
 
 from qdgrasp.errors import QDGraspError
 from qdgrasp.platforms.trajectory import check_trajectory
@@ -179,7 +180,7 @@ def test_other_planners_through_ompl(name):
     """Wiring only, on a free scene: RRT* finds no first solution around the box within seconds (docs/planning.md)."""
     from qdgrasp.platforms import load_platform
 
-    platform = load_platform("fr3")
+    platform = load_platform(PLATFORMS[0])
     checker, _, q0, q1 = _scene(platform)
     path = plan._ompl_path(checker, q0, q1, 0.3, 0, name, plan.DENSE_STEP)
     assert np.array_equal(path[0], q0) and np.array_equal(path[-1], q1)

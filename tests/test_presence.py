@@ -9,6 +9,7 @@ import time
 import numpy as np
 import py_trees
 import pytest
+from conftest import platform_where
 from py_trees.common import Status
 
 from qdgrasp.errors import ConfigError, PerceptionError
@@ -25,11 +26,19 @@ from qdgrasp.skills.tree import build, load_tree
 BOXES = [{"name": "cracker_box", "pose": [0.55, 0.12, 0.3]}, {"name": "pudding_box", "pose": [0.5, -0.12, 1.0]}]
 
 
+def _camera_platform() -> str:
+    return platform_where("has a camera", lambda p: bool(p.config.cameras))
+
+
 def _mission(objects: list[dict], obj: str, timeout: float = 120) -> Mission:
+    name = platform_where(
+        f"has a camera and a repertoire of {obj}",
+        lambda p: bool(p.config.cameras) and (p.folder / "repertoires" / f"{obj}.npz").is_file(),
+    )
     return Mission.model_validate(
         {
-            "platform": "fr3",
-            "world": {"kind": "sim", "camera": "front_45", "objects": objects},
+            "platform": name,
+            "world": {"kind": "sim", "camera": next(iter(load_platform(name).config.cameras)), "objects": objects},
             "tasks": [{"tree": "grasp", "params": {"object": obj}, "timeout": timeout}],
         }
     )
@@ -74,7 +83,8 @@ def test_the_mug_out_of_view_fails_not_found_in_one_look(tmp_path):
 # -- perception on its own ---------------------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def maker():
-    m = SceneMaker(load_platform("fr3"), "front_45", seed=11)
+    p = load_platform(_camera_platform())
+    m = SceneMaker(p, next(iter(p.config.cameras)), seed=11)
     yield m
     m.close()
 
