@@ -9,6 +9,7 @@ import time
 
 import numpy as np
 import pytest
+from conftest import needs_platform
 
 from qdgrasp.errors import ConfigError, NotFoundError
 from qdgrasp.perception.detect import GeometricDetector
@@ -21,6 +22,14 @@ GRASP_POSES = 10  # >= 8 of 10 at the measured 96 % (bench/grasp.py, 50 poses): 
 
 def _platforms_with(obj: str) -> list[str]:
     return [p for p in available() if (load_platform(p).folder / "repertoires" / f"{obj}.npz").exists()]
+
+
+def _mug_platform() -> str:
+    """The first platform that ships a mug repertoire (and has a camera): the missions below need no other."""
+    name = next((p for p in _platforms_with("mug") if load_platform(p).config.cameras), None)
+    if name is None:
+        pytest.skip("no discovered platform ships a mug repertoire and has a camera")
+    return name
 
 
 def _mission(platform: str, obj: str = "mug", pose="random", kind: str = "sim", camera=None, **task) -> Mission:
@@ -37,6 +46,7 @@ def _run(mission: Mission, tmp_path, seed: int = 0, **kw):
     return Executive(mission, "test", seed=seed, runs=tmp_path, progress=lambda *_: None, **kw).run()
 
 
+@needs_platform("fr3")  # missions/demo.yaml names it
 def test_the_demo_mission_grasps_and_lifts_the_mug(tmp_path):
     mission, path = load_mission("demo")
     report = Executive(mission, path.stem, folder=path.parent, runs=tmp_path, progress=lambda *_: None).run()
@@ -85,7 +95,7 @@ def test_pick_and_place_sets_the_mug_down_upright_at_the_place(tmp_path):
     place = [0.45, -0.2, 0.0]
     mission = Mission.model_validate(
         {
-            "platform": "fr3",
+            "platform": _mug_platform(),
             "world": {"kind": "sim", "objects": [{"name": "mug", "pose": "random"}]},
             "tasks": [{"tree": "pick_and_place", "params": {"object": "mug", "place": place}, "timeout": 150}],
         }
@@ -120,13 +130,14 @@ class MiscalibratedOnce(GeometricDetector):
 
 def test_a_wrong_pose_estimate_is_caught_by_tracking_and_the_retry_re_detects(tmp_path):
     detector = MiscalibratedOnce()
-    report = _run(_mission("fr3"), tmp_path, seed=1, detector=detector)
+    report = _run(_mission(_mug_platform()), tmp_path, seed=1, detector=detector)
     (result,) = report.results
     assert detector.calls >= 2
     assert [f["code"] for f in result.failures][:1] == ["track_lost"]
     assert result.ok and result.held, report.table()
 
 
+@needs_platform("fr3")  # its top camera
 def test_an_unreachable_object_fails_with_no_feasible_trajectory_and_no_motion(tmp_path):
     # in view of the top camera, 0.97 m from the base: beyond every trajectory of the repertoire
     report = _run(_mission("fr3", pose=[0.86, 0.45, 0.3], camera="top"), tmp_path)
@@ -157,7 +168,7 @@ def _during_execute(executive: Executive, action) -> threading.Thread:
 
 
 def test_a_halt_mid_motion_cancels_the_motion(tmp_path):
-    mission = _mission("fr3")
+    mission = _mission(_mug_platform())
     ex = Executive(mission, "halt", runs=tmp_path, progress=lambda *_: None)
     ex.session = None
     report = _during_execute(ex, lambda e: e.halt()).report
@@ -169,7 +180,7 @@ def test_a_halt_mid_motion_cancels_the_motion(tmp_path):
 
 @pytest.mark.slow
 def test_the_robot_side_dying_mid_motion_stops_safely_with_the_reason(tmp_path):
-    ex = Executive(_mission("fr3", kind="sim-server"), "dies", runs=tmp_path, progress=lambda *_: None)
+    ex = Executive(_mission(_mug_platform(), kind="sim-server"), "dies", runs=tmp_path, progress=lambda *_: None)
     ex.session = None
     report = _during_execute(ex, lambda e: e.session.server.kill()).report
     (result,) = report.results
@@ -179,7 +190,7 @@ def test_the_robot_side_dying_mid_motion_stops_safely_with_the_reason(tmp_path):
 
 
 # -- mission files with errors -----------------------------------------------------------------------------------
-GOOD = """platform: fr3
+GOOD = """platform: PLATFORM
 world:
   kind: sim
   objects:
@@ -194,7 +205,7 @@ tasks:
 @pytest.mark.parametrize(
     "old, new, line, words",
     [
-        ("platform: fr3", "platform: fr4", 1, "unknown platform 'fr4'"),
+        ("platform: PLATFORM", "platform: nonesuch", 1, "unknown platform 'nonesuch'"),
         ("kind: sim", "kind: simulation", 3, "kind"),
         ("pose: random", "pose: [0.5, 0.1]", 5, "x, y, yaw"),
         ("pose: random", "pose: somewhere", 5, "pose"),
@@ -211,7 +222,7 @@ tasks:
 def test_mission_files_with_errors_name_file_and_line(tmp_path, old, new, line, words):
     assert old in GOOD
     path = tmp_path / "bad.yaml"
-    path.write_text(GOOD.replace(old, new))
+    path.write_text(GOOD.replace(old, new).replace("PLATFORM", _mug_platform()))
     with pytest.raises(ConfigError) as info:
         load_mission(path)
     err = info.value
