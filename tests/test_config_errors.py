@@ -95,6 +95,7 @@ CASES = [
 ]
 
 
+@pytest.mark.skipif(not FR3.is_dir(), reason="the cases edit platforms/fr3/platform.yaml")
 @pytest.mark.parametrize(("case", "old", "new", "field", "words"), CASES, ids=[c[0] for c in CASES])
 def test_malformed_platform_file(tmp_path, case, old, new, field, words):
     folder = tmp_path / "fr3"

@@ -3,15 +3,18 @@
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 import pytest
+from conftest import PLATFORMS, needs_platform
 
 from qdgrasp.errors import NotFoundError
 from qdgrasp.platforms import available, load_platform
 from qdgrasp.platforms.config import PlatformConfig
+from qdgrasp.platforms.loader import BUILTIN_DIR
 
 SCAFFOLDED = "scaffolded_from_template"  # created by conftest.py
 
@@ -25,7 +28,11 @@ FR3_LIMITS = {  # facts §4: FR3 (not Panda) limits
 
 def test_discovers_shipped_and_scaffolded_platforms():
     names = available()
-    assert {"fr3", "ur5_sih", SCAFFOLDED} <= set(names)
+    shipped = {f.parent.name for f in BUILTIN_DIR.glob("*/platform.yaml")} - {"template"}
+    if os.environ.get("QDGRASP_BUILTIN_PLATFORMS") == "0":
+        assert not shipped & set(names)
+        shipped = set()
+    assert {*shipped, SCAFFOLDED} <= set(names)
     assert "template" not in names
 
 
@@ -36,6 +43,7 @@ def test_each_platform_loads(platform):
     assert platform.gripper.synergy_names
 
 
+@needs_platform("fr3")
 def test_fr3_limits_reach_the_kinematic_model():
     p = load_platform("fr3")
     kin = p.kinematics()
@@ -58,6 +66,7 @@ def test_fr3_limits_reach_the_kinematic_model():
     np.testing.assert_allclose(merged.lowerPositionLimit[:7], FR3_LIMITS["lower"])
 
 
+@needs_platform("ur5_sih")
 def test_ur5_sih_mounts_the_hand_with_synergy_joints():
     p = load_platform("ur5_sih")
     assert p.gripper.kind == "synergy"
@@ -70,7 +79,7 @@ def test_ur5_sih_mounts_the_hand_with_synergy_joints():
 
 
 def test_unknown_platform_lists_the_available_ones():
-    with pytest.raises(NotFoundError, match=r"available: .*fr3.*ur5_sih"):
+    with pytest.raises(NotFoundError, match="available: " + ".*".join(PLATFORMS)):
         load_platform("no_such_robot")
 
 
