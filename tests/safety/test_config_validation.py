@@ -16,6 +16,7 @@ from pathlib import Path
 
 import pytest
 import yaml
+from conftest import PLATFORMS, needs_platform, platform_where, shipped_repertoire
 
 from qdgrasp.errors import ConfigError
 from qdgrasp.platforms import load_platform
@@ -157,6 +158,7 @@ def test_a_position_override_wider_than_the_urdf_is_refused(tmp_path, platform):
     located(info, path, line_of(path, "lower: -12.0"), f"arm.limits.{joint}.lower", "wider than the URDF")
 
 
+@needs_platform("fr3")  # its limit lines
 def test_a_duplicate_joint_limit_line_names_both_lines(tmp_path):
     """The reproduction: a second panda_joint1 line silently gave joint 1 velocity 100 and acceleration 1000."""
     path = copy_platform(tmp_path, "fr3")
@@ -252,7 +254,7 @@ def test_an_alias_bomb_in_a_tree_and_a_mission_is_refused(tmp_path):
     tree.write_text("tree: {behaviour: Log, inputs: {message: hi}}\n" + BOMB)
     assert f"more than {MAX_NODES} nodes" in str(bounded_memory(lambda: load_tree(tree)))
     mission = tmp_path / "m.yaml"
-    mission.write_text(MISSION + BOMB)
+    mission.write_text(mission_text() + BOMB)
     assert f"more than {MAX_NODES} nodes" in str(bounded_memory(lambda: load_mission(mission)))
 
 
@@ -297,7 +299,7 @@ def test_a_driver_that_calls_sys_exit_fails_validation(tmp_path, platform):
 
 
 def test_platform_validate_exits_non_zero_when_the_driver_calls_sys_exit(tmp_path):
-    path = copy_platform(tmp_path, "fr3")
+    path = copy_platform(tmp_path, PLATFORMS[0])
     (path.parent / "driver.py").write_text("import sys\nsys.exit(0)\n")
     run = subprocess.run(
         [sys.executable, "-m", "qdgrasp.skills.cli", "platform", "validate", str(path.parent)],
@@ -332,7 +334,10 @@ def test_an_lcm_url_leaving_the_host_is_refused_unless_allowed(tmp_path, platfor
 
 
 def test_an_lcm_url_without_ttl_means_ttl_0_and_is_accepted(tmp_path):
-    path = copy_platform(tmp_path, "fr3")
+    lcm_arm = platform_where(
+        "with an LCM arm", lambda p: getattr(p.config.driver.transports.get("arm"), "kind", "") == "lcm"
+    )
+    path = copy_platform(tmp_path, lcm_arm)
     rewrite(path, lambda d: d["driver"]["transports"]["arm"].update(url="udpm://239.255.76.67:7667"))
     assert load_platform(path.parent).config.driver.transports["arm"].allow_network is False
 
@@ -340,7 +345,7 @@ def test_an_lcm_url_without_ttl_means_ttl_0_and_is_accepted(tmp_path):
 # ---- missions ------------------------------------------------------------------------------------------------------
 
 MISSION = """\
-platform: fr3
+platform: PLATFORM
 world:
   kind: sim
   objects:
@@ -350,6 +355,12 @@ tasks:
     params: {object: mug}
     timeout: 60
 """
+
+
+def mission_text() -> str:
+    """MISSION for the first platform that ships its mug repertoire."""
+    return MISSION.replace("PLATFORM", shipped_repertoire("mug")[0])
+
 
 MISSION_CASES = [
     ("timeout_inf", "timeout: 60", "timeout: .inf", "tasks[0].timeout", "finite"),
@@ -367,7 +378,7 @@ MISSION_CASES = [
 @pytest.mark.parametrize(("case", "old", "new", "field", "words"), MISSION_CASES, ids=[c[0] for c in MISSION_CASES])
 def test_mission_numbers_and_keys_are_strict(tmp_path, case, old, new, field, words):
     path = tmp_path / "m.yaml"
-    path.write_text(MISSION.replace(old, new))
+    path.write_text(mission_text().replace(old, new))
     with pytest.raises(ConfigError) as info:
         load_mission(path)
     last = new.splitlines()[-1].strip()
@@ -377,7 +388,7 @@ def test_mission_numbers_and_keys_are_strict(tmp_path, case, old, new, field, wo
 def test_a_mission_may_allow_the_network_explicitly(tmp_path):
     path = tmp_path / "m.yaml"
     url = "udpm://239.255.76.67:7667?ttl=1"
-    path.write_text(MISSION.replace("kind: sim", f"kind: sim\n  lcm_url: {url}\n  allow_network: true"))
+    path.write_text(mission_text().replace("kind: sim", f"kind: sim\n  lcm_url: {url}\n  allow_network: true"))
     assert load_mission(path)[0].world.lcm_url == url
 
 
@@ -443,8 +454,8 @@ def test_tree_numbers_and_keys_are_strict(tmp_path, case, text, line, field, wor
 @pytest.mark.parametrize("kind", ["platform", "tree", "mission"])
 def test_a_non_utf8_file_is_a_clear_error_naming_it(tmp_path, kind):
     if kind == "platform":
-        path = copy_platform(tmp_path, "fr3")
-        path.write_bytes(path.read_bytes().replace(b"description: Franka", b"description: Fr\xe4nka"))
+        path = copy_platform(tmp_path, PLATFORMS[0])
+        path.write_bytes(path.read_bytes().replace(b"description: ", b"description: \xe4 ", 1))
         load = lambda: load_platform(path.parent)  # noqa: E731
     elif kind == "tree":
         path = tmp_path / "t.yaml"
@@ -452,7 +463,7 @@ def test_a_non_utf8_file_is_a_clear_error_naming_it(tmp_path, kind):
         load = lambda: load_tree(path)  # noqa: E731
     else:
         path = tmp_path / "m.yaml"
-        path.write_bytes(MISSION.replace("mug}", "m\xfcg}").encode("latin-1"))
+        path.write_bytes(mission_text().replace("mug}", "m\xfcg}").encode("latin-1"))
         load = lambda: load_mission(path)  # noqa: E731
     with pytest.raises(ConfigError) as info:
         load()
