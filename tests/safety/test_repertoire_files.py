@@ -9,11 +9,16 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import shipped_repertoire
 
 from qdgrasp.skills.grasp.repertoire import VERSION, Repertoire, RepertoireError
 
 ROOT = Path(__file__).resolve().parents[2]
-SHIPPED = ROOT / "platforms" / "fr3" / "repertoires" / "mug.npz"
+
+
+def shipped() -> Path:
+    """A shipped mug repertoire (the first discovered platform's that has one)."""
+    return shipped_repertoire("mug")[1]
 
 
 def _read(path: Path) -> tuple[dict, dict]:
@@ -75,7 +80,7 @@ CORRUPTIONS = {
 @pytest.mark.parametrize("case", list(CORRUPTIONS))
 def test_a_corrupt_array_is_refused(tmp_path, case):
     (key, change), words = CORRUPTIONS[case]
-    header, arrays = _read(SHIPPED)
+    header, arrays = _read(shipped())
     arrays[key] = change(arrays[key])
     path = _write(tmp_path / "mug.npz", header, arrays)
     with pytest.raises(RepertoireError, match=r"mug\.npz") as info:
@@ -97,7 +102,7 @@ HEADERS = {
 @pytest.mark.parametrize("case", list(HEADERS))
 def test_a_corrupt_header_is_refused(tmp_path, case):
     change, words = HEADERS[case]
-    header, arrays = _read(SHIPPED)
+    header, arrays = _read(shipped())
     path = _write(tmp_path / "mug.npz", change(header), arrays)
     with pytest.raises(RepertoireError, match=r"mug\.npz") as info:
         Repertoire.load(path)
@@ -105,11 +110,12 @@ def test_a_corrupt_header_is_refused(tmp_path, case):
 
 
 def test_the_writer_hashes_and_the_loader_checks_the_hash(tmp_path):
-    rep = Repertoire.load(SHIPPED, platform="fr3", obj="mug")
+    name, path = shipped_repertoire("mug")
+    rep = Repertoire.load(path, platform=name, obj="mug")
     path = rep.save(tmp_path / "mug.npz")
     header, arrays = _read(path)
     assert header["version"] == VERSION >= 2 and len(header["sha256"]) == 64
-    back = Repertoire.load(path, platform="fr3", obj="mug")  # contents round-trip unchanged
+    back = Repertoire.load(path, platform=name, obj="mug")  # contents round-trip unchanged
     assert "sha256" not in back.meta
     for a, b in zip(rep, back, strict=True):
         np.testing.assert_array_equal(a.tcp_poses, b.tcp_poses)

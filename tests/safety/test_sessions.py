@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import shipped_repertoire
 
 from qdgrasp.errors import ConfigError, QDGraspError
 from qdgrasp.platforms import load_platform
@@ -78,9 +79,14 @@ def _env(tag: str) -> dict:
     return {**os.environ, "QDGRASP_TEST_TAG": tag}
 
 
+def _platform() -> str:
+    """The platform of these sessions: the first that ships a mug repertoire (POSE is reachable for it)."""
+    return shipped_repertoire("mug")[0]
+
+
 def _mission_dict(kind: str = "sim-server", tree: str = "grasp", params=None, **world) -> dict:
     return {
-        "platform": "fr3",
+        "platform": _platform(),
         "world": {"kind": kind, "objects": [{"name": "mug", "pose": POSE}], **world},
         "tasks": [{"tree": tree, "params": {"object": "mug"} if params is None else params, "timeout": 150}],
     }
@@ -93,7 +99,7 @@ def test_the_sim_server_child_dies_with_its_parent(tag, tmp_path):
         "import time\n"
         "from qdgrasp.platforms import load_platform\n"
         "from qdgrasp.sim.process import SimServerProcess, private_endpoints\n"
-        "s = SimServerProcess(private_endpoints(load_platform('fr3'))).start()\n"
+        f"s = SimServerProcess(private_endpoints(load_platform({_platform()!r}))).start()\n"
         "print(s.pid, flush=True)\n"
         "time.sleep(300)\n"
     )
@@ -125,7 +131,7 @@ def test_an_unknown_camera_fails_before_anything_starts_and_the_report_says_why(
 def test_world_robot_without_a_camera_driver_leaves_no_driver_streaming(tmp_path):
     """Reproduction: with `world: robot` the FR3 driver connected, then the camera check failed, and the driver kept
     streaming hold commands at 250 Hz (which defeats the robot's own watchdog)."""
-    endpoints = private_endpoints(load_platform("fr3"))
+    endpoints = private_endpoints(load_platform(_platform()))
     url = endpoints.config.driver.transports["arm"].url
     server = SimServerProcess(endpoints).start()
     try:
@@ -148,7 +154,7 @@ def test_a_mission_lcm_url_is_where_the_sim_server_runs_too(tag, tmp_path, monke
     """Reproduction: `world.lcm_url` with `sim-server` started the simulator on the platform's production URL while
     the driver used the mission's: the driver never heard it."""
     monkeypatch.setenv("QDGRASP_TEST_TAG", tag)
-    url = private_endpoints(load_platform("fr3")).config.driver.transports["arm"].url
+    url = private_endpoints(load_platform(_platform())).config.driver.transports["arm"].url
     stop = StopRequest()
     mission = Mission.model_validate(_mission_dict(lcm_url=url))
     ex = Executive(mission, "url", runs=tmp_path, progress=lambda *_: None, stop=stop)
@@ -358,7 +364,7 @@ def test_executes_fallback_plans_in_the_scene_plan_used(tmp_path):
     from qdgrasp.skills.grasp.feasibility import FeasibilityFilter
     from qdgrasp.skills.tree import build, load_tree
 
-    platform = load_platform("fr3")
+    platform = load_platform(_platform())
     mug = load_object("mug")
     T = rest_pose(mug, xy=tuple(POSE[:2]), yaw=POSE[2])
     world = World(platform)
