@@ -522,4 +522,4 @@ def test_the_cli_the_template_and_the_tests_work_without_fr3(tmp_path):
     )
     assert collected.returncode == 0, collected.stdout[-3000:] + collected.stderr[-3000:]
     ids = [line for line in collected.stdout.splitlines() if "::" in line]
-    assert len(ids) > 100 and not [i for i in ids if "fr3" in i.split("::")[-1]]  # no test is parametrised over fr3
+    assert len(ids) > 100 and not [i for i in ids if "fr3" in i.partition("[")[2]]  # none is parametrised over fr3
