@@ -58,11 +58,12 @@ def _platform_show(args) -> int:
             f"    synergy {syn}: preshape {g.actuated_targets(syn, 'preshape')} -> close "
             f"{g.actuated_targets(syn, 'close')}"
         )
-    print(f"  driver: {c.driver.class_}")
+    print(f"  driver: {c.driver.class_}" + (f" options {c.driver.options}" if c.driver.options else ""))
     for name, t in c.driver.transports.items():
         print(f"    {name}: {t.model_dump(exclude_none=True)}")
     for name, cam in c.cameras.items():
         print(f"  camera {name}: {cam.width}x{cam.height} fx={cam.fx} fy={cam.fy}, at {cam.T_W_C.xyz}")
+    print(f"  training: object at {c.training.object_xy}, yaw {c.training.object_yaw}")
     return 0
 
 

@@ -13,7 +13,9 @@ robot:
   urdf: package://example-robot-data/robots/panda_description/urdf/panda.urdf
   # Optional SRDF whose <disable_collisions> pairs are never checked (adjacent links, pairs that never meet).
   srdf: package://example-robot-data/robots/panda_description/srdf/panda.srdf
-  # Optional extra descriptions mounted rigidly on a link (e.g. a hand on the flange); each may bring an SRDF:
+  # Optional extra descriptions mounted rigidly on a link (e.g. a hand on the flange); each may bring an SRDF.
+  # qdgrasp ships two grippers: qdgrasp://grippers/franka_hand.urdf and qdgrasp://grippers/robotiq_2f85.urdf
+  # (each with its .srdf; docs/platforms.md lists their joints and TCP links):
   # attach:
   #   - {urdf: my_hand.urdf, srdf: my_hand.srdf, parent_link: tool0, pose: {xyz: [0, 0, 0.01], rpy: [0, 0, 0]}}
   attach: []
@@ -42,13 +44,15 @@ arm:
     folded: [0.0, 1.2, 0.0, -3.0, 0.0, 0.6, 0.785398]
 
 ik:
-  # pinocchio (default: fast, batched), placo (QP with hard limits) or pybullet (simulation only, slow).
+  # pinocchio (default: fast, batched), placo (QP with hard limits), pybullet (simulation only, slow), or a
+  # backend another package registers (entry-point group qdgrasp.ik_backends).
   backend: pinocchio
   # Optional solver parameters (defaults shown):
   params: {position_tolerance: 1.0e-4, orientation_tolerance: 1.0e-3, max_iterations: 30, restarts: 64}
 
 gripper:
-  # parallel (a width) or synergy (named postures of a multi-finger hand).
+  # parallel (a width) or synergy (named postures of a multi-finger hand), or a kind another package registers
+  # (entry-point group qdgrasp.grippers; its settings go under 'options:').
   kind: parallel
   # Actuated gripper joints. URDF <mimic> joints follow them automatically.
   joints: [panda_finger_joint1]
@@ -65,7 +69,11 @@ gripper:
 driver:
   # The driver class in this folder, 'file.py:ClassName'; it must subclass qdgrasp.platforms.driver.Driver.
   class: driver.py:TemplateDriver
-  # Named transports the driver opens. LCM: url, command_channel, status_channel, status_timeout.
+  # Settings of the driver class, checked by its pydantic model 'Options' if it declares one:
+  # options: {}
+  # Named transports the driver opens, each by its protocol: drake_panda and joint (kind: lcm), sih (kind: can), or
+  # one another package registers (entry-point group qdgrasp.transports).
+  # LCM: url, command_channel, status_channel, status_timeout.
   # CAN: interface (virtual, udp_multicast, socketcan, ...), channel, bitrate, node_ids {name: id}.
   transports:
     arm: {kind: lcm, protocol: joint, url: "udpm://239.255.76.67:7667?ttl=0", command_channel: robot_cmd, status_channel: robot_status}
@@ -76,3 +84,6 @@ cameras:
   front:
     {width: 640, height: 480, fx: 615.0, fy: 615.0, cx: 320.0, cy: 240.0, depth_noise: d435,
      T_W_C: {xyz: [1.1, 0.0, 0.6], quat: [0.647249, 0.647249, -0.284726, -0.284726]}}
+
+# Where the object rests while a repertoire is trained (qdgrasp train; --object-xy overrides it), world frame:
+# training: {object_xy: [0.55, 0.0], object_yaw: 0.0}
