@@ -9,7 +9,7 @@ import time
 import numpy as np
 import py_trees
 import pytest
-from conftest import platform_where
+from conftest import PLATFORMS, platform_where
 from py_trees.common import Status
 
 from qdgrasp.errors import ConfigError, PerceptionError
@@ -31,9 +31,10 @@ def _camera_platform() -> str:
 
 
 def _mission(objects: list[dict], obj: str, timeout: float = 120) -> Mission:
-    name = platform_where(
-        f"has a camera and a repertoire of {obj}",
-        lambda p: bool(p.config.cameras) and (p.folder / "repertoires" / f"{obj}.npz").is_file(),
+    ships = [n for n in PLATFORMS if (load_platform(n).folder / "repertoires" / f"{obj}.npz").is_file()]
+    name = platform_where(  # one that can grasp obj; for an object no platform ships (the errors), any camera
+        f"has a camera (and a repertoire of {obj})",
+        lambda p: bool(p.config.cameras) and (p.name in ships or not ships),
     )
     return Mission.model_validate(
         {
