@@ -11,6 +11,7 @@ robot. docs/platforms.md lists the ranges with their reasons.
 from __future__ import annotations
 
 import math
+from functools import lru_cache
 from typing import Annotated, Any, Literal
 from urllib.parse import parse_qs
 
@@ -189,9 +190,13 @@ def _registered(registry_name: str, field: str, value: Any, loc_model: str) -> s
     the names there are. A one-field model whose ``Literal`` holds them gives pydantic's own message and location."""
     from qdgrasp.platforms import registry
 
-    names = tuple(getattr(registry, registry_name).names())
-    head = create_model(loc_model, __config__=ConfigDict(extra="ignore"), **{field: (Literal[names], ...)})
+    head = _head(loc_model, field, tuple(getattr(registry, registry_name).names()))
     return getattr(head.model_validate({field: value}), field)
+
+
+@lru_cache(maxsize=32)
+def _head(loc_model: str, field: str, names: tuple[str, ...]) -> type[BaseModel]:
+    return create_model(loc_model, __config__=ConfigDict(extra="ignore"), **{field: (Literal[names], ...)})
 
 
 def _by_registry(value: Any, registry_name: str, key: str, model_of) -> BaseModel:
