@@ -335,7 +335,7 @@ def test_shipped_repertoire_replays(path):
     rep = Repertoire.load(path, platform=platform, obj=path.stem)
     assert len(rep) >= 100, "a shipped repertoire keeps at least 100 verified trajectories"
     assert len(rep.cells()) >= 100, "in distinct descriptor cells"
-    ev = Evaluator(platform, rep.object, stance=rep.meta.get("stance", "mesh"))
+    ev = Evaluator.at_repertoire(rep)
     try:
         np.testing.assert_allclose(ev.T_W_Osim, rep.T_W_Osim, atol=1e-6)
         sample = np.random.default_rng(0).choice(len(rep), size=min(10, len(rep)), replace=False)

@@ -186,8 +186,7 @@ def execute_sample(platform_name: str, rep: Repertoire, examples: list, n: int, 
     if not on_table:
         return {"executed": 0}
     pick = rng.choice(len(on_table), size=min(n, len(on_table)), replace=False)
-    stance = rep.meta.get("stance", "mesh")
-    home = Evaluator(platform_name, rep.object, stance=stance)
+    home = Evaluator.at_repertoire(rep)
     adapted_ok = at_sim_ok = 0
     try:
         for i in pick:

@@ -72,13 +72,7 @@ def build_repertoire(
 def verify_repertoire(rep: Repertoire, progress: Callable[[str], None] | None = None) -> tuple[Repertoire, list[int]]:
     """Replay every trajectory of ``rep`` in a fresh simulation at ``O_sim``; the repertoire of those that succeed,
     and the indices of those that failed."""
-    fresh = Evaluator(
-        rep.platform,
-        rep.object,
-        stance=rep.meta.get("stance", "mesh"),
-        o_sim_xy=rep.meta.get("object_xy"),  # older files: the platform's training pose (then fixed at 0.55, 0)
-        o_sim_yaw=rep.meta.get("object_yaw"),
-    )
+    fresh = Evaluator.at_repertoire(rep)
     failed: list[int] = []
     try:
         if not np.allclose(fresh.T_W_Osim, rep.T_W_Osim, atol=1e-6):

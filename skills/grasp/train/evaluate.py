@@ -90,6 +90,13 @@ class Evaluator:
         self.episode = GraspEpisode(self.world, self.obj.name)
         self.space = genome_space(encoding, self.obj.bounds, grasp_synergies(self.platform))
 
+    @classmethod
+    def at_repertoire(cls, rep) -> Evaluator:
+        """The scene a repertoire was trained in (its stance and object pose; files from before the pose was
+        recorded: the platform's training pose, then fixed at 0.55, 0)."""
+        meta = rep.meta
+        return cls(rep.platform, rep.object, meta.get("object_xy"), meta.get("object_yaw"), meta.get("stance", "mesh"))
+
     def waypoints_W(self, genome: np.ndarray) -> tuple[list[np.ndarray], str]:
         A, P, L, synergy = self.space.decode(genome)
         return [self.T_W_Osim @ A, self.T_W_Osim @ P, self.T_W_Osim @ L], synergy
