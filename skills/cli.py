@@ -58,17 +58,18 @@ def _platform_show(args) -> int:
             f"    synergy {syn}: preshape {g.actuated_targets(syn, 'preshape')} -> close "
             f"{g.actuated_targets(syn, 'close')}"
         )
-    print(f"  driver: {c.driver.class_}")
+    print(f"  driver: {c.driver.class_}" + (f" options {c.driver.options}" if c.driver.options else ""))
     for name, t in c.driver.transports.items():
         print(f"    {name}: {t.model_dump(exclude_none=True)}")
     for name, cam in c.cameras.items():
         print(f"  camera {name}: {cam.width}x{cam.height} fx={cam.fx} fy={cam.fy}, at {cam.T_W_C.xyz}")
+    print(f"  training: object at {c.training.object_xy}, yaw {c.training.object_yaw}")
     return 0
 
 
 def _platform_validate(args) -> int:
     from qdgrasp.platforms import discover, load_platform
-    from qdgrasp.platforms.report import kinematics_report
+    from qdgrasp.platforms.report import findings, kinematics_report
 
     names = [args.name] if args.name else sorted(discover())
     failed = 0
@@ -77,6 +78,12 @@ def _platform_validate(args) -> int:
             p = load_platform(name)
         except QDGraspError as exc:
             print(f"{name}: INVALID\n  {exc}")
+            failed += 1
+            continue
+        problems = findings(p)
+        if problems:
+            print(f"{p.name}: INVALID ({p.folder / 'platform.yaml'} loads, but)")
+            print("\n".join(f"  {line}" for line in problems))
             failed += 1
             continue
         print(f"{p.name}: valid ({p.folder / 'platform.yaml'})")
@@ -170,6 +177,8 @@ def _train(args) -> int:
         stance=args.stance,
         init=args.init,
         encoding=args.encoding,
+        object_xy=args.object_xy,
+        object_yaw=args.object_yaw,
     )
     result = train(cfg, resume=args.resume, progress=print_progress)
     print(file=sys.stderr)
@@ -240,12 +249,14 @@ def _repertoire_plot(args) -> int:
 
 
 def _bench_adapt(args) -> int:
+    from qdgrasp.platforms import first_platform, with_repertoires
     from qdgrasp.skills.grasp.experiment import run_experiment
 
     heights = tuple(float(h) for h in args.heights.split(","))
+    objects = args.objects.split(",")
     run_experiment(
-        args.platform,
-        args.objects.split(","),
+        args.platform or first_platform(f"ships repertoires of {objects}", with_repertoires(*objects)),
+        objects,
         Path(args.out),
         args.grid,
         args.trajectories,
@@ -258,13 +269,14 @@ def _bench_adapt(args) -> int:
 
 
 def _bench_perception(args) -> int:
-    from qdgrasp.platforms import load_platform
+    from qdgrasp.platforms import first_platform, load_platform
     from qdgrasp.skills.perception.benchmark import run_benchmark
 
-    camera = args.camera or next(iter(load_platform(args.platform).config.cameras), None)
+    name = args.platform or first_platform("has a camera", lambda p: bool(p.config.cameras))
+    camera = args.camera or next(iter(load_platform(name).config.cameras), None)
     if camera is None:
-        raise QDGraspError(f"platform '{args.platform}' has no camera; pick one with --platform")
-    s = run_benchmark(args.scenes, Path(args.out), args.platform, camera, args.seed, args.track_frames)
+        raise QDGraspError(f"platform '{name}' has no camera; pick one with --platform")
+    s = run_benchmark(args.scenes, Path(args.out), name, camera, args.seed, args.track_frames)
     print(
         f"top-1 {s['top1']:.1%}, top-K {s['topk']:.1%}, median {s['runtime_median_s']:.2f} s per estimate "
         f"(PCA+ICP baseline top-1 {s['pca_icp_top1']:.1%}; Open3D: "
@@ -355,6 +367,14 @@ def _monitor(args) -> int:
     return 0
 
 
+def _xy(text: str) -> tuple[float, float]:
+    try:
+        x, y = (float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected X,Y in metres (e.g. 0.5,0.1); found {text!r}") from None
+    return x, y
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="qdgrasp", description="Plug-and-play vision-based grasping.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -415,6 +435,12 @@ def build_parser() -> argparse.ArgumentParser:
         choices=["compact", "published"],
         help="genome: compact (non-redundant, one orientation) or published (18 genes, 3 Euler angles per via-point)",
     )
+    tr.add_argument(
+        "--object-xy",
+        type=_xy,
+        help="X,Y (m): where the object rests while training (default: the platform's training.object_xy)",
+    )
+    tr.add_argument("--object-yaw", type=float, help="rad: its yaw (default: the platform's training.object_yaw)")
     tr.add_argument("--target-cells", type=int, help="stop early once this many successful cells are filled")
     tr.add_argument("--robustness", type=int, default=0, help="noisy replays per kept trajectory (0: skip)")
     tr.add_argument("--out", help="repertoire file (default: runs/repertoires/PLATFORM/OBJECT.npz)")
@@ -441,7 +467,7 @@ def build_parser() -> argparse.ArgumentParser:
     bench = sub.add_parser("bench", help="the paper's experiments")
     bsub = bench.add_subparsers(dest="experiment", required=True)
     ad = bsub.add_parser("adapt", help="the paper's adaptation heatmaps and an execution check")
-    ad.add_argument("--platform", default="fr3")
+    ad.add_argument("--platform", help="default: the first discovered platform with repertoires of the objects")
     ad.add_argument("--objects", default="mug,power_drill,pudding_box")
     ad.add_argument("--out", default="runs/bench_adapt")
     ad.add_argument("--grid", type=int, default=50, help="positions per axis (the rotation grid uses half)")
@@ -453,7 +479,7 @@ def build_parser() -> argparse.ArgumentParser:
     pe = bsub.add_parser("perception", help="pose estimation and tracking on synthetic RGB-D scenes")
     pe.add_argument("--scenes", type=int, default=200)
     pe.add_argument("--out", default="runs/bench_perception")
-    pe.add_argument("--platform", default="fr3", help="whose camera model (intrinsics) the scenes use")
+    pe.add_argument("--platform", help="whose camera model the scenes use (default: the first one with a camera)")
     pe.add_argument("--camera", default=None, help="camera of that platform (default: its first)")
     pe.add_argument("--track-frames", type=int, default=300, help="frames of the tracking run (0: none)")
     pe.add_argument("--seed", type=int, default=0)
