@@ -25,7 +25,7 @@ from qdgrasp.skills.tree import Failure, Leaf, Port, register
 if TYPE_CHECKING:  # the leaves import what they compute with when they run: loading a tree stays light (no torch)
     from qdgrasp.perception.pose import PoseEstimate
     from qdgrasp.platforms.trajectory import JointTrajectory
-    from qdgrasp.skills.grasp.context import SkillContext
+    from qdgrasp.skills.context import SkillContext
     from qdgrasp.skills.grasp.execution import GraspPlan
     from qdgrasp.skills.grasp.feasibility import Verdict
 
@@ -42,7 +42,7 @@ class SkillLeaf(Leaf):
     """A leaf whose ``work(progress, cancelled)`` runs in a worker and returns its outputs as a dict."""
 
     def initialise(self) -> None:
-        from qdgrasp.skills.grasp.context import SkillContext
+        from qdgrasp.skills.context import SkillContext
 
         if not isinstance(self.context, SkillContext):
             raise Failure("no_context", f"{self.kind()} needs a SkillContext (run it from the mission executive)")
@@ -74,7 +74,7 @@ class MotionLeaf(SkillLeaf):
     """A leaf that moves the robot: a halt stops the motion; a driver error fails it with ``driver_fault``."""
 
     def cancel(self) -> None:
-        from qdgrasp.skills.grasp.context import SkillContext
+        from qdgrasp.skills.context import SkillContext
 
         if isinstance(self.context, SkillContext):
             self.ctx.driver.stop()

@@ -12,8 +12,8 @@ import numpy as np
 from qdgrasp.errors import QDGraspError
 from qdgrasp.objects import load_object
 from qdgrasp.platforms import Platform, load_platform
+from qdgrasp.skills.context import SkillContext
 from qdgrasp.skills.grasp.adapt import adapt
-from qdgrasp.skills.grasp.context import SkillContext
 from qdgrasp.skills.grasp.feasibility import FeasibilityFilter
 from qdgrasp.skills.grasp.repertoire import find_repertoire
 from qdgrasp.skills.mission.schema import Mission

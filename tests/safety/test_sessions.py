@@ -351,9 +351,9 @@ def test_executes_fallback_plans_in_the_scene_plan_used(tmp_path):
     from qdgrasp.sim.grasp_episode import rest_pose
     from qdgrasp.sim.sim_driver import SimDriver
     from qdgrasp.sim.world import World
+    from qdgrasp.skills.context import SkillContext
     from qdgrasp.skills.grasp.adapt import adapt
     from qdgrasp.skills.grasp.behaviours import MAX_BEND
-    from qdgrasp.skills.grasp.context import SkillContext
     from qdgrasp.skills.grasp.execution import make_plan
     from qdgrasp.skills.grasp.feasibility import FeasibilityFilter
     from qdgrasp.skills.tree import build, load_tree
