@@ -14,9 +14,9 @@ from typing import Protocol
 
 from qdgrasp.errors import NotFoundError, PerceptionError
 from qdgrasp.objects import load_object
-from qdgrasp.perception.camera import Frame
 from qdgrasp.perception.names import resolve_name
 from qdgrasp.perception.segment import Segment, TablePlane, fit_table, gap, join, segment_regions, size_fit
+from qdgrasp.platforms.camera import Frame
 
 MIN_FIT = 0.15  # below this size/colour fit a region is not the object
 JOIN_GAP = 0.04  # m: regions this close may be parts of one object

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import time
 
-from qdgrasp.perception.camera import Frame
 from qdgrasp.perception.detect import Detection, Detector, GeometricDetector
 from qdgrasp.perception.pose import PoseEstimate, PoseEstimator
 from qdgrasp.perception.presence import check_presence, presence_score
+from qdgrasp.platforms.camera import Frame
 
 _estimators: dict[str, PoseEstimator] = {}
 

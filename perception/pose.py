@@ -15,13 +15,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from qdgrasp.errors import PerceptionError
-from qdgrasp.perception.camera import Frame
 from qdgrasp.perception.geometry import ModelGeometry, model_geometry
 from qdgrasp.perception.icp import COARSE_GATES, FINE_GATES, icp
 from qdgrasp.perception.metrics import pose_distance
 from qdgrasp.perception.score import DepthAgreement
 from qdgrasp.perception.segment import Segment, TablePlane
 from qdgrasp.perception.threads import torch
+from qdgrasp.platforms.camera import Frame
 
 SINK_TOLERANCE = 0.006  # m below the table plane before a hypothesis counts as sinking into it
 PRUNE_AFTER = 4  # coarse ICP gates run on every hypothesis; then only the best-fitting share ``prune`` goes on

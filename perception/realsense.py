@@ -11,7 +11,7 @@ import time
 import numpy as np
 
 from qdgrasp.errors import PerceptionError
-from qdgrasp.perception.camera import Frame
+from qdgrasp.platforms.camera import Frame
 
 
 class RealSenseCamera:

@@ -12,9 +12,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from qdgrasp.perception.camera import Frame
-from qdgrasp.perception.noise import depth_sigma
 from qdgrasp.perception.threads import torch
+from qdgrasp.platforms.camera import Frame
+from qdgrasp.platforms.depth_noise import depth_sigma
 
 MAX_CELLS = 96  # cells along the longer side of the region
 

@@ -13,8 +13,8 @@ from scipy.spatial import cKDTree
 
 from qdgrasp.errors import PerceptionError
 from qdgrasp.objects import ObjectModel
-from qdgrasp.perception.camera import Frame, backproject, pixels_to_world
-from qdgrasp.perception.noise import depth_sigma
+from qdgrasp.platforms.camera import Frame, backproject, pixels_to_world
+from qdgrasp.platforms.depth_noise import depth_sigma
 
 MAX_TILT_DEG = 30.0  # the table is roughly horizontal in the world (z up)
 

@@ -14,11 +14,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from qdgrasp.errors import PerceptionError
-from qdgrasp.perception.camera import Frame, pixels_to_world, project
 from qdgrasp.perception.geometry import model_geometry
 from qdgrasp.perception.icp import icp
 from qdgrasp.perception.score import DepthAgreement
 from qdgrasp.perception.segment import TablePlane
+from qdgrasp.platforms.camera import Frame, pixels_to_world, project
 
 TRACK_GATES = (0.02, 0.01, 0.006, 0.004, 0.004)
 

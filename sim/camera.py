@@ -7,9 +7,9 @@ from __future__ import annotations
 import numpy as np
 import pybullet as pb
 
-from qdgrasp.perception.camera import Frame
-from qdgrasp.perception.noise import add_depth_noise
+from qdgrasp.platforms.camera import Frame
 from qdgrasp.platforms.config import Camera
+from qdgrasp.platforms.depth_noise import add_depth_noise
 
 NEAR, FAR = 0.05, 4.0
 OPTICAL_TO_GL = np.diag([1.0, -1.0, -1.0, 1.0])  # optical (z fwd, y down) -> OpenGL camera (z back, y up)

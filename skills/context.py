@@ -14,9 +14,9 @@ from typing import Any
 import numpy as np
 
 from qdgrasp.objects import load_object
-from qdgrasp.perception.camera import FrameSource
 from qdgrasp.perception.detect import Detector, GeometricDetector
 from qdgrasp.platforms import Platform
+from qdgrasp.platforms.camera import FrameSource
 from qdgrasp.platforms.driver import Driver
 from qdgrasp.skills.grasp.repertoire import Repertoire, find_repertoire
 

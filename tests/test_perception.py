@@ -8,7 +8,6 @@ import pytest
 
 from qdgrasp.errors import NotFoundError, PerceptionError
 from qdgrasp.objects import catalogue, load_object
-from qdgrasp.perception.camera import Frame
 from qdgrasp.perception.detect import GeometricDetector, load_detector
 from qdgrasp.perception.geometry import model_geometry
 from qdgrasp.perception.locate import locate
@@ -18,6 +17,7 @@ from qdgrasp.perception.pose import PoseEstimator, rotation_hypotheses
 from qdgrasp.perception.segment import fit_table, segment_regions
 from qdgrasp.perception.track import Tracker
 from qdgrasp.platforms import load_platform
+from qdgrasp.platforms.camera import Frame
 from qdgrasp.sim.camera import render
 from qdgrasp.sim.grasp_episode import rest_pose
 from qdgrasp.skills.perception.scenes import SceneMaker, look_at

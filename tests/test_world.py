@@ -7,9 +7,9 @@ import pybullet as pb
 import pytest
 
 from qdgrasp.errors import NotFoundError
-from qdgrasp.perception.camera import backproject
-from qdgrasp.perception.noise import NOISE_K
 from qdgrasp.platforms import load_platform
+from qdgrasp.platforms.camera import backproject
+from qdgrasp.platforms.depth_noise import NOISE_K
 from qdgrasp.sim.world import TIME_STEP, World
 
 BOX_HALF = np.array([0.04, 0.06, 0.05])

@@ -85,8 +85,8 @@ def draw_estimate(frame, est, out: str | Path) -> Path:
     its handle stay visible), the other hypotheses faint, the best pose's axes, and a caption on a dark band."""
     import cv2
 
-    from qdgrasp.perception.camera import project
     from qdgrasp.perception.geometry import model_geometry
+    from qdgrasp.platforms.camera import project
 
     img = frame.rgb.copy()
     mask = est.segment.mask

@@ -225,9 +225,9 @@ class RerunRecorder:
             self._path += list(T[:, :3, 3])
 
     def _object(self, key: str, value: Any, kinematics) -> None:
-        from qdgrasp.perception.camera import Frame
         from qdgrasp.perception.detect import Detection
         from qdgrasp.perception.pose import PoseEstimate
+        from qdgrasp.platforms.camera import Frame
         from qdgrasp.skills.grasp.execution import GraspPlan
 
         rr, rec = self.rr, self.rec

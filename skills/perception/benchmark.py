@@ -17,13 +17,13 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from qdgrasp.errors import PerceptionError
-from qdgrasp.perception.camera import backproject
 from qdgrasp.perception.geometry import model_geometry
 from qdgrasp.perception.icp import FINE_GATES, icp
 from qdgrasp.perception.locate import locate
 from qdgrasp.perception.metrics import pose_errors
 from qdgrasp.perception.track import Tracker
 from qdgrasp.platforms import load_platform
+from qdgrasp.platforms.camera import backproject
 from qdgrasp.sim.camera import render
 from qdgrasp.skills.perception.scenes import SceneMaker, look_at
 

@@ -15,8 +15,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from qdgrasp.objects import catalogue, load_object
-from qdgrasp.perception.camera import Frame
 from qdgrasp.platforms import Platform
+from qdgrasp.platforms.camera import Frame
 from qdgrasp.sim.camera import render
 from qdgrasp.sim.grasp_episode import rest_pose
 from qdgrasp.sim.world import World
