@@ -1,7 +1,10 @@
-"""``qdgrasp sim-server`` as a child process, on endpoints of its own so that several never hear each other.
+"""The simulated robot side as a process: its command line, and a child process on endpoints of its own, so that
+several never hear each other.
 
-Used by the tests, the benchmarks, the mission sessions and anyone who wants a simulated robot behind the real driver.
-The child never outlives its parent: it starts through this module's ``__main__``, which asks Linux for a
+``qdgrasp sim-server`` parses the arguments defined here (``add_arguments``) and calls ``run``; the CLI calls into
+sim, never the reverse. ``SimServerProcess`` is used by the tests, the benchmarks, the mission sessions and anyone who
+wants a simulated robot behind the real driver. The child never outlives its parent: it starts through this module's
+``__main__`` (``python -m qdgrasp.sim.process PARENT_PID --platform ...``), which asks Linux for a
 parent-death signal (``prctl(PR_SET_PDEATHSIG, SIGTERM)``) before it imports anything heavy. That is done in the child
 itself rather than in a ``preexec_fn``, which is unsafe in a parent that runs threads (LCM, the drivers). Linux
 ties the signal to the parent *thread*: start the server from a thread that outlives its use (the main thread,
@@ -9,6 +12,7 @@ or the thread that runs the whole mission, as the executive does)."""
 
 from __future__ import annotations
 
+import argparse
 import ctypes
 import os
 import queue
@@ -19,9 +23,12 @@ import sys
 import threading
 import time
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 from qdgrasp.errors import QDGraspError
-from qdgrasp.platforms.platform import Platform
+
+if TYPE_CHECKING:  # a type only: the CLI imports this module to build its parser and must stay light
+    from qdgrasp.platforms.platform import Platform
 
 PR_SET_PDEATHSIG = 1  # linux/prctl.h
 STOP_TIMEOUT = 10.0  # s a graceful stop may take before the child is killed
@@ -33,6 +40,40 @@ def private_endpoints(platform: Platform) -> Platform:
     port = rng.randrange(20000, 60000)
     group = f"239.74.{rng.randrange(1, 254)}.{rng.randrange(1, 254)}"
     return platform.with_endpoints(lcm_url=f"udpm://239.255.76.67:{port}?ttl=0", can_channel=group)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    """The robot side's options (``qdgrasp sim-server`` and this module's ``__main__`` share them)."""
+    parser.add_argument("--platform", required=True)
+    parser.add_argument("--gui", action="store_true")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--duration", type=float, help="stop after this many seconds (default: until Ctrl-C)")
+    parser.add_argument("--lcm-url", help="override the platform's LCM URL (e.g. another udpm port)")
+    parser.add_argument("--can-channel", help="override the platform's CAN channel")
+    parser.add_argument("--can-interface", help="override the platform's python-can interface")
+    parser.add_argument("--object", action="append", help="NAME@x,y,z,qx,qy,qz,qw: a catalogue object on the table")
+    return parser
+
+
+def run(args: argparse.Namespace) -> int:
+    """Serve the platform named by ``args`` (from ``add_arguments``) until stopped; the exit status."""
+    from qdgrasp.platforms import load_platform
+    from qdgrasp.sim.server import serve
+    from qdgrasp.sim.world import pb_to_pose
+
+    platform = load_platform(args.platform).with_endpoints(args.lcm_url, args.can_channel, args.can_interface)
+    objects = {}
+    for spec in args.object or []:
+        name, _, values = spec.partition("@")
+        try:
+            v = [float(x) for x in values.split(",")]
+            if len(v) != 7:
+                raise ValueError
+        except ValueError:
+            raise QDGraspError(f"--object {spec!r}: expected NAME@x,y,z,qx,qy,qz,qw") from None
+        objects[name] = pb_to_pose(v[:3], v[3:])
+    serve(platform, gui=args.gui, seed=args.seed, duration=args.duration, objects=objects)
+    return 0
 
 
 def die_with_parent(parent: int) -> None:
@@ -59,7 +100,7 @@ class SimServerProcess:
         """Start the child and wait for its 'ready' line; ``cancelled()`` true aborts the wait (the child is killed)."""
         from qdgrasp.sim.world import pose_to_pb
 
-        args = [sys.executable, "-m", "qdgrasp.sim.process", str(os.getpid()), "sim-server"]
+        args = [sys.executable, "-m", "qdgrasp.sim.process", str(os.getpid())]
         args += ["--platform", str(self.platform.folder)]
         for t in self.platform.config.driver.transports.values():
             if t.kind == "lcm":
@@ -129,8 +170,16 @@ class SimServerProcess:
         return "".join(out)
 
 
-if __name__ == "__main__":  # python -m qdgrasp.sim.process PARENT_PID <qdgrasp arguments>
-    die_with_parent(int(sys.argv[1]))
-    from qdgrasp.skills.cli import main
+def main(argv: list[str]) -> int:
+    """``python -m qdgrasp.sim.process PARENT_PID <options>``: die with the parent, then serve."""
+    die_with_parent(int(argv[0]))
+    args = add_arguments(argparse.ArgumentParser(prog="python -m qdgrasp.sim.process PARENT_PID")).parse_args(argv[1:])
+    try:
+        return run(args)
+    except QDGraspError as e:
+        print(f"error: {e}", file=sys.stderr, flush=True)
+        return 2
 
-    sys.exit(main(sys.argv[2:]))
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

@@ -111,26 +111,6 @@ def _platform_schema(args) -> int:
     return 0
 
 
-def _sim_server(args) -> int:
-    from qdgrasp.platforms import load_platform
-    from qdgrasp.sim.server import serve
-    from qdgrasp.sim.world import pb_to_pose
-
-    platform = load_platform(args.platform).with_endpoints(args.lcm_url, args.can_channel, args.can_interface)
-    objects = {}
-    for spec in args.object or []:
-        name, _, values = spec.partition("@")
-        try:
-            v = [float(x) for x in values.split(",")]
-            if len(v) != 7:
-                raise ValueError
-        except ValueError:
-            raise QDGraspError(f"--object {spec!r}: expected NAME@x,y,z,qx,qy,qz,qw") from None
-        objects[name] = pb_to_pose(v[:3], v[3:])
-    serve(platform, gui=args.gui, seed=args.seed, duration=args.duration, objects=objects)
-    return 0
-
-
 def _shipped(path: Path) -> str | None:
     """The platform whose folder holds ``path`` (a shipped file: repertoires, descriptions), else None."""
     from qdgrasp.platforms import discover
@@ -332,6 +312,8 @@ def _monitors(args) -> list:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from qdgrasp.sim import process as sim_process  # light: the robot side's options; it serves on run
+
     parser = argparse.ArgumentParser(prog="qdgrasp", description="Plug-and-play vision-based grasping.")
     sub = parser.add_subparsers(dest="command", required=True)
     plat = sub.add_parser("platform", help="list, inspect, validate and create robot platforms")
@@ -354,15 +336,7 @@ def build_parser() -> argparse.ArgumentParser:
     schema.add_argument("--out", help="write to this file instead of stdout")
     schema.set_defaults(func=_platform_schema)
     srv = sub.add_parser("sim-server", help="a simulated robot speaking the platform's real wire protocols")
-    srv.add_argument("--platform", required=True)
-    srv.add_argument("--gui", action="store_true")
-    srv.add_argument("--seed", type=int, default=0)
-    srv.add_argument("--duration", type=float, help="stop after this many seconds (default: until Ctrl-C)")
-    srv.add_argument("--lcm-url", help="override the platform's LCM URL (e.g. another udpm port)")
-    srv.add_argument("--can-channel", help="override the platform's CAN channel")
-    srv.add_argument("--can-interface", help="override the platform's python-can interface")
-    srv.add_argument("--object", action="append", help="NAME@x,y,z,qx,qy,qz,qw: a catalogue object on the table")
-    srv.set_defaults(func=_sim_server)
+    sim_process.add_arguments(srv).set_defaults(func=sim_process.run)
 
     tr = sub.add_parser("train", help="generate a grasp repertoire by Quality-Diversity search in simulation")
     tr.add_argument("--platform", required=True)
