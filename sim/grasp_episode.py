@@ -193,27 +193,3 @@ def _subtree(world: World, link: int) -> set[int]:
                 links.add(i)
                 changed = True
     return links
-
-
-def rest_pose(obj, xy=(0.55, 0.0), yaw: float = 0.0, table_height: float = 0.0, stance: str = "mesh") -> np.ndarray:
-    """The object frame resting on the table at ``xy`` with ``yaw``, its lowest vertex on the table top.
-
-    ``stance``: "mesh" keeps the mesh's own up axis (how YCB objects stand); "edge" stands a flat object on its long
-    edge, thinnest side facing world y, so a parallel gripper closing along y can hold it (the pudding box).
-    """
-    R = np.eye(3)
-    if stance == "edge":
-        obb = obj.mesh.bounding_box_oriented.primitive
-        thin, mid, long = np.argsort(obb.extents)
-        R_W_obb = np.zeros((3, 3))
-        R_W_obb[1, thin], R_W_obb[0, long], R_W_obb[2, mid] = 1.0, 1.0, 1.0
-        if np.linalg.det(R_W_obb) < 0:
-            R_W_obb[0] *= -1
-        R = R_W_obb @ obb.transform[:3, :3].T
-    elif stance != "mesh":
-        raise ValueError(f"stance must be 'mesh' or 'edge'; found {stance!r}")
-    c, s = np.cos(yaw), np.sin(yaw)
-    T = np.eye(4)
-    T[:3, :3] = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]]) @ R
-    T[:3, 3] = [xy[0], xy[1], table_height - (obj.mesh.vertices @ T[:3, :3].T)[:, 2].min() + 1e-4]
-    return T

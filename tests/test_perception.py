@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from qdgrasp.errors import NotFoundError, PerceptionError
-from qdgrasp.objects import catalogue, load_object
+from qdgrasp.objects import catalogue, load_object, rest_pose
 from qdgrasp.perception.detect import GeometricDetector, load_detector
 from qdgrasp.perception.geometry import model_geometry
 from qdgrasp.perception.locate import locate
@@ -19,7 +19,6 @@ from qdgrasp.perception.track import Tracker
 from qdgrasp.platforms import load_platform
 from qdgrasp.platforms.camera import Frame
 from qdgrasp.sim.camera import render
-from qdgrasp.sim.grasp_episode import rest_pose
 from qdgrasp.skills.perception.scenes import SceneMaker, look_at
 
 # objects whose visible depth can be explained by a wrong pose from some views (facts §6): top-1 may miss there,

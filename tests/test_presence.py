@@ -12,11 +12,10 @@ import pytest
 from py_trees.common import Status
 
 from qdgrasp.errors import ConfigError, PerceptionError
-from qdgrasp.objects import load_object
+from qdgrasp.objects import load_object, rest_pose
 from qdgrasp.perception.locate import locate
 from qdgrasp.platforms import load_platform
 from qdgrasp.sim.camera import render
-from qdgrasp.sim.grasp_episode import rest_pose
 from qdgrasp.skills.mission import Executive, Mission
 from qdgrasp.skills.mission.session import open_session
 from qdgrasp.skills.perception.scenes import SceneMaker, look_at

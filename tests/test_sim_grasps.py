@@ -11,9 +11,9 @@ import pybullet as pb
 import pytest
 from scipy.spatial.transform import Rotation
 
-from qdgrasp.objects import catalogue, load_object
+from qdgrasp.objects import catalogue, load_object, rest_pose
 from qdgrasp.platforms import load_platform
-from qdgrasp.sim.grasp_episode import GraspEpisode, rest_pose
+from qdgrasp.sim.grasp_episode import GraspEpisode
 from qdgrasp.sim.world import World
 
 

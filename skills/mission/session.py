@@ -68,7 +68,7 @@ def reachable_pose(
     platform: Platform, obj_name: str, rng: np.random.Generator, tries: int = 60, stop: StopRequest | None = None
 ) -> np.ndarray:
     """A random resting pose near the repertoire's training pose at which some of its trajectories are feasible."""
-    from qdgrasp.sim.grasp_episode import rest_pose
+    from qdgrasp.objects import rest_pose
 
     rep = find_repertoire(platform, obj_name)
     obj = load_object(obj_name)
@@ -142,8 +142,8 @@ def open_session(
 
 
 def _open(session: Session, mission: Mission, gui, seed, artefacts, detector, stop: StopRequest, camera) -> None:
+    from qdgrasp.objects import rest_pose
     from qdgrasp.sim.camera import SimCamera
-    from qdgrasp.sim.grasp_episode import rest_pose
     from qdgrasp.sim.world import World
 
     platform, w, closers = session.platform, mission.world, session._closers

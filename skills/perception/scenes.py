@@ -14,11 +14,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from qdgrasp.objects import catalogue, load_object
+from qdgrasp.objects import catalogue, load_object, rest_pose
 from qdgrasp.platforms import Platform
 from qdgrasp.platforms.camera import Frame
 from qdgrasp.sim.camera import render
-from qdgrasp.sim.grasp_episode import rest_pose
 from qdgrasp.sim.world import World
 
 MOUNTS = {"top": (75.0, 88.0), "45deg": (35.0, 55.0), "side": (12.0, 22.0)}  # camera elevation ranges, degrees

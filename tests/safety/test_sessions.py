@@ -346,9 +346,8 @@ def test_executes_fallback_plans_in_the_scene_plan_used(tmp_path):
     import py_trees
     from py_trees.common import Status
 
-    from qdgrasp.objects import load_object
+    from qdgrasp.objects import load_object, rest_pose
     from qdgrasp.platforms.trajectory import JointTrajectory
-    from qdgrasp.sim.grasp_episode import rest_pose
     from qdgrasp.sim.sim_driver import SimDriver
     from qdgrasp.sim.world import World
     from qdgrasp.skills.context import SkillContext

@@ -10,9 +10,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from qdgrasp.objects import load_object
+from qdgrasp.objects import load_object, rest_pose
 from qdgrasp.platforms import load_platform
-from qdgrasp.sim.grasp_episode import GraspEpisode, rest_pose
+from qdgrasp.sim.grasp_episode import GraspEpisode
 from qdgrasp.sim.world import World
 from qdgrasp.skills.grasp.train.genome import genome_space
 
