@@ -1,14 +1,24 @@
-"""The SIH hand's CAN frames (classic CAN, 8 data bytes), used by the driver and by the robot-side simulator.
+"""The SIH hand's CAN frame specification (classic CAN, 8 data bytes, standard ids), and its codec, shared by the
+driver and the robot-side simulator. This docstring is the specification; a platform names only its ids and bus.
 
-Positions travel as one unsigned byte per actuated joint, the fraction of the joint's range (0 = lower limit,
-255 = upper limit, about 6 mrad per step over the SIH's 1.571 rad): five joints fit one frame. Frame ids come from
-platform.yaml (``node_ids``); the layout is documented in platforms/ur5_sih/README.md:
+Positions travel as one unsigned byte per actuated joint, the fraction of the joint's range:
+``round(255 (q - lower) / (upper - lower))``, 0 = lower limit, 255 = upper limit, with ``lower`` and ``upper`` the
+URDF's joint limits (about 6 mrad per step over the SIH's 1.571 rad ranges). Five joints fit one frame. Frame ids
+come from platform.yaml (``driver.transports.hand.node_ids``; ur5_sih: 0x101, 0x181, 0x701):
 
-- command: bytes 0-4 targets (gripper.joints order), 5 speed (0-255 of max), 6 sequence, 7 checksum;
-- status: bytes 0-4 measured positions, 5 flags (bit0 moving, bit1 grasping, bit2 fault), 6 sequence, 7 checksum;
-- heartbeat: byte 0 state (0x05 operational, 0x04 stopped, 0x7F pre-operational).
+=========  =========================  ====================================================================
+frame      direction, rate            bytes
+=========  =========================  ====================================================================
+command    driver -> hand, 50 Hz      0-4: target of each actuated joint (``gripper.joints`` order);
+                                      5: speed, 0-255 of the maximum; 6: sequence number; 7: checksum
+status     hand -> driver, 100 Hz     0-4: measured positions, same scaling; 5: flags (bit 0 moving,
+                                      bit 1 grasping, bit 2 fault); 6: last command's sequence; 7: checksum
+heartbeat  hand -> driver, 10 Hz      0: state (0x05 operational, 0x04 stopped, 0x7F pre-operational)
+=========  =========================  ====================================================================
 
-The checksum is the XOR of bytes 0-6. A frame with another id, another length or a bad checksum is rejected.
+The checksum is the XOR of bytes 0-6. A frame with another id, another length or a bad checksum is counted and
+ignored. On a bench without SocketCAN, python-can's ``udp_multicast`` interface carries the same frames between
+processes; on the robot, ``interface: socketcan`` and ``channel: can0``.
 """
 
 from __future__ import annotations
