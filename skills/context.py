@@ -1,7 +1,9 @@
-"""What the grasp skill's behaviours act on: the platform, its driver, a camera, the collision scene, the detector.
+"""What every skill's behaviours act on: the platform, its driver, a camera, the collision scene, the detector.
 
-The mission executive builds one ``SkillContext`` per mission (simulated or real robot) and hands it to every leaf.
-Behaviours never read simulation ground truth: ``world`` is there for the executive's reports and artefacts.
+The mission executive builds one ``SkillContext`` per mission (simulated or real robot) and hands it to every leaf;
+it knows no skill. A skill keeps what it loads once per mission in ``cache`` (the grasp skill: its repertoires,
+``qdgrasp.skills.grasp.repertoire.mission_repertoire``). Behaviours never read simulation ground truth: ``world`` is
+there for the executive's reports and artefacts.
 """
 
 from __future__ import annotations
@@ -18,7 +20,6 @@ from qdgrasp.perception.detect import Detector, GeometricDetector
 from qdgrasp.platforms import Platform
 from qdgrasp.platforms.camera import FrameSource
 from qdgrasp.platforms.driver import Driver
-from qdgrasp.skills.grasp.repertoire import Repertoire, find_repertoire
 
 
 @dataclass
@@ -33,12 +34,7 @@ class SkillContext:
     scale: float = 0.3  # fraction of the joint velocity/acceleration limits used by planned motions
     live_camera: bool = True  # False when the camera shows a copy of the scene that the robot's motion does not change
     lock: threading.Lock = field(default_factory=threading.Lock)  # one robot motion or camera read at a time
-    _repertoires: dict[str, Repertoire] = field(default_factory=dict)
-
-    def repertoire(self, obj: str) -> Repertoire:
-        if obj not in self._repertoires:
-            self._repertoires[obj] = find_repertoire(self.platform, obj)
-        return self._repertoires[obj]
+    cache: dict[str, Any] = field(default_factory=dict)  # a skill's per-mission data, keyed by the skill
 
     def collision_scene(self, obj: str | None = None, T_W_O=None):
         """A fresh collision checker with the table, and catalogue object ``obj`` (body "object") at ``T_W_O``."""

@@ -18,7 +18,7 @@ from py_trees.common import Status
 
 from qdgrasp.errors import DriverError, NotFoundError, PerceptionError
 from qdgrasp.skills.grasp.adapt import AdaptError, adapt, check_object_pose, nearest_symmetric
-from qdgrasp.skills.grasp.repertoire import Repertoire, RepertoireError
+from qdgrasp.skills.grasp.repertoire import Repertoire, RepertoireError, mission_repertoire
 from qdgrasp.skills.grasp.select import SelectionError, rank
 from qdgrasp.skills.tree import Failure, Leaf, Port, register
 
@@ -212,7 +212,7 @@ class SelectRepertoire(SkillLeaf):
         except (NotFoundError, PerceptionError) as exc:
             raise Failure("unknown_object", str(exc)) from None
         try:
-            rep = self.ctx.repertoire(name)
+            rep = mission_repertoire(self.ctx, name)
         except (RepertoireError, NotFoundError, PerceptionError) as exc:
             raise Failure("no_repertoire", str(exc)) from None
         progress(f"{rep.object}: {len(rep)} trajectories")

@@ -17,11 +17,15 @@ import json
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from qdgrasp.errors import QDGraspError
 from qdgrasp.skills.grasp.adapt import AdaptError, check_transforms
+
+if TYPE_CHECKING:
+    from qdgrasp.skills.context import SkillContext
 
 FORMAT = "qdgrasp-repertoire"
 VERSION = 2  # 2: the header carries "sha256"
@@ -254,3 +258,11 @@ def find_repertoire(platform, obj: str) -> Repertoire:
             f"train one with: qdgrasp train --platform {platform.name} --object {obj} --out {path}"
         )
     return Repertoire.load(path, platform=platform.name, obj=obj)
+
+
+def mission_repertoire(ctx: SkillContext, obj: str) -> Repertoire:
+    """``find_repertoire`` for the mission's platform, loaded once per mission (kept in the context's cache)."""
+    loaded = ctx.cache.setdefault("grasp.repertoires", {})
+    if obj not in loaded:
+        loaded[obj] = find_repertoire(ctx.platform, obj)
+    return loaded[obj]

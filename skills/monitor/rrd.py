@@ -26,6 +26,7 @@ logging itself runs in a worker thread (see ``RerunRecorder``).
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import os
@@ -228,7 +229,7 @@ class RerunRecorder:
         from qdgrasp.perception.detect import Detection
         from qdgrasp.perception.pose import PoseEstimate
         from qdgrasp.platforms.camera import Frame
-        from qdgrasp.skills.grasp.execution import GraspPlan
+        from qdgrasp.platforms.trajectory import JointTrajectory
 
         rr, rec = self.rr, self.rec
         if isinstance(value, Frame):
@@ -246,8 +247,8 @@ class RerunRecorder:
             self._hypotheses(value.poses)
         elif key.endswith("hypotheses") and isinstance(value, np.ndarray) and value.ndim == 3:
             self._hypotheses(value)
-        elif isinstance(value, GraspPlan) and kinematics is not None:
-            q = np.concatenate([segment.q for segment in (value.approach, value.reach, value.lift)])
+        elif kinematics is not None and (segments := _segments(value, JointTrajectory)):
+            q = np.concatenate([segment.q for segment in segments])
             rec.log("world/plan", rr.LineStrips3D([kinematics.fk(q)[:, :3, 3]], colors=[0, 200, 255]))
 
     def _hypotheses(self, poses: np.ndarray) -> None:
@@ -300,3 +301,11 @@ def replay_to_rrd(run: str | os.PathLike, out: str | os.PathLike) -> int:
     rec.flush()
     rec.disconnect()
     return tick
+
+
+def _segments(value: Any, kind: type) -> list:
+    """The joint trajectories a plan is made of, in order: the ``kind`` fields of a dataclass (a skill's plan, e.g.
+    the grasp skill's approach, reach, lift), so the monitor draws any skill's plan without importing the skill."""
+    if not dataclasses.is_dataclass(value) or isinstance(value, type):
+        return []
+    return [v for f in dataclasses.fields(value) if isinstance(v := getattr(value, f.name), kind)]
