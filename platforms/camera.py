@@ -1,4 +1,7 @@
-"""The pinhole camera model every perception step shares: an RGB-D ``Frame``, projection and back-projection.
+"""The camera data model: an RGB-D ``Frame``, projection and back-projection, what a frame source yields.
+
+It sits with the platform, which declares its cameras (``config.Camera``), below the two that use it: perception
+reads frames, the simulated cameras (``qdgrasp.sim.camera``) make them. Neither imports the other.
 
 Pixel-centre convention: pixel (u, v) covers [u, u+1) x [v, v+1) and its centre is (u + 0.5, v + 0.5). Depth is metres
 along the optical axis (z forward, x right, y down), NaN where the sensor has no reading. ``T_W_C`` is the optical

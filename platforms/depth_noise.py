@@ -1,4 +1,5 @@
-"""RealSense D4xx-like depth noise, applied to ideal depth by the simulated cameras and the benchmarks."""
+"""RealSense D4xx-like depth noise: applied to ideal depth by the simulated cameras and the benchmarks, and the
+axial sigma perception weighs depth residuals with. A property of the camera (``config.Camera.depth_noise``)."""
 
 from __future__ import annotations
 

@@ -1,5 +1,6 @@
 """Simulated RGB-D cameras: pybullet's CPU renderer behind the platform's pinhole intrinsics and extrinsic ``T_W_C``,
-with perception's RealSense-like depth noise, so that perception is tested on frames that look like a D435's.
+with the camera's RealSense-like depth noise (``qdgrasp.platforms.depth_noise``), so that perception is tested on
+frames that look like a D435's.
 """
 
 from __future__ import annotations

@@ -355,6 +355,7 @@ def test_executes_fallback_plans_in_the_scene_plan_used(tmp_path):
     from qdgrasp.skills.grasp.behaviours import MAX_BEND
     from qdgrasp.skills.grasp.execution import make_plan
     from qdgrasp.skills.grasp.feasibility import FeasibilityFilter
+    from qdgrasp.skills.grasp.repertoire import mission_repertoire
     from qdgrasp.skills.tree import build, load_tree
 
     platform = load_platform("fr3")
@@ -366,7 +367,7 @@ def test_executes_fallback_plans_in_the_scene_plan_used(tmp_path):
     driver.connect()
     try:
         ctx = SkillContext(platform, driver, camera=None, world=world)
-        rep = ctx.repertoire("mug")
+        rep = mission_repertoire(ctx, "mug")
         filt = FeasibilityFilter(platform, ctx.collision_scene("mug", T), object_body="object")
         q_now = driver.read_state().q
         verdicts = filt.filter_batch(
