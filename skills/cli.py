@@ -264,15 +264,14 @@ def _run(args) -> int:
     stop.install()
     monitors = []
     try:
-        from qdgrasp.skills.mission import Executive, check_mission, load_mission
+        from qdgrasp.skills.mission import Executive, load_mission
 
         mission, path = load_mission(args.mission)
-        check_mission(mission, path)  # names (objects, camera, repertoires) before the simulation opens
         monitors = _monitors(args)  # --groot, --rerun: live views of the trees (qdgrasp.skills.monitor)
         executive = Executive(
             mission,
             path.stem,
-            folder=path.parent,
+            path=path,  # the executive checks the names (objects, camera, repertoires) by line before anything opens
             gui=args.gui,
             seed=args.seed,
             runs=args.runs,

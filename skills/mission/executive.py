@@ -75,8 +75,10 @@ class MissionReport:
 class Executive:
     """Runs a mission: ``run()`` returns a MissionReport (and writes runs/<mission>-<time>-s<seed>[-k]/).
 
-    Every way out of ``run()`` (the end, an error, SIGINT/SIGTERM, ``halt()``) closes the session and writes
-    report.json with the reason; a stop requested before the first motion means no motion."""
+    ``run()`` first checks the mission's names (objects, camera, repertoires: ``check_mission``, once, located by line
+    in ``path``, the mission's file, when there is one) before anything opens. Every way out of ``run()`` after that
+    (the end, an error, SIGINT/SIGTERM, ``halt()``) closes the session and writes report.json with the reason; a stop
+    requested before the first motion means no motion."""
 
     def __init__(
         self,
@@ -91,10 +93,12 @@ class Executive:
         detector=None,
         stop: StopRequest | None = None,
         monitors=(),
+        path: Path | None = None,
     ):
         if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
             raise ConfigError(f"seed must be an integer >= 0 (got {seed!r})")
-        self.mission, self.name, self.folder = mission, name, folder or Path.cwd()
+        self.mission, self.name, self.path = mission, name, path
+        self.folder = folder or (path.parent if path is not None else Path.cwd())
         self.detector = detector  # another detection backend (qdgrasp.perception.detect.Detector)
         self.gui, self.seed, self.progress = gui, int(seed), progress
         self.runs = Path(runs)
@@ -109,12 +113,12 @@ class Executive:
 
     def run(self) -> MissionReport:
         start = time.perf_counter()
+        check_mission(self.mission, self.path)  # every unknown name at once, before the world (or a run folder) opens
         self.run_dir = make_run_dir(self.runs, f"{self.name}-{time.strftime('%Y%m%d-%H%M%S')}-s{self.seed}")
         installed = self.stop.install()
         results: list[TaskResult] = []
         stopped, setup = "", 0.0
         try:
-            check_mission(self.mission)  # every unknown name at once, before the world opens
             self.progress(f"{self.name}: opening the {self.mission.world.kind} world for {self.mission.platform}")
             with open_session(
                 self.mission,
