@@ -24,6 +24,7 @@ if not _inherited:
 
 from qdgrasp.platforms import available, load_platform  # noqa: E402
 from qdgrasp.platforms.scaffold import new_platform  # noqa: E402
+from qdgrasp.sim.process import SimServerProcess, private_endpoints  # noqa: E402
 
 if not _inherited:
     new_platform(SCAFFOLDED, "template", _scaffold_root)
@@ -33,6 +34,20 @@ PLATFORMS = available()
 @pytest.fixture(params=PLATFORMS)
 def platform(request):
     return load_platform(request.param)
+
+
+@pytest.fixture
+def endpoints(platform):
+    """``platform`` on private endpoints (a random LCM port and CAN group, loopback only)."""
+    return private_endpoints(platform)
+
+
+@pytest.fixture
+def server(endpoints):
+    """A sim-server child speaking ``endpoints``' wire protocols, killed after the test."""
+    srv = SimServerProcess(endpoints).start()
+    yield srv
+    srv.kill()
 
 
 @pytest.fixture(scope="session")

@@ -13,21 +13,8 @@ import pytest
 from qdgrasp.errors import DriverError
 from qdgrasp.platforms.trajectory import JointTrajectory
 from qdgrasp.platforms.transports.lcm_bus import LcmBus
-from qdgrasp.sim.process import SimServerProcess, private_endpoints
 
 from robot_side import robot_side_stalled
-
-
-@pytest.fixture
-def endpoints(platform):
-    return private_endpoints(platform)
-
-
-@pytest.fixture
-def server(endpoints):
-    srv = SimServerProcess(endpoints).start()
-    yield srv
-    srv.kill()
 
 
 def move(platform, q_from, offset=0.3, scale=0.5):

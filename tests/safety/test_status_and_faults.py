@@ -21,19 +21,6 @@ from qdgrasp.errors import DriverError
 from qdgrasp.platforms.trajectory import JointTrajectory
 from qdgrasp.platforms.transports import sih_can
 from qdgrasp.platforms.transports.source import StatusGuard
-from qdgrasp.sim.process import SimServerProcess, private_endpoints
-
-
-@pytest.fixture
-def endpoints(platform):
-    return private_endpoints(platform)
-
-
-@pytest.fixture
-def server(endpoints):
-    srv = SimServerProcess(endpoints).start()
-    yield srv
-    srv.kill()
 
 
 def _has_hand(platform) -> bool:
