@@ -308,3 +308,15 @@ def test_checker_keeps_the_skill_runtime_free_of_skills(tree):
     assert tree("skills/monitor/rrd.py", "def f():\n    from ..grasp.execution import GraspPlan\n")[0].startswith(
         "2 the skill runtime (qdgrasp.skills.monitor)"
     )
+
+
+def test_the_architecture_page_shows_this_table():
+    """docs/architecture.md's rule table is the one enforced here (one table, shown and checked)."""
+    text = (ROOT / "docs" / "architecture.md").read_text()
+    rows = re.findall(r"^\| (\w+) \| ([^|]+) \|$", text[text.index("| package | may use |") :], re.M)
+    shown = {
+        pkg: frozenset() if used.strip() == "nothing of ours" else frozenset(used.replace(" ", "").split(","))
+        for pkg, used in rows
+        if pkg != "package"
+    }
+    assert shown == MAY_USE, f"docs/architecture.md's table and MAY_USE differ: {shown} != {dict(MAY_USE)}"
