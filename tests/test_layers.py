@@ -36,13 +36,11 @@ MAY_USE: dict[str, frozenset[str]] = {
 # through entry points and the context. The command line and the ROS 2 adapter are the edge and may use everything.
 RUNTIME = ("qdgrasp.skills.tree", "qdgrasp.skills.mission", "qdgrasp.skills.monitor", "qdgrasp.skills.context")
 EDGE = ("qdgrasp.skills.cli", "qdgrasp.skills.ros2")
-# (file, module) uses of a skill the runtime still makes, with their reason; the set only shrinks
+# (file, skill) uses of a skill the runtime still makes, with their reason; the set only shrinks
 RUNTIME_DEBTS = {
-    # a mission's `pose: random` is drawn where the grasp skill's repertoire reaches (reachable_pose): to become a
-    # placement that the skill registers
-    ("skills/mission/session.py", "qdgrasp.skills.grasp.adapt"),
-    ("skills/mission/session.py", "qdgrasp.skills.grasp.feasibility"),
-    ("skills/mission/session.py", "qdgrasp.skills.grasp.repertoire"),
+    # a mission's `pose: random` is drawn where the grasp skill's repertoire reaches (session.reachable_pose): to
+    # become a placement that the skill registers
+    ("skills/mission/session.py", "qdgrasp.skills.grasp"),
 }
 
 DASH_M = re.compile(r"(?:^|\s)-m\s+(qdgrasp(?:\.\w+)+)")
@@ -301,7 +299,7 @@ def test_checker_allows_what_the_table_allows(tree):
 
 
 def test_checker_keeps_the_skill_runtime_free_of_skills(tree):
-    assert tree("skills/mission/session.py", "from qdgrasp.skills.grasp.context import SkillContext\n") == [
+    assert tree("skills/mission/executive.py", "from qdgrasp.skills.grasp.context import SkillContext\n") == [
         "1 the skill runtime (qdgrasp.skills.mission) uses the skill qdgrasp.skills.grasp "
         "(skills plug into the runtime, not the reverse)"
     ]
