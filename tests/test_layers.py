@@ -118,8 +118,10 @@ def references(path: Path, dirs: dict[str, Path]) -> list[Reference]:
         elif isinstance(node, ast.Constant) and isinstance(node.value, str) and id(node) not in docs:
             text = node.value.strip()
             named = [m.group(1) for m in DASH_M.finditer(text)]
-            if m := MODULE_ATTR.match(text) or MODULE.match(text):
-                named.append(m.group(1) if m.re is MODULE_ATTR else m.group(0))
+            if m := MODULE_ATTR.match(text):
+                named.append(m.group(1))
+            elif MODULE.match(text) and package_of(text) != CORE:  # not an entry-point group or a logger name
+                named.append(text)
             found += [Reference(path, node.lineno, n, "string") for n in named]
     return [r for r in found if r.module.split(".")[0] == "qdgrasp"]
 
@@ -180,6 +182,38 @@ def violations() -> list[str]:
             if why := broken_rule(ref, dirs):
                 out.append(f"{ref.where()}: {ref.how} of {ref.module}: {why}")
     return out
+
+
+def module_exists(module: str, dirs: dict[str, Path]) -> bool:
+    """``module`` is one of our source files or packages (``qdgrasp.sim.world``, ``qdgrasp.platforms``)."""
+    best = max((n for n in dirs if module == n or module.startswith(n + ".")), key=len, default=None)
+    if best is None:
+        return False
+    path = dirs[best].joinpath(*module[len(best) + 1 :].split(".")) if module != best else dirs[best]
+    return path.with_suffix(".py").is_file() or (path / "__init__.py").is_file()
+
+
+def dangles(ref: Reference, dirs: dict[str, Path]) -> bool:
+    """``ref`` names a module that does not exist (a moved module's old name left behind, in an import or a string);
+    ``from a.b import c`` is fine when ``c`` is a module or ``a.b`` exists (``c``, then, is a name in it)."""
+    if module_exists(ref.module, dirs):
+        return False
+    return not (ref.how == "import" and module_exists(ref.module.rpartition(".")[0], dirs))
+
+
+def dangling() -> list[str]:
+    dirs = package_dirs()
+    return [
+        f"{ref.where()}: {ref.how} of {ref.module}: no such module"
+        for path in source_files()
+        for ref in references(path, dirs)
+        if dangles(ref, dirs)
+    ]
+
+
+def test_every_reference_names_a_module_that_exists():
+    found = dangling()
+    assert not found, "references to modules that do not exist:\n" + "\n".join(found)
 
 
 def test_the_table_covers_every_package():
@@ -261,6 +295,8 @@ def tree(tmp_path):
         path.write_text(source)
         return [f"{r.line} {why}" for r in references(path, dirs) if (why := broken_rule(r, dirs))]
 
+    check.dangling = lambda rel: [r.module for r in references(tmp_path / rel, dirs) if dangles(r, dirs)]
+
     return check
 
 
@@ -318,3 +354,14 @@ def test_the_architecture_page_shows_this_table():
         if pkg != "package"
     }
     assert shown == MAY_USE, f"docs/architecture.md's table and MAY_USE differ: {shown} != {dict(MAY_USE)}"
+
+
+def test_checker_finds_old_names_of_moved_modules(tree):
+    tree("platforms/camera.py", "class Frame: ...\n")
+    source = (
+        "from qdgrasp.platforms.camera import Frame\n"
+        "from qdgrasp.perception.camera import Frame\n"
+        'T = "qdgrasp.perception.noise:k"\n'
+    )
+    assert tree("perception/uses.py", source) == []
+    assert tree.dangling("perception/uses.py") == ["qdgrasp.perception.camera.Frame", "qdgrasp.perception.noise"]
