@@ -48,7 +48,7 @@ def _sim_servers(tag: str) -> list[int]:
     out = []
     for pid in _tagged(tag):
         with contextlib.suppress(OSError):
-            if b"sim-server" in Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0"):
+            if b"qdgrasp.sim.process" in Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0"):
                 out.append(pid)
     return out
 
