@@ -271,7 +271,7 @@ def _run(args) -> int:
         executive = Executive(
             mission,
             path.stem,
-            path=path,  # the executive checks the names (objects, camera, repertoires) by line before anything opens
+            path=path,  # the executive checks the names (objects, camera, repertoires) by line before the world opens
             gui=args.gui,
             seed=args.seed,
             runs=args.runs,

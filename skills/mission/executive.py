@@ -75,8 +75,8 @@ class MissionReport:
 class Executive:
     """Runs a mission: ``run()`` returns a MissionReport (and writes runs/<mission>-<time>-s<seed>[-k]/).
 
-    ``run()`` first checks the mission's names (objects, camera, repertoires: ``check_mission``, once, located by line
-    in ``path``, the mission's file, when there is one) before anything opens. Every way out of ``run()`` after that
+    ``run()`` first checks the mission's names (objects, camera, repertoires: ``check_mission``, the one check, located
+    by line in ``path``, the mission's file, when there is one) before the world opens. Every way out of ``run()``
     (the end, an error, SIGINT/SIGTERM, ``halt()``) closes the session and writes report.json with the reason; a stop
     requested before the first motion means no motion."""
 
@@ -113,12 +113,12 @@ class Executive:
 
     def run(self) -> MissionReport:
         start = time.perf_counter()
-        check_mission(self.mission, self.path)  # every unknown name at once, before the world (or a run folder) opens
         self.run_dir = make_run_dir(self.runs, f"{self.name}-{time.strftime('%Y%m%d-%H%M%S')}-s{self.seed}")
         installed = self.stop.install()
         results: list[TaskResult] = []
         stopped, setup = "", 0.0
         try:
+            check_mission(self.mission, self.path)  # every unknown name at once, before the world opens
             self.progress(f"{self.name}: opening the {self.mission.world.kind} world for {self.mission.platform}")
             with open_session(
                 self.mission,
