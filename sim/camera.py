@@ -1,5 +1,6 @@
 """Simulated RGB-D cameras: pybullet's CPU renderer behind the platform's pinhole intrinsics and extrinsic ``T_W_C``,
-with perception's RealSense-like depth noise, so that perception is tested on frames that look like a D435's.
+with the camera's RealSense-like depth noise (``qdgrasp.platforms.depth_noise``), so that perception is tested on
+frames that look like a D435's.
 """
 
 from __future__ import annotations
@@ -7,9 +8,9 @@ from __future__ import annotations
 import numpy as np
 import pybullet as pb
 
-from qdgrasp.perception.camera import Frame
-from qdgrasp.perception.noise import add_depth_noise
+from qdgrasp.platforms.camera import Frame
 from qdgrasp.platforms.config import Camera
+from qdgrasp.platforms.depth_noise import add_depth_noise
 
 NEAR, FAR = 0.05, 4.0
 OPTICAL_TO_GL = np.diag([1.0, -1.0, -1.0, 1.0])  # optical (z fwd, y down) -> OpenGL camera (z back, y up)

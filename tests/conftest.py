@@ -24,6 +24,7 @@ if not _inherited:
 
 from qdgrasp.platforms import available, load_platform  # noqa: E402
 from qdgrasp.platforms.scaffold import new_platform  # noqa: E402
+from qdgrasp.sim.process import SimServerProcess, private_endpoints  # noqa: E402
 
 if not _inherited:
     new_platform(SCAFFOLDED, "template", _scaffold_root)
@@ -53,6 +54,20 @@ def shipped_repertoire(obj: str) -> tuple[str, Path]:
 def needs_platform(name: str):
     """For a test about one platform's own files or numbers (fr3's datasheet limits): skipped where it is absent."""
     return pytest.mark.skipif(name not in PLATFORMS, reason=f"platform '{name}' is not discovered")
+
+
+@pytest.fixture
+def endpoints(platform):
+    """``platform`` on private endpoints (a random LCM port and CAN group, loopback only)."""
+    return private_endpoints(platform)
+
+
+@pytest.fixture
+def server(endpoints):
+    """A sim-server child speaking ``endpoints``' wire protocols, killed after the test."""
+    srv = SimServerProcess(endpoints).start()
+    yield srv
+    srv.kill()
 
 
 @pytest.fixture(scope="session")

@@ -15,15 +15,14 @@ import py_trees
 import pytest
 from py_trees.common import Status
 
-from qdgrasp.objects import load_object
+from qdgrasp.objects import load_object, rest_pose
 from qdgrasp.platforms import available, load_platform
 from qdgrasp.sim.camera import SimCamera
-from qdgrasp.sim.grasp_episode import rest_pose
 from qdgrasp.sim.sim_driver import SimDriver
 from qdgrasp.sim.world import World
+from qdgrasp.skills.context import SkillContext
 from qdgrasp.skills.grasp import behaviours as b
 from qdgrasp.skills.grasp.adapt import adapt
-from qdgrasp.skills.grasp.context import SkillContext
 from qdgrasp.skills.grasp.execution import GraspPlan
 from qdgrasp.skills.grasp.feasibility import FeasibilityFilter
 from qdgrasp.skills.grasp.feasible import adapt_set, feasible_at

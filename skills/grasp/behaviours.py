@@ -19,18 +19,19 @@ from py_trees.common import Status
 from qdgrasp.errors import DriverError, NotFoundError, PerceptionError
 from qdgrasp.skills.grasp.adapt import AdaptError
 from qdgrasp.skills.grasp.flow import AdaptedSet, Candidates, Located, Tried, frozen
-from qdgrasp.skills.grasp.repertoire import Repertoire, RepertoireError
+from qdgrasp.skills.grasp.repertoire import Repertoire, RepertoireError, mission_repertoire
+from qdgrasp.skills.grasp.scene import mission_scene
 from qdgrasp.skills.tree import Failure, Leaf, Port, register
 
 if TYPE_CHECKING:  # the leaves import what they compute with when they run: loading a tree stays light (no torch)
-    from qdgrasp.perception.camera import Frame
     from qdgrasp.perception.pose import PoseEstimate
+    from qdgrasp.platforms.camera import Frame
     from qdgrasp.platforms.trajectory import JointTrajectory
-    from qdgrasp.skills.grasp.context import SkillContext
+    from qdgrasp.skills.context import SkillContext
     from qdgrasp.skills.grasp.execution import GraspPlan
 
 DETECTION = "qdgrasp.perception.detect:Detection"
-FRAME = "qdgrasp.perception.camera:Frame"
+FRAME = "qdgrasp.platforms.camera:Frame"
 GRASP_PLAN = "qdgrasp.skills.grasp.execution:GraspPlan"
 
 HOME_TOLERANCE = 0.02  # rad: already home
@@ -42,7 +43,7 @@ class SkillLeaf(Leaf):
     work ``keep``s is written however the work ends (a record of what was attempted)."""
 
     def initialise(self) -> None:
-        from qdgrasp.skills.grasp.context import SkillContext
+        from qdgrasp.skills.context import SkillContext
 
         self._kept: dict[str, Any] = {}
         if not isinstance(self.context, SkillContext):
@@ -82,7 +83,7 @@ class MotionLeaf(SkillLeaf):
     """A leaf that moves the robot: a halt stops the motion; a driver error fails it with ``driver_fault``."""
 
     def cancel(self) -> None:
-        from qdgrasp.skills.grasp.context import SkillContext
+        from qdgrasp.skills.context import SkillContext
 
         if isinstance(self.context, SkillContext):
             self.ctx.driver.stop()
@@ -222,7 +223,7 @@ class SelectRepertoire(SkillLeaf):
         except (NotFoundError, PerceptionError) as exc:
             raise Failure("unknown_object", str(exc)) from None
         try:
-            rep = self.ctx.repertoire(name)
+            rep = mission_repertoire(self.ctx, name)
         except (RepertoireError, NotFoundError, PerceptionError) as exc:
             raise Failure("no_repertoire", str(exc)) from None
         progress(f"{rep.object}: {len(rep)} trajectories")
@@ -333,7 +334,7 @@ class Plan(SkillLeaf):
         tried = (previous if previous is not None and previous.candidates is cands else Tried(cands)).plus(cand.index)
         self.keep("tried", tried)  # a trajectory that fails to plan counts as tried too
         t = rep.trajectories[cand.index]
-        checker = self.ctx.grasp_scene(rep.object, cands.pose, t.synergy)
+        checker = mission_scene(self.ctx, rep.object, cands.pose, t.synergy)
         try:
             q_now = self.ctx.driver.read_state().q
             plan = make_plan(checker, cand.verdict, t.closing_index, t.synergy, q_now, self.ctx.scale)
@@ -361,7 +362,7 @@ class Execute(MotionLeaf):
             approach = plan.approach
             q = self.ctx.driver.read_state().q
             if deviation(approach, q) > MAX_BEND:  # the arm is elsewhere: plan the approach from here
-                scene = plan.scene if plan.scene is not None else self.ctx.collision_scene()  # the scene Plan used
+                scene = plan.scene if plan.scene is not None else mission_scene(self.ctx)  # the scene Plan used
                 try:
                     approach = plan_approach(scene, q, approach.q[-1], scale=self.ctx.scale)
                 except PlanningError as exc:
@@ -458,7 +459,7 @@ class ReturnHome(MotionLeaf):
                 progress("already there")
                 return
             try:
-                traj = plan_approach(self.ctx.collision_scene(), q, goal, scale=self.ctx.scale)
+                traj = plan_approach(mission_scene(self.ctx), q, goal, scale=self.ctx.scale)
             except PlanningError as exc:
                 raise Failure("no_plan", f"return {self.read('configuration')}: {exc}") from None
             self.run_motion(traj, f"return {self.read('configuration')}", progress, cancelled)
@@ -493,7 +494,7 @@ class MoveObject(MotionLeaf):
             q = self.ctx.driver.read_state().q
             q_above = _ik(kin, above, q, "above the place pose")
             q_place = _ik(kin, at, q_above, "the place pose")
-            checker = self.ctx.collision_scene()
+            checker = mission_scene(self.ctx)
             try:
                 carry = plan_approach(checker, q, q_above, scale=self.ctx.scale)
             except PlanningError as exc:

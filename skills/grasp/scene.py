@@ -39,3 +39,9 @@ def collision_scene(
     if synergy is not None:
         checker.set_gripper(platform.gripper.posture(synergy, 0.0))
     return checker
+
+
+def mission_scene(ctx, obj: str | None = None, T_W_O=None, synergy: str | None = None) -> CollisionChecker:
+    """``collision_scene`` for a mission's context (its platform and table): the scene every grasp behaviour uses,
+    with the hand pre-shaped for ``synergy`` when given (a grasp's approach is planned with the hand open)."""
+    return collision_scene(ctx.platform, ctx.table_height, obj, T_W_O, synergy)

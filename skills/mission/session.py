@@ -12,7 +12,7 @@ import numpy as np
 from qdgrasp.errors import QDGraspError
 from qdgrasp.objects import load_object
 from qdgrasp.platforms import Platform, load_platform
-from qdgrasp.skills.grasp.context import SkillContext
+from qdgrasp.skills.context import SkillContext
 from qdgrasp.skills.grasp.feasibility import FeasibilityFilter
 from qdgrasp.skills.grasp.feasible import feasible_at
 from qdgrasp.skills.grasp.repertoire import find_repertoire
@@ -69,7 +69,7 @@ def reachable_pose(
     platform: Platform, obj_name: str, rng: np.random.Generator, tries: int = 60, stop: StopRequest | None = None
 ) -> np.ndarray:
     """A random resting pose near the repertoire's training pose at which some of its trajectories are feasible."""
-    from qdgrasp.sim.grasp_episode import rest_pose
+    from qdgrasp.objects import rest_pose
 
     rep = find_repertoire(platform, obj_name)
     obj = load_object(obj_name)
@@ -134,8 +134,8 @@ def open_session(
 
 
 def _open(session: Session, mission: Mission, gui, seed, artefacts, detector, stop: StopRequest, camera) -> None:
+    from qdgrasp.objects import rest_pose
     from qdgrasp.sim.camera import SimCamera
-    from qdgrasp.sim.grasp_episode import rest_pose
     from qdgrasp.sim.world import World
 
     platform, w, closers = session.platform, mission.world, session._closers

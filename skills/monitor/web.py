@@ -410,18 +410,18 @@ _DRAWN = ("/frame", "/detection", "/estimate", "/adapted", "/candidates", "/choi
 
 
 def _camera_png(view: dict) -> bytes | None:
-    """The newest frame, with the newest estimate drawn (``plot.annotate_estimate``) when it was made from this frame,
-    else with the detected region tinted."""
+    """The newest frame, with the newest estimate drawn (``perception.draw.annotate_estimate``) when it was made
+    from this frame, else with the detected region tinted."""
     import cv2
 
-    from qdgrasp.perception.camera import Frame
+    from qdgrasp.platforms.camera import Frame
 
     frame = view.get("frame")
     if not isinstance(frame, Frame) or frame.rgb is None:
         return None
     estimate, detection = view.get("estimate"), view.get("detection")
     if estimate is not None and getattr(estimate.segment, "mask", np.zeros(0)).shape == frame.depth.shape:
-        from qdgrasp.skills.grasp.plot import annotate_estimate
+        from qdgrasp.perception.draw import annotate_estimate
 
         img = annotate_estimate(frame, estimate)
     else:

@@ -49,7 +49,7 @@ def _sim_servers(tag: str) -> list[int]:
     out = []
     for pid in _tagged(tag):
         with contextlib.suppress(OSError):
-            if b"sim-server" in Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0"):
+            if b"qdgrasp.sim.process" in Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0"):
                 out.append(pid)
     return out
 
@@ -352,16 +352,17 @@ def test_executes_fallback_plans_in_the_scene_plan_used(tmp_path):
     import py_trees
     from py_trees.common import Status
 
-    from qdgrasp.objects import load_object
+    from qdgrasp.objects import load_object, rest_pose
     from qdgrasp.platforms.trajectory import JointTrajectory
-    from qdgrasp.sim.grasp_episode import rest_pose
     from qdgrasp.sim.sim_driver import SimDriver
     from qdgrasp.sim.world import World
+    from qdgrasp.skills.context import SkillContext
     from qdgrasp.skills.grasp.adapt import adapt
     from qdgrasp.skills.grasp.behaviours import MAX_BEND
-    from qdgrasp.skills.grasp.context import SkillContext
     from qdgrasp.skills.grasp.execution import make_plan
     from qdgrasp.skills.grasp.feasibility import FeasibilityFilter
+    from qdgrasp.skills.grasp.repertoire import mission_repertoire
+    from qdgrasp.skills.grasp.scene import mission_scene
     from qdgrasp.skills.tree import build, load_tree
 
     platform = load_platform(_platform())
@@ -373,8 +374,8 @@ def test_executes_fallback_plans_in_the_scene_plan_used(tmp_path):
     driver.connect()
     try:
         ctx = SkillContext(platform, driver, camera=None, world=world)
-        rep = ctx.repertoire("mug")
-        filt = FeasibilityFilter(platform, ctx.collision_scene("mug", T), object_body="object")
+        rep = mission_repertoire(ctx, "mug")
+        filt = FeasibilityFilter(platform, mission_scene(ctx, "mug", T), object_body="object")
         q_now = driver.read_state().q
         verdicts = filt.filter_batch(
             [adapt(t.tcp_poses, rep.T_W_Osim, T) for t in rep.trajectories],
@@ -384,14 +385,14 @@ def test_executes_fallback_plans_in_the_scene_plan_used(tmp_path):
         )
         k = next(i for i, v in enumerate(verdicts) if v.feasible)
         t = rep.trajectories[k]
-        plan = make_plan(ctx.grasp_scene("mug", T, t.synergy), verdicts[k], t.closing_index, t.synergy, q_now)
+        plan = make_plan(mission_scene(ctx, "mug", T, t.synergy), verdicts[k], t.closing_index, t.synergy, q_now)
         # the carried scene has the mug: the hand moved into the mug's middle collides there, not in a bare scene
         kin = platform.kinematics()
         T_in = kin.fk(verdicts[k].q[0])
         T_in[:3, 3] = T[:3, :3] @ mug.mesh.centroid + T[:3, 3]
         ik = kin.ik(T_in, verdicts[k].q[0])
         assert ik.success
-        assert plan.scene.in_collision(ik.q) and not ctx.collision_scene().in_collision(ik.q)
+        assert plan.scene.in_collision(ik.q) and not mission_scene(ctx).in_collision(ik.q)
         # the arm elsewhere: Execute's fallback plans the approach; every configuration it passes is collision-free
         lim = platform.limits
         away = q_now.copy()
