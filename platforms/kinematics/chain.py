@@ -7,14 +7,14 @@ pinocchio model it is built from, and the tests check that both agree to 1e-12.
 
 from __future__ import annotations
 
-import os
-
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # read when numba's OpenMP pool starts (first parallel call)
 import numba as nb
 import numpy as np
 import pinocchio as pin
 
-nb.set_num_threads(max(1, min(nb.config.NUMBA_NUM_THREADS, len(os.sched_getaffinity(0)))))
+from qdgrasp import threads
+
+threads.configure_numba()  # qdgrasp/threads.py: numba threads = the cores, passive OpenMP waits
+
 PARALLEL_MIN = 16  # IK targets: a smaller batch runs a serially compiled kernel (solver.py's docstring says why)
 
 _AXES = {"X": (1.0, 0.0, 0.0), "Y": (0.0, 1.0, 0.0), "Z": (0.0, 0.0, 1.0)}
