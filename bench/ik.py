@@ -2,10 +2,12 @@
 
 Single solves (one call per target) and one batch of 10,000 targets; random reachable targets are the FK of
 uniform random configurations within the limits. The baseline, run in the same process, is the textbook pinocchio
-closed-loop IK a user would write by hand (damped least squares, Python loop, clip to limits, random restarts).
-Success: within 1 mm and 1 degree, no limit violated (checked here with pinocchio FK, not the solver's word).
+closed-loop IK a user would write by hand (damped least squares, Python loop, clip to limits, random restarts), and
+TRAC-IK (``pytracik``, the ``bench`` extra: KDL's Newton + SQP in C++, "Speed" mode, 5 ms timeout, the same limits,
+seeded at home like ours) on the same targets. Success: within 1 mm and 1 degree, no limit violated (checked here
+with pinocchio FK, not the solver's word).
 
-    python bench/ik.py [--platforms fr3,ur5_sih] [--single 1000] [--batch 10000] [--load] [--out docs/bench/ik.json]
+    python bench/ik.py [--platforms fr3,ur5_sih] [--single 1000] [--batch 10000] [--load] [--out runs/bench/ik.json]
 
 ``--load`` starts 2 busy processes (pure Python spin loops, one per core of the 2-core reference machine) for the
 whole run, and ends them after: the single-solve times of a loaded machine (a test suite or a training beside).
@@ -14,21 +16,50 @@ whole run, and ends them after: the single-solve times of a loaded machine (a te
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
-import multiprocessing as mp
 import os
-import platform as host
+import sys
 import time
 from datetime import date
+from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
+from scipy.spatial.transform import Rotation
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _load import busy, cpu_model
 
 from qdgrasp.platforms import load_platform
 from qdgrasp.platforms.kinematics.pinocchio_backend import build_arm_model
 
-TRAC_IK = {"fr3": "99.9% / 0.37 ms (Panda)", "ur5_sih": "99.2% / 0.37 ms (UR5)"}
+BASELINES = ("baseline", "tracik")  # run in the same process, on the same targets
+
+
+class TracIK:
+    """TRAC-IK on the platform's merged URDF, base link to the TCP's link; the TCP offset and base pose applied."""
+
+    def __init__(self, p, lower, upper, timeout=0.005):
+        import pytracik
+
+        self._pt = pytracik
+        tcp = p.config.arm.tcp
+        urdf = p.description.urdf_path.read_text()
+        self.solver = pytracik.TRAC_IK(
+            p.config.robot.base_links[0], tcp.link, urdf, timeout, 1e-5, pytracik.SolveType.Speed
+        )
+        if pytracik.get_num_joints(self.solver) != len(lower):
+            raise ValueError(f"TRAC-IK chain {p.config.robot.base_links[0]} -> {tcp.link}: not the arm's joints")
+        pytracik.set_joint_limits(self.solver, lower, upper)
+        self.B_W = np.linalg.inv(p.T_W_B)
+        self.off_inv = np.linalg.inv(tcp.offset.matrix())
+        self.seed = p.home
+
+    def ik(self, T: np.ndarray) -> np.ndarray:
+        T_link = self.B_W @ T @ self.off_inv
+        x, y, z, w = Rotation.from_matrix(T_link[:3, :3]).as_quat()
+        r = self._pt.ik(self.solver, self.seed, *T_link[:3, 3], x, y, z, w)
+        return np.asarray(r[1:]) if r[0] >= 0 else np.full(len(self.seed), np.nan)
 
 
 def baseline_ik(model, data, fid, T_W_B, T_target, q0, lower, upper, rng, iters=200, restarts=10):
@@ -50,11 +81,13 @@ def baseline_ik(model, data, fid, T_W_B, T_target, q0, lower, upper, rng, iters=
 
 
 def verify(kin, q, T) -> np.ndarray:
-    Ts = kin.fk(np.atleast_2d(q))
+    finite = np.isfinite(np.atleast_2d(q)).all(axis=1)  # NaN: the solver reported no solution
+    q = np.where(finite[:, None], np.atleast_2d(q), kin.lower)
+    Ts = kin.fk(q)
     pos = np.linalg.norm(Ts[:, :3, 3] - T[:, :3, 3], axis=1)
     cos = (np.trace(np.swapaxes(Ts[:, :3, :3], 1, 2) @ T[:, :3, :3], axis1=1, axis2=2) - 1) / 2
     ang = np.arccos(np.clip(cos, -1, 1))
-    return (pos < 1e-3) & (ang < np.radians(1)) & kin.within_limits(np.atleast_2d(q))
+    return finite & (pos < 1e-3) & (ang < np.radians(1)) & kin.within_limits(np.atleast_2d(q))
 
 
 def bench_platform(name: str, n_single: int, n_batch: int, backends: list[str]) -> list[dict]:
@@ -64,8 +97,8 @@ def bench_platform(name: str, n_single: int, n_batch: int, backends: list[str]) 
     T_all = ref.fk(rng.uniform(ref.lower, ref.upper, (max(n_single, n_batch), ref.n)))
     rows = []
     ref.ik(T_all[0])  # compile
-    for backend in ["baseline", *backends]:
-        n = n_single if backend in ("baseline", "pinocchio") else max(100, n_single // 5)
+    for backend in [*BASELINES, *backends]:
+        n = n_single if backend in (*BASELINES, "pinocchio") else max(100, n_single // 5)
         T = T_all[:n]
         times, qs = [], []
         if backend == "baseline":
@@ -75,6 +108,12 @@ def bench_platform(name: str, n_single: int, n_batch: int, backends: list[str]) 
             for Ti in T:
                 t0 = time.perf_counter()
                 qs.append(baseline_ik(model, data, fid, p.T_W_B, Ti, p.home, ref.lower, ref.upper, brng))
+                times.append(time.perf_counter() - t0)
+        elif backend == "tracik":
+            solver = TracIK(p, ref.lower, ref.upper)
+            for Ti in T:
+                t0 = time.perf_counter()
+                qs.append(solver.ik(Ti))
                 times.append(time.perf_counter() - t0)
         else:
             kin = p.kinematics(backend)
@@ -95,7 +134,7 @@ def bench_platform(name: str, n_single: int, n_batch: int, backends: list[str]) 
         }
         rows.append(row)
         print(_fmt(row), flush=True)
-        if backend != "baseline" and n_batch:
+        if backend not in BASELINES and n_batch:
             nb = max(100, n_batch // 50) if backend == "pybullet" else n_batch  # pybullet: ~25 solves/s
             kin = p.kinematics(backend)
             t0 = time.perf_counter()
@@ -118,42 +157,19 @@ def bench_platform(name: str, n_single: int, n_batch: int, backends: list[str]) 
     return rows
 
 
-def _spin(stop) -> None:
-    while not stop.is_set():
-        sum(range(10_000))
-
-
-@contextlib.contextmanager
-def busy(n: int):
-    """``n`` processes spinning on a core each until the block ends (bounded: they stop with it)."""
-    ctx = mp.get_context("spawn")
-    stop = ctx.Event()
-    procs = [ctx.Process(target=_spin, args=(stop,), daemon=True) for _ in range(n)]
-    for p in procs:
-        p.start()
-    try:
-        yield
-    finally:
-        stop.set()
-        for p in procs:
-            p.join(5)
-            if p.is_alive():
-                p.kill()
-
-
 def _fmt(r: dict) -> str:
     med = "-" if r["median_ms"] is None else f"{r['median_ms']:.3f}"
     p95 = "-" if r["p95_ms"] is None else f"{r['p95_ms']:.3f}"
     return (
         f"| {r['platform']} | {r['backend']} | {r['mode']} | {r['targets']} | {100 * r['success']:.2f}% | "
-        f"{med} | {p95} | {r['solves_per_s']:.0f} | {TRAC_IK.get(r['platform'], '')} |"
+        f"{med} | {p95} | {r['solves_per_s']:.0f} |"
     )
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--platforms", default="fr3,ur5_sih")
-    ap.add_argument("--backends", default="pinocchio,placo,pybullet")
+    ap.add_argument("--backends", default="pinocchio,placo,pybullet", help="ours; the baselines always run")
     ap.add_argument("--single", type=int, default=1000)
     ap.add_argument("--batch", type=int, default=10000)
     ap.add_argument("--load", action="store_true", help="run with 2 busy processes beside it")
@@ -165,22 +181,21 @@ def main() -> None:
 
 def _main(args) -> None:
     load = "2 busy processes beside it" if args.load else "no added load"
-    print(f"IK benchmark, {date.today()}, {host.processor() or host.machine()}, {os.cpu_count()} CPUs, {load}")
+    print(f"IK benchmark, {date.today()}, {cpu_model()}, {os.cpu_count()} CPUs, {load}")
     print(f"load average at start: {os.getloadavg()[0]:.2f}")
-    print("| platform | backend | mode | targets | success | median ms | p95 ms | solves/s | TRAC-IK (published) |")
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("| platform | backend | mode | targets | success | median ms | p95 ms | solves/s |")
+    print("|---|---|---|---|---|---|---|---|")
     rows = []
     for name in args.platforms.split(","):
         rows += bench_platform(name, args.single, args.batch, args.backends.split(","))
     for name in args.platforms.split(","):
-        base = next(r for r in rows if r["platform"] == name and r["backend"] == "baseline")
+        base = next(r for r in rows if r["platform"] == name and r["backend"] == "tracik")
         for r in rows:
-            if r["platform"] == name and r["backend"] != "baseline":
-                print(
-                    f"{name} {r['backend']} {r['mode']}: {r['solves_per_s'] / base['solves_per_s']:.1f}x the "
-                    f"baseline's solves/s"
-                )
+            if r["platform"] == name and r["backend"] != "tracik":
+                ratio = r["solves_per_s"] / base["solves_per_s"]
+                print(f"{name} {r['backend']} {r['mode']}: {ratio:.1f}x TRAC-IK's solves/s")
     if args.out:
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
         with open(args.out, "w") as f:
             json.dump({"date": str(date.today()), "cpus": os.cpu_count(), "load": args.load, "rows": rows}, f, indent=2)
 
