@@ -2,19 +2,26 @@
 stage and the tree's tick overhead, per platform, over random reachable poses; beside the paper's ~0.61 success on
 real robots, which is the reference: no simulated run of the paper's system exists to run here.
 
-    python bench/grasp.py --runs 50 --out docs/bench/grasp.json
+    python bench/grasp.py --runs 50 [--out FILE.json] [--missions DIR]
+
+Each run gets its own folder, runs/bench/grasp-<UTC time>-<pid>/, holding the missions' logs and, unless ``--out``
+names another file, results.json: two runs never share a folder and nothing committed is overwritten.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform as host
-import tempfile
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _load import cpu_model
 
 from qdgrasp.skills.mission import Executive, Mission
 
@@ -73,18 +80,21 @@ def run(platform: str, obj: str, runs: int, runs_dir: Path) -> dict:
     }
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--platforms", default="fr3,ur5_sih")
     ap.add_argument("--object", default="mug")
     ap.add_argument("--runs", type=int, default=50)
-    ap.add_argument("--out", default="runs/bench_grasp.json", help="results file (published: docs/bench/grasp.json)")
-    ap.add_argument("--missions", help="folder for the missions' run folders (default: a new temporary one)")
-    args = ap.parse_args()
-    missions = Path(args.missions or tempfile.mkdtemp(prefix="qdgrasp-bench-grasp-"))
+    ap.add_argument("--out", help="results file (default: results.json in this run's own folder under runs/bench/)")
+    ap.add_argument("--missions", help="folder for the missions' run folders (default: this run's own folder)")
+    args = ap.parse_args(argv)
+    run_dir = Path("runs") / "bench" / f"grasp-{time.strftime('%Y%m%d-%H%M%S', time.gmtime())}-{os.getpid()}"
+    missions = Path(args.missions) if args.missions else run_dir
+    missions.mkdir(parents=True, exist_ok=True)
+    out_path = Path(args.out) if args.out else run_dir / "results.json"
     print(f"missions' logs and artefacts in {missions}", flush=True)
     out = {
-        "machine": f"{host.node()} ({host.processor() or host.machine()}), {host.python_version()}",
+        "machine": f"{host.node()} ({cpu_model()}), {host.python_version()}",
         "date": time.strftime("%Y-%m-%d"),
         "command": f"python bench/grasp.py --runs {args.runs}",
         "results": [],
@@ -96,9 +106,10 @@ def main() -> None:
             f"{p}: success {res['success']:.0%} over {args.runs} poses (paper, real robots: {PAPER_SUCCESS:.0%}); "
             f"median {res['task_s_median']} s per grasp task; tick {res['tick_ms_mean']:.2f} ms"
         )
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text(json.dumps(out, indent=2))
-    print(f"wrote {args.out}")
+    out_path.parent.mkdir(parents=True, exist_ok=True)
+    out_path.write_text(json.dumps(out, indent=2))
+    print(f"wrote {out_path}")
+    return out
 
 
 if __name__ == "__main__":
