@@ -1,0 +1,387 @@
+"""Every benchmark bench/all.py runs: its command at the documented ("full") and the quick size, and how its result
+file reads as measures (ours beside the baseline run in the same process).
+
+A measure: ``(name, unit, ours, baseline, kind)``; ``kind`` is "time" (lower is better), "rate" (higher is better)
+or "accuracy" (higher is better, not expected to change with load). Each benchmark script writes one JSON file
+(``{out}``) or folder (``{outdir}``); nothing here measures, it only reads.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from statistics import median
+
+Measure = tuple[str, str, float | None, float | None, str]
+
+
+@dataclass(frozen=True)
+class Bench:
+    name: str
+    title: str
+    command: list[str]  # argv after the interpreter; {out} / {outdir} are replaced
+    full: list[str]
+    quick: list[str]
+    baseline: str  # what the baseline column is
+    measures: Callable[[Path], list[Measure]]  # from the output path
+    result_file: str = ""  # inside {outdir}, for benchmarks that write a folder
+
+
+def _json(path: Path) -> dict:
+    return json.loads(path.read_text())
+
+
+def _ik(path: Path) -> list[Measure]:
+    rows = _json(path)["rows"]
+    out: list[Measure] = []
+    for plat in dict.fromkeys(r["platform"] for r in rows):
+        pick = {(r["backend"], r["mode"]): r for r in rows if r["platform"] == plat}
+        ours, trac, clik = pick.get(("pinocchio", "single")), pick.get(("tracik", "single")), pick["baseline", "single"]
+        if ours and trac:
+            out.append(
+                (f"{plat} single solve, median (vs TRAC-IK)", "ms", ours["median_ms"], trac["median_ms"], "time")
+            )
+            out.append((f"{plat} single solve, p95 (vs TRAC-IK)", "ms", ours["p95_ms"], trac["p95_ms"], "time"))
+            out.append(
+                (
+                    f"{plat} success 1 mm / 1° (vs TRAC-IK)",
+                    "%",
+                    100 * ours["success"],
+                    100 * trac["success"],
+                    "accuracy",
+                )
+            )
+            out.append(
+                (f"{plat} single solve, median (vs CLIK loop)", "ms", ours["median_ms"], clik["median_ms"], "time")
+            )
+        batch = pick.get(("pinocchio", "batch"))
+        if batch and trac:
+            out.append(
+                (
+                    f"{plat} batch solves/s (vs TRAC-IK looped)",
+                    "1/s",
+                    batch["solves_per_s"],
+                    trac["solves_per_s"],
+                    "rate",
+                )
+            )
+    return out
+
+
+def _plan(path: Path) -> list[Measure]:
+    d = _json(path)
+    out: list[Measure] = []
+    for kind, label in (("free", "straight goal"), ("box", "box on the straight line")):
+        o, b = d[f"ours_{kind}"]["median"], d[f"baseline_{kind}"]["median"]
+        if o and b:
+            out.append((f"plan, {label}, median", "ms", 1e3 * o["plan_s"], 1e3 * b["plan_s"], "time"))
+            out.append((f"executed motion, {label}, median", "s", o["duration_s"], b["duration_s"], "time"))
+    return out
+
+
+def _sim(path: Path) -> list[Measure]:
+    d = _json(path)
+    return [
+        (
+            "steps/s, our world with arm control (vs bare pybullet)",
+            "1/s",
+            d["world_with_arm_control_steps_per_s"],
+            d["baseline_bare_steps_per_s"],
+            "rate",
+        ),
+        (
+            "steps/s, our world at rest (vs bare pybullet)",
+            "1/s",
+            d["world_steps_per_s"],
+            d["baseline_bare_steps_per_s"],
+            "rate",
+        ),
+        (
+            "steps/s, object sleeping (vs bare pybullet)",
+            "1/s",
+            d["world_object_sleeping_steps_per_s"],
+            d["baseline_bare_steps_per_s"],
+            "rate",
+        ),
+        ("RGB-D frame 320x240, D435 noise", "ms", d["render_320x240_ms_median"], None, "time"),
+        ("RGB-D frame 640x480, D435 noise", "ms", d["render_640x480_ms_median"], None, "time"),
+    ]
+
+
+def _track(path: Path) -> list[Measure]:
+    d = _json(path)
+    return [
+        (
+            "per frame, median (vs locate every frame), rendering excluded",
+            "ms",
+            d["tracker_ms_median"],
+            d["locate_ms_median"],
+            "time",
+        ),
+        ("mean drift of the centre", "mm", d["mean_drift_mm"], None, "accuracy_lower"),
+        ("frame rendering, median (not in either)", "ms", d["render_ms_median"], None, "time"),
+    ]
+
+
+def _perception(path: Path) -> list[Measure]:
+    s = _json(path / "summary.json")
+    rows = [json.loads(line) for line in (path / "scenes.jsonl").read_text().splitlines() if line]
+    pca = [r["pca_icp_s"] for r in rows if "pca_icp_s" in r]
+    return [
+        (
+            "estimate, median (vs PCA + ICP on true pixels)",
+            "s",
+            s["runtime_median_s"],
+            median(pca) if pca else None,
+            "time",
+        ),
+        (
+            "top-1 success (vs PCA + ICP on true pixels)",
+            "%",
+            100 * s["top1"],
+            100 * s["pca_icp_top1"] if s["pca_icp_top1"] is not None else None,
+            "accuracy",
+        ),
+        ("top-K success", "%", 100 * s["topk"], None, "accuracy"),
+    ]
+
+
+def _collision(path: Path) -> list[Measure]:
+    d = _json(path)
+    return [
+        ("one check, median (vs every pair exactly)", "us", d["broad_phase_us"], d["exhaustive_us"], "time"),
+        ("verdict agreement", "%", 100 * d["agreement"], None, "accuracy"),
+    ]
+
+
+def _filter(path: Path) -> list[Measure]:
+    out: list[Measure] = []
+    for r in _json(path).get("rows", []):
+        tag = f"{r['platform']} {r['kind']}, {r['pairs']} pairs"
+        out.append(
+            (f"{tag} (vs filter_reference, scaled)", "s", r["batched_s"], r["filter_reference_s_scaled"], "time")
+        )
+        out.append(
+            (f"{tag}, one branch (vs filter_reference)", "s", r["one_branch_s"], r["filter_reference_s_scaled"], "time")
+        )
+        out.append(
+            (
+                f"{tag}, agreement with the independent reference",
+                "%",
+                100 * r["agreement_independent"],
+                None,
+                "accuracy",
+            )
+        )
+    return out
+
+
+def _qd_cost(path: Path) -> list[Measure]:
+    d = _json(path)
+    out: list[Measure] = []
+    if "per_core" in d:
+        pc = d["per_core"]
+        out.append(
+            (
+                "evaluations/s per core (vs the previous episode)",
+                "1/s",
+                pc["after"]["evals_per_s"],
+                pc["before"]["evals_per_s"],
+                "rate",
+            )
+        )
+    if "two_cores" in d:
+        tc = d["two_cores"]
+        out.append(
+            (
+                "successful cells per minute, 2 workers (vs the previous episode)",
+                "1/min",
+                median(r["cells_per_min"] for r in tc["after"]),
+                median(r["cells_per_min"] for r in tc["before"]),
+                "rate",
+            )
+        )
+    return out
+
+
+def _grasp(path: Path) -> list[Measure]:
+    out: list[Measure] = []
+    for r in _json(path)["results"]:
+        out.append(
+            (
+                f"{r['platform']} success (sim truth; paper's real robots 61 %)",
+                "%",
+                100 * r["success"],
+                None,
+                "accuracy",
+            )
+        )
+        out.append((f"{r['platform']} grasp task, median", "s", r["task_s_median"], None, "time"))
+        out.append((f"{r['platform']} tick, mean", "ms", r["tick_ms_mean"], None, "time"))
+    return out
+
+
+def _transport(path: Path) -> list[Measure]:
+    d = _json(path)
+    s, m = d["lcm_stream"], d["lcm_memq_baseline"]
+    return [
+        ("status latency, median (vs LCM memq://)", "ms", s["latency_ms_median"], m["latency_ms_median"], "time"),
+        ("status latency, p99 (vs LCM memq://)", "ms", s["latency_ms_p99"], m["latency_ms_p99"], "time"),
+        ("status loss", "%", 100 * s["status_loss"], None, "accuracy_lower"),
+        ("CAN round trip, median", "ms", d["can_udp_multicast"]["rtt_ms_median"], None, "time"),
+    ]
+
+
+def _limits(path: Path) -> list[Measure]:
+    rows = _json(path)["rows"]
+    out: list[Measure] = []
+    for label in ("10 s, 10 ms waypoints", "100 s, 10 ms waypoints", "3600 s, 10 ms waypoints"):
+        r = [x for x in rows if x.get("trajectory") == label]
+        if r:
+            r = r[-1]  # pass 2: the warm process
+            old = r["old_s"] if r["old_s"] == r["old_s"] else None  # NaN: not run
+            out.append(
+                (
+                    f"check {label.split(',')[0]} trajectory (vs the old sampled check)",
+                    "ms",
+                    1e3 * r["exact_s"],
+                    None if old is None else 1e3 * old,
+                    "time",
+                )
+            )
+    return out
+
+
+def _faults(path: Path) -> list[Measure]:
+    return [
+        (f"{k.split('/')[0]}: fault to stop, median", "ms", v["median_ms"], None, "time")
+        for k, v in _json(path)["stops"].items()
+    ]
+
+
+BENCHES = [
+    Bench(
+        "ik",
+        "IK",
+        ["bench/ik.py", "--out", "{out}"],
+        ["--single", "1000", "--batch", "10000"],
+        ["--single", "200", "--batch", "2000", "--backends", "pinocchio"],
+        "TRAC-IK / CLIK loop",
+        _ik,
+    ),
+    Bench(
+        "plan",
+        "Approach planning",
+        ["bench/plan.py", "--out", "{out}"],
+        ["--queries", "30"],
+        ["--queries", "12"],
+        "plain OMPL RRTConnect",
+        _plan,
+    ),
+    Bench(
+        "sim",
+        "Simulation",
+        ["bench/sim.py", "--out", "{out}"],
+        ["--steps", "20000", "--rounds", "10"],
+        ["--steps", "4000", "--rounds", "4", "--frames", "3"],
+        "bare pybullet",
+        _sim,
+    ),
+    Bench(
+        "collision",
+        "Collision check",
+        ["bench/collision.py", "--out", "{out}"],
+        ["--configs", "2000", "--rounds", "5"],
+        ["--configs", "400", "--rounds", "4"],
+        "every pair, exact",
+        _collision,
+    ),
+    Bench(
+        "track",
+        "Tracking",
+        ["bench/track.py", "--out", "{out}"],
+        ["--frames", "300", "--stride", "10"],
+        ["--frames", "40", "--stride", "10"],
+        "locate every frame",
+        _track,
+    ),
+    Bench(
+        "perception",
+        "Pose estimation",
+        ["-m", "qdgrasp.skills.cli", "bench", "perception", "--out", "{outdir}", "--track-frames", "0"],
+        ["--scenes", "200"],
+        ["--scenes", "10"],
+        "PCA + ICP on true pixels",
+        _perception,
+        result_file="summary.json",
+    ),
+    Bench(
+        "filter",
+        "Feasibility filter",
+        ["bench/filter.py", "--out", "{out}"],
+        ["--repeat", "3", "--reference-sample", "500", "--independent-sample", "300"],
+        [
+            "--platforms",
+            "fr3",
+            "--kinds",
+            "translation",
+            "--grid",
+            "20",
+            "--repeat",
+            "1",
+            "--reference-sample",
+            "50",
+            "--independent-sample",
+            "20",
+        ],
+        "filter_reference",
+        _filter,
+    ),
+    Bench(
+        "qd_cost",
+        "QD evaluation cost",
+        ["bench/qd_cost.py", "--out", "{out}"],
+        ["--agree", "120", "--rounds", "4", "--chunk", "50", "--cells-budget", "400"],
+        ["--skip", "agree,cells", "--rounds", "2", "--chunk", "15"],
+        "the previous episode",
+        _qd_cost,
+    ),
+    Bench(
+        "grasp",
+        "Grasp missions",
+        ["bench/grasp.py", "--out", "{out}"],
+        ["--runs", "50"],
+        ["--platforms", "fr3", "--runs", "2"],
+        "(paper's real robots, not a run)",
+        _grasp,
+    ),
+    Bench(
+        "transport",
+        "Transports",
+        ["bench/transport.py", "--out", "{out}"],
+        ["--seconds", "10"],
+        ["--seconds", "3", "--frames", "500"],
+        "LCM memq://",
+        _transport,
+    ),
+    Bench(
+        "limits",
+        "Motion limit check",
+        ["bench/limits.py", "--out", "{out}"],
+        [],
+        ["--repeat", "3", "--old-max-duration", "10"],
+        "old sampled check",
+        _limits,
+    ),
+    Bench(
+        "faults",
+        "Fault to stop",
+        ["bench/faults.py", "--load", "idle", "--hold-minutes", "0", "--out", "{out}"],
+        [],
+        ["--scenarios", "hand_fault,second_publisher", "--trials", "5"],
+        "-",
+        _faults,
+    ),
+]
