@@ -25,16 +25,22 @@ class Bench:
     full: list[str]
     quick: list[str]
     baseline: str  # what the baseline column is
-    measures: Callable[[Path], list[Measure]]  # from the output path
+    measures: Callable[[dict], list[Measure]]  # from the result as stored
     result_file: str = ""  # inside {outdir}, for benchmarks that write a folder
 
 
-def _json(path: Path) -> dict:
-    return json.loads(path.read_text())
+def read_result(out: Path, result_file: str) -> dict:
+    """The script's result: its JSON file, or for a folder its ``result_file`` plus each JSONL file as a list."""
+    if not result_file:
+        return json.loads(out.read_text())
+    result = json.loads((out / result_file).read_text())
+    for f in sorted(out.glob("*.jsonl")):
+        result[f.stem] = [json.loads(line) for line in f.read_text().splitlines() if line]
+    return result
 
 
-def _ik(path: Path) -> list[Measure]:
-    rows = _json(path)["rows"]
+def _ik(d: dict) -> list[Measure]:
+    rows = d["rows"]
     out: list[Measure] = []
     for plat in dict.fromkeys(r["platform"] for r in rows):
         pick = {(r["backend"], r["mode"]): r for r in rows if r["platform"] == plat}
@@ -70,19 +76,17 @@ def _ik(path: Path) -> list[Measure]:
     return out
 
 
-def _plan(path: Path) -> list[Measure]:
-    d = _json(path)
+def _plan(d: dict) -> list[Measure]:
     out: list[Measure] = []
     for kind, label in (("free", "straight goal"), ("box", "box on the straight line")):
         o, b = d[f"ours_{kind}"]["median"], d[f"baseline_{kind}"]["median"]
         if o and b:
             out.append((f"plan, {label}, median", "ms", 1e3 * o["plan_s"], 1e3 * b["plan_s"], "time"))
-            out.append((f"executed motion, {label}, median", "s", o["duration_s"], b["duration_s"], "time"))
+            out.append((f"executed motion, {label}, median", "s", o["duration_s"], b["duration_s"], "accuracy_lower"))
     return out
 
 
-def _sim(path: Path) -> list[Measure]:
-    d = _json(path)
+def _sim(d: dict) -> list[Measure]:
     return [
         (
             "steps/s, our world with arm control (vs bare pybullet)",
@@ -110,8 +114,7 @@ def _sim(path: Path) -> list[Measure]:
     ]
 
 
-def _track(path: Path) -> list[Measure]:
-    d = _json(path)
+def _track(d: dict) -> list[Measure]:
     return [
         (
             "per frame, median (vs locate every frame), rendering excluded",
@@ -125,10 +128,9 @@ def _track(path: Path) -> list[Measure]:
     ]
 
 
-def _perception(path: Path) -> list[Measure]:
-    s = _json(path / "summary.json")
-    rows = [json.loads(line) for line in (path / "scenes.jsonl").read_text().splitlines() if line]
-    pca = [r["pca_icp_s"] for r in rows if "pca_icp_s" in r]
+def _perception(d: dict) -> list[Measure]:
+    s = d
+    pca = [r["pca_icp_s"] for r in d.get("scenes", []) if "pca_icp_s" in r]
     return [
         (
             "estimate, median (vs PCA + ICP on true pixels)",
@@ -148,17 +150,16 @@ def _perception(path: Path) -> list[Measure]:
     ]
 
 
-def _collision(path: Path) -> list[Measure]:
-    d = _json(path)
+def _collision(d: dict) -> list[Measure]:
     return [
         ("one check, median (vs every pair exactly)", "us", d["broad_phase_us"], d["exhaustive_us"], "time"),
         ("verdict agreement", "%", 100 * d["agreement"], None, "accuracy"),
     ]
 
 
-def _filter(path: Path) -> list[Measure]:
+def _filter(d: dict) -> list[Measure]:
     out: list[Measure] = []
-    for r in _json(path).get("rows", []):
+    for r in d.get("rows", []):
         tag = f"{r['platform']} {r['kind']}, {r['pairs']} pairs"
         out.append(
             (f"{tag} (vs filter_reference, scaled)", "s", r["batched_s"], r["filter_reference_s_scaled"], "time")
@@ -178,8 +179,7 @@ def _filter(path: Path) -> list[Measure]:
     return out
 
 
-def _qd_cost(path: Path) -> list[Measure]:
-    d = _json(path)
+def _qd_cost(d: dict) -> list[Measure]:
     out: list[Measure] = []
     if "per_core" in d:
         pc = d["per_core"]
@@ -206,9 +206,9 @@ def _qd_cost(path: Path) -> list[Measure]:
     return out
 
 
-def _grasp(path: Path) -> list[Measure]:
+def _grasp(d: dict) -> list[Measure]:
     out: list[Measure] = []
-    for r in _json(path)["results"]:
+    for r in d["results"]:
         out.append(
             (
                 f"{r['platform']} success (sim truth; paper's real robots 61 %)",
@@ -223,8 +223,7 @@ def _grasp(path: Path) -> list[Measure]:
     return out
 
 
-def _transport(path: Path) -> list[Measure]:
-    d = _json(path)
+def _transport(d: dict) -> list[Measure]:
     s, m = d["lcm_stream"], d["lcm_memq_baseline"]
     return [
         ("status latency, median (vs LCM memq://)", "ms", s["latency_ms_median"], m["latency_ms_median"], "time"),
@@ -234,8 +233,8 @@ def _transport(path: Path) -> list[Measure]:
     ]
 
 
-def _limits(path: Path) -> list[Measure]:
-    rows = _json(path)["rows"]
+def _limits(d: dict) -> list[Measure]:
+    rows = d["rows"]
     out: list[Measure] = []
     for label in ("10 s, 10 ms waypoints", "100 s, 10 ms waypoints", "3600 s, 10 ms waypoints"):
         r = [x for x in rows if x.get("trajectory") == label]
@@ -254,10 +253,10 @@ def _limits(path: Path) -> list[Measure]:
     return out
 
 
-def _faults(path: Path) -> list[Measure]:
+def _faults(d: dict) -> list[Measure]:
     return [
         (f"{k.split('/')[0]}: fault to stop, median", "ms", v["median_ms"], None, "time")
-        for k, v in _json(path)["stops"].items()
+        for k, v in d["stops"].items()
     ]
 
 
@@ -267,7 +266,7 @@ BENCHES = [
         "IK",
         ["bench/ik.py", "--out", "{out}"],
         ["--single", "1000", "--batch", "10000"],
-        ["--single", "200", "--batch", "2000", "--backends", "pinocchio"],
+        ["--single", "100", "--batch", "2000", "--backends", "pinocchio"],
         "TRAC-IK / CLIK loop",
         _ik,
     ),

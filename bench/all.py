@@ -28,7 +28,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _load import BUSY, busy, git_commit, loadavg, machine, now
-from _registry import BENCHES, Bench
+from _registry import BENCHES, Bench, read_result
 
 from qdgrasp import threads
 
@@ -83,11 +83,8 @@ def run_one(b: Bench, size: str, load: str, logs: Path, timeout: float) -> dict:
     rec["returncode"] = rc
     path = out / b.result_file if b.result_file else out
     if rc == 0 and path.exists():
-        rec["result"] = json.loads(path.read_text())
-        try:
-            rec["measures"] = [list(m) for m in b.measures(out)]
-        except (KeyError, TypeError, ValueError, IndexError) as exc:
-            rec["error"] = f"result not understood: {type(exc).__name__}: {exc}"
+        rec["result"] = read_result(out, b.result_file)
+        measures(b, rec)
     else:
         rec["error"] = f"exit {rc}: " + " | ".join(log.read_text(errors="replace").splitlines()[-5:])
     print(
@@ -95,6 +92,19 @@ def run_one(b: Bench, size: str, load: str, logs: Path, timeout: float) -> dict:
         flush=True,
     )
     return rec
+
+
+def measures(b: Bench, rec: dict) -> list:
+    """The record's measures, read from its stored result (again at every rewrite: the reading may have changed)."""
+    rec.pop("measures", None)
+    if "result" in rec:
+        try:
+            rec["measures"] = [list(m) for m in b.measures(rec["result"])]
+            if rec.get("error", "").startswith("result not understood"):
+                del rec["error"]
+        except (KeyError, TypeError, ValueError, IndexError) as exc:
+            rec["error"] = f"result not understood: {type(exc).__name__}: {exc}"
+    return rec.get("measures", [])
 
 
 # -- tables ------------------------------------------------------------------------------------------------------
@@ -141,11 +151,15 @@ def rows(doc: dict) -> list[dict]:
     return list(by.values())
 
 
+def _commit(c: str | None) -> str:
+    return "?" if not c else c[:10] + (" (with uncommitted changes)" if c.endswith("-dirty") else "")
+
+
 def _run_line(rec: dict) -> str:
     m = rec["machine"]
     t = rec["threads"]
     return (
-        f"{rec['load']}: {rec['date']}, commit {(rec.get('commit') or '?')[:10]}, {m['cpu_model']}, {m['cpus']} CPUs "
+        f"{rec['load']}: {rec['date']}, commit {_commit(rec.get('commit'))}, {m['cpu_model']}, {m['cpus']} CPUs "
         f"({m['affinity']} usable), nice {m['nice']}, background {rec['background']}, load average "
         f"{rec['loadavg_before'][0]} -> {rec['loadavg_after'][0]}, {rec['wall_s']} s; threads: numba "
         f"{t['numba_threads']}, torch {t['torch_threads']}, OMP_WAIT_POLICY {t['OMP_WAIT_POLICY']}"
@@ -226,6 +240,9 @@ def replace_block(text: str, name: str, body: str) -> str:
 
 def write_docs(out_dir: Path, doc_path: Path) -> None:
     docs = {b.name: _read(out_dir / f"{b.name}.json") for b in BENCHES}
+    for b in BENCHES:
+        for rec in (docs[b.name] or {}).get("runs", {}).values():
+            measures(b, rec)
     text = doc_path.read_text()
     text = replace_block(text, "index", index(docs))
     for b in BENCHES:
