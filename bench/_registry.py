@@ -179,6 +179,28 @@ def _filter(d: dict) -> list[Measure]:
     return out
 
 
+def _adapt(d: dict) -> list[Measure]:
+    out: list[Measure] = []
+    for name, o in d["objects"].items():
+        for g in o["grids"]:
+            if g["height"] == 0.0:
+                tag = f"{name} {g['kind']} grid, {g['pairs']} pairs, z = 0"
+                out.append((f"{tag}: adapt + filter", "s", g["seconds"], None, "time"))
+                out.append((f"{tag}: feasible", "%", 100 * g["feasible_fraction"], None, "accuracy"))
+        ex = o.get("execution")
+        if ex and ex.get("executed"):
+            out.append(
+                (
+                    f"{name}: executed success at new poses (vs the same at O_sim), {ex['executed']} grasps",
+                    "%",
+                    100 * ex["success_adapted"],
+                    100 * ex["success_at_O_sim"],
+                    "accuracy",
+                )
+            )
+    return out
+
+
 def _qd_cost(d: dict) -> list[Measure]:
     out: list[Measure] = []
     if "per_core" in d:
@@ -255,8 +277,7 @@ def _limits(d: dict) -> list[Measure]:
 
 def _faults(d: dict) -> list[Measure]:
     return [
-        (f"{k.split('/')[0]}: fault to stop, median", "ms", v["median_ms"], None, "time")
-        for k, v in d["stops"].items()
+        (f"{k.split('/')[0]}: fault to stop, median", "ms", v["median_ms"], None, "time") for k, v in d["stops"].items()
     ]
 
 
@@ -337,6 +358,16 @@ BENCHES = [
         ],
         "filter_reference",
         _filter,
+    ),
+    Bench(
+        "adapt",
+        "Adaptation experiment",
+        ["-m", "qdgrasp.skills.cli", "bench", "adapt", "--platform", "fr3", "--out", "{outdir}"],
+        ["--objects", "mug,power_drill,pudding_box", "--grid", "50", "--execute", "30"],
+        ["--objects", "mug", "--grid", "10", "--heights", "0", "--execute", "3"],
+        "the same grasps at O_sim",
+        _adapt,
+        result_file="adaptation.json",
     ),
     Bench(
         "qd_cost",
