@@ -201,6 +201,17 @@ def _adapt(d: dict) -> list[Measure]:
     return out
 
 
+def _qd(d: dict) -> list[Measure]:
+    out: list[Measure] = [("evaluations/s per core, random genomes", "1/s", d.get("evals_per_s_per_core"), None, "rate")]
+    scs, rand = d.get("me-scs"), d.get("me-rand")
+    if scs and rand:
+        out.append((f"successful cells at {d['budget']} evaluations (vs ME-rand)", "cells", scs["successful_cells"],
+                    rand["successful_cells"], "accuracy"))
+        out.append(("evaluations/s, ME-scs on the workers (vs ME-rand)", "1/s", scs["evals_per_s"],
+                    rand["evals_per_s"], "rate"))
+    return out
+
+
 def _qd_cost(d: dict) -> list[Measure]:
     out: list[Measure] = []
     if "per_core" in d:
@@ -368,6 +379,16 @@ BENCHES = [
         "the same grasps at O_sim",
         _adapt,
         result_file="adaptation.json",
+    ),
+    Bench(
+        "qd",
+        "QD training",
+        ["bench/qd.py", "--out", "{outdir}", "--checkpoints", "{outdir}/checkpoints"],
+        ["--budget", "20000", "--workers", "2"],
+        ["--budget", "100", "--workers", "2"],
+        "ME-rand",
+        _qd,
+        result_file="fr3_mug.json",
     ),
     Bench(
         "qd_cost",
