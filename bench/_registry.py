@@ -202,13 +202,28 @@ def _adapt(d: dict) -> list[Measure]:
 
 
 def _qd(d: dict) -> list[Measure]:
-    out: list[Measure] = [("evaluations/s per core, random genomes", "1/s", d.get("evals_per_s_per_core"), None, "rate")]
+    rate = d.get("evals_per_s_per_core")
+    out: list[Measure] = [("evaluations/s per core, random genomes", "1/s", rate, None, "rate")]
     scs, rand = d.get("me-scs"), d.get("me-rand")
     if scs and rand:
-        out.append((f"successful cells at {d['budget']} evaluations (vs ME-rand)", "cells", scs["successful_cells"],
-                    rand["successful_cells"], "accuracy"))
-        out.append(("evaluations/s, ME-scs on the workers (vs ME-rand)", "1/s", scs["evals_per_s"],
-                    rand["evals_per_s"], "rate"))
+        out.append(
+            (
+                f"successful cells at {d['budget']} evaluations (vs ME-rand)",
+                "cells",
+                scs["successful_cells"],
+                rand["successful_cells"],
+                "accuracy",
+            )
+        )
+        out.append(
+            (
+                "evaluations/s, ME-scs on the workers (vs ME-rand)",
+                "1/s",
+                scs["evals_per_s"],
+                rand["evals_per_s"],
+                "rate",
+            )
+        )
     return out
 
 

@@ -43,6 +43,18 @@ def shown(argv: list[str]) -> str:
     return " ".join(["python", *argv]).replace("python -m qdgrasp.skills.cli", "qdgrasp")
 
 
+def without(argv: list[str], marker: str) -> list[str]:
+    """``argv`` less the arguments containing ``marker`` (the run's own output paths) and the flags naming them."""
+    out: list[str] = []
+    for a in argv:
+        if marker in a:
+            if out and out[-1].startswith("--"):
+                out.pop()
+            continue
+        out.append(a)
+    return out
+
+
 def thread_policy() -> dict:
     """What the benchmark processes start with: the policy's counts and the environment they inherit."""
     return {
@@ -61,7 +73,7 @@ def run_one(b: Bench, size: str, load: str, logs: Path, timeout: float) -> dict:
     argv = [sys.executable, *args, *(b.full if size == "full" else b.quick)]
     log = logs / f"{b.name}-{load}.log"
     rec = {
-        "command": shown([a for a in argv[1:] if str(work) not in a]).replace(" --out", ""),
+        "command": shown(without(argv[1:], str(work))),
         "size": size,
         "load": load,
         "background": f"{BUSY} busy processes" if load == "loaded" else "none added",
@@ -168,7 +180,7 @@ def _run_line(rec: dict) -> str:
 
 
 def block(b: Bench, doc: dict | None) -> str:
-    full = shown([*[a for a in b.command if "{out" not in a and a != "--out"], *b.full])
+    full = shown([*without(b.command, "{out"), *b.full])
     if not doc or not doc.get("runs"):
         return f"{b.title}: not run yet. `{full}`, or `python bench/all.py --only {b.name}`."
     runs = doc["runs"]

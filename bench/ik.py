@@ -166,7 +166,7 @@ def _fmt(r: dict) -> str:
     )
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--platforms", default="fr3,ur5_sih")
     ap.add_argument("--backends", default="pinocchio,placo,pybullet", help="ours; the baselines always run")
@@ -174,7 +174,7 @@ def main() -> None:
     ap.add_argument("--batch", type=int, default=10000)
     ap.add_argument("--load", action="store_true", help="run with 2 busy processes beside it")
     ap.add_argument("--out")
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
     with busy(2 if args.load else 0):
         _main(args)
 

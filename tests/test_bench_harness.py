@@ -41,3 +41,9 @@ def test_every_benchmark_names_an_existing_script_and_its_output():
         assert any("{out" in a for a in b.command), b.name
         script = next((a for a in b.command if a.endswith(".py")), None)
         assert script is None or (root / script).exists(), b.name
+
+
+def test_the_shown_command_leaves_out_the_runs_own_paths_and_their_flags():
+    argv = ["bench/qd.py", "--out", "{outdir}", "--checkpoints", "{outdir}/checkpoints", "--budget", "5"]
+    assert harness.without(argv, "{out") == ["bench/qd.py", "--budget", "5"]
+    assert harness.shown(["-m", "qdgrasp.skills.cli", "bench", "adapt"]) == "qdgrasp bench adapt"
