@@ -4,7 +4,7 @@ closing index on). Every rejection says which waypoint and which check.
 
 ``filter_batch`` solves many adapted trajectories at once. A fast pass follows one IK branch per trajectory
 (batched IK warm-started along it, few random restarts, early rejection, then collision for the survivors along each
-motion in one broad-phase pass). A trajectory it rejects, unless its first waypoint is certainly out of reach, then
+motion in one broad-phase pass). A trajectory it rejects, unless one of its waypoints is certainly out of reach, then
 goes to the branch search (``_BranchSearch``): several diverse IK solutions at the first waypoint, each propagated
 along the trajectory, alternatives at a waypoint where a branch jumps or collides (warm start, null-space motion for
 a redundant arm, small perturbations), a beam of branches per waypoint and bounded backtracking. docs/planning.md
@@ -235,7 +235,7 @@ class FeasibilityFilter:
         if q0.shape != (self.kin.n,):
             raise KinematicsError(f"filter: q_seed must have shape ({self.kin.n},); found {q0.shape}")
         q_prev = np.broadcast_to(q0, (B, self.kin.n)).copy()
-        beyond = np.zeros(B, bool)  # certainly out of reach at the first waypoint: no search can help
+        beyond = np.zeros(B, bool)  # a waypoint certainly out of reach: no search can help
         no_ik = np.full(B, -1)  # the kept waypoint where the fast pass found no IK solution
         for i in range(int(lengths.max())):
             alive = alive[lengths[alive] > i]
@@ -245,10 +245,13 @@ class FeasibilityFilter:
             res = self._ik_along(T, q_prev[alive], first=i == 0)
             jump = np.abs(res.q - q_prev[alive]) if i > 0 else np.zeros_like(res.q)
             ok = res.success & (jump.max(axis=1) <= self.cfg.max_joint_jump)
+            failed = np.flatnonzero(~res.success)
+            if i > 0 and failed.size:  # past the first waypoint, the same sound bound
+                res.position_error[failed[self.kin.beyond_reach(T[failed])]] = np.inf
             for k in np.flatnonzero(~ok):
                 b, w = alive[k], int(kept[alive[k]][0][i])
                 if not res.success[k]:
-                    beyond[b] = i == 0 and not np.isfinite(res.position_error[k])
+                    beyond[b] = not np.isfinite(res.position_error[k])
                     no_ik[b] = i
                     off = (
                         f"{res.position_error[k] * 1e3:.1f} mm off"
@@ -398,9 +401,8 @@ class _BranchSearch:
             self.waypoints[item, 0], np.tile(starts, (len(rows), 1)), restarts=0, local=False, checked=True
         )
         ok = np.flatnonzero(res.success)
-        if collide:
-            ok = ok[self._free(None, res.q[ok], item[ok], 0)]
-        layers = [self._select(res.q[ok], item[ok], np.full(len(ok), -1))]
+        grown = (res.q[ok], item[ok], np.full(len(ok), -1), np.full(len(ok), collide))
+        layers = [self._pick(None, 0, grown)]
         reached = np.full(int(rows.max()) + 1, -1)
         reached[np.unique(layers[0].owner)] = 0
         for k in range(1, int(self.lengths[rows].max())):
@@ -408,7 +410,7 @@ class _BranchSearch:
             parents = np.flatnonzero(self.lengths[prev.owner] > k)
             if parents.size == 0:
                 break
-            layer = self._select(*self._grow(prev, parents, k, force=False))
+            layer = self._pick(prev, k, self._grow(prev, parents, k, force=False))
             dead = np.setdiff1d(prev.owner[parents], layer.owner)
             for d in range(1, cfg.backtrack + 1):
                 if dead.size == 0 or k - d < 1:
@@ -452,20 +454,21 @@ class _BranchSearch:
         prev = layers[j - 1]
         parents = np.flatnonzero(np.isin(prev.owner, dead))
         old = np.isin(layers[j].owner, dead)
-        fresh = self._select(
-            *self._grow(prev, parents, j, force=True), blocked=(layers[j].q[old], layers[j].owner[old])
+        fresh = self._pick(
+            prev, j, self._grow(prev, parents, j, force=True), blocked=(layers[j].q[old], layers[j].owner[old])
         )
         frontier = layers[j].extend(fresh)
         for t in range(j + 1, k + 1):
             if frontier.size == 0:
                 break
-            grown = self._select(*self._grow(layers[t - 1], frontier, t, force=False))
+            grown = self._pick(layers[t - 1], t, self._grow(layers[t - 1], frontier, t, force=False))
             frontier = (layer_k if t == k else layers[t]).extend(grown)
         return np.setdiff1d(dead, layer_k.owner)
 
     def _grow(self, prev: _Layer, parents: np.ndarray, k: int, force: bool):
-        """Candidate children at kept waypoint k of the nodes ``parents`` of ``prev``: (q, owner, parent) of the
-        valid ones, the warm-started ones first."""
+        """Candidate children at kept waypoint k of the nodes ``parents`` of ``prev``: (q, owner, parent, pending) of
+        the valid ones, the warm-started ones first; ``pending``: the motion to it is not yet checked for collision
+        (with ``collide``, the warm-started children are checked here, since a collision calls for alternatives)."""
         cfg, kin = self.cfg, self.kin
         P, owner = prev.q[parents], prev.owner[parents]
         T = self.waypoints[owner, k]
@@ -483,12 +486,12 @@ class _BranchSearch:
             seeds = np.clip((P[alt, None] + offsets).reshape(-1, kin.n), kin.lower, kin.upper)
             r2 = kin.ik_batch(T[par], seeds, restarts=0, local=False, checked=True)
             j = np.flatnonzero(r2.success & (np.abs(r2.q - P[par]).max(axis=1) <= cfg.max_joint_jump))
-            if self.collide:
-                j = j[self._free(P[par[j]], r2.q[j], owner[par[j]], k)]
             rows.append(par[j])
             Qs.append(r2.q[j])
         r = np.concatenate(rows)
-        return np.vstack(Qs), owner[r], parents[r]
+        pending = np.zeros(len(r), bool)
+        pending[len(idx) :] = self.collide  # alternatives: checked only if chosen (``_pick``)
+        return np.vstack(Qs), owner[r], parents[r], pending
 
     def _offsets(self, P):
         """Seeds around each parent: along its self-motion (null space of the Jacobian, n > 6) and the solver's
@@ -510,7 +513,8 @@ class _BranchSearch:
         else:  # every edge sampled at once: n_seg steps of at most motion_step, ending on Q[i] (P[i] is checked)
             n_seg = np.maximum(1, np.ceil(np.abs(Q - P).max(axis=1, initial=0) / f.cfg.motion_step)).astype(int)
             edge = np.repeat(np.arange(len(Q)), n_seg)
-            frac = (np.arange(len(edge)) - np.repeat(np.cumsum(n_seg) - n_seg, n_seg) + 1) / n_seg[edge]
+            # from Q back towards P: a collision at the child itself (the common case) is found first
+            frac = (n_seg[edge] - (np.arange(len(edge)) - np.repeat(np.cumsum(n_seg) - n_seg, n_seg))) / n_seg[edge]
             configs = P[edge] + (Q - P)[edge] * frac[:, None]
         start = np.searchsorted(edge, np.arange(len(Q)))
         stop = np.searchsorted(edge, np.arange(len(Q)), side="right")
@@ -529,9 +533,26 @@ class _BranchSearch:
                 c.allow_contact(f.object_body, f.gripper_links, allowed=False)
         return out
 
-    def _select(self, Q, owner, parent, blocked=None) -> _Layer:
-        """At most ``beam`` candidates per trajectory, in order, none within ``same_branch`` of an earlier candidate
-        of the same trajectory or of a ``blocked`` (q, owner) node."""
+    def _pick(self, prev: _Layer | None, k: int, grown, blocked=None) -> _Layer:
+        """``_select`` over the candidates ``grown`` (``_grow``'s output), checking the pending motions for
+        collision lazily: only those chosen, dropping the colliding ones and choosing again until every chosen one
+        is free (most alternatives merge with another branch or fall outside the beam: never checked)."""
+        Q, owner, parent, pending = grown
+        alive = np.ones(len(Q), bool)
+        while True:
+            live = np.flatnonzero(alive)
+            chosen = live[self._select(Q[live], owner[live], blocked)]
+            check = chosen[pending[chosen]]
+            if check.size == 0:
+                return _Layer(Q[chosen], owner[chosen], np.asarray(parent)[chosen].astype(int))
+            P = None if prev is None else prev.q[parent[check]]
+            free = self._free(P, Q[check], owner[check], k)
+            pending[check] = False
+            alive[check[~free]] = False
+
+    def _select(self, Q, owner, blocked=None) -> np.ndarray:
+        """The indices of at most ``beam`` candidates per trajectory, in order, none within ``same_branch`` of an
+        earlier candidate of the same trajectory or of a ``blocked`` (q, owner) node."""
         nb = 0 if blocked is None else len(blocked[1])
         if nb:
             Q, owner = np.vstack([blocked[0], Q]), np.concatenate([blocked[1], owner])
@@ -559,5 +580,4 @@ class _BranchSearch:
         before = np.concatenate([[0], np.cumsum(keep)])[base]
         start_rank = kept_rank - before
         keep &= start_rank < self.cfg.beam
-        chosen = np.sort(order[keep]) - nb
-        return _Layer(Q[nb:][chosen], owner[nb:][chosen], np.asarray(parent)[chosen].astype(int))
+        return np.sort(order[keep]) - nb
