@@ -246,3 +246,58 @@ def compare(filt: FeasibilityFilter, trajectories, closing, synergies, sample, r
             out["reference_misses"].append(int(i))
         out["agree"] += v.feasible == ref_ok
     return out
+
+
+def stratified(filt: FeasibilityFilter, trajectories, closing, synergies, verdicts, n: int, seed: int = 0) -> dict:
+    """Error rates of the filter's verdicts on a whole grid from stratified samples, each stratum judged by what
+    decides it: every pair the filter accepts carries its path, so a sample of ``n`` of them is replayed (a false
+    accept is a path that fails the project's checks); a pair it rejects with a kept waypoint beyond the sound reach
+    bound is certainly infeasible (counted, not sampled); of the other rejected pairs ``n`` get the independent
+    reference (a false reject is a reference path that replays). The rates are the sampled fractions weighted by
+    the strata sizes; ``agreement`` is 1 minus both."""
+    rng = np.random.default_rng(seed)
+    judge, ref = Judge(filt), IndependentReference(filt)
+    N = len(verdicts)
+    accepted = np.flatnonzero([v.feasible for v in verdicts])
+    rejected = np.flatnonzero([not v.feasible for v in verdicts])
+    beyond = np.array(
+        [
+            filt.kin.beyond_reach(trajectories[i][compress(trajectories[i], closing[i], filt.cfg)[0]]).any()
+            for i in rejected
+        ],
+        bool,
+    )
+    certain, searched = rejected[beyond], rejected[~beyond]
+    out = {
+        "pairs": N,
+        "accepted": len(accepted),
+        "certainly_out_of_reach": len(certain),
+        "rejected_other": len(searched),
+    }
+    sa = rng.choice(accepted, min(n, len(accepted)), replace=False)
+    sr = rng.choice(searched, min(n, len(searched)), replace=False)
+    fa = []
+    for i in sa:
+        why = judge.replay(trajectories[i], closing[i], synergies[i], verdicts[i].q, verdicts[i].waypoints)
+        if why:
+            fa.append((int(i), why))
+    fr, errors = [], []
+    for i in sr:
+        q, idx = ref.path(trajectories[i], closing[i], synergies[i])
+        if q is None:
+            continue
+        why = judge.replay(trajectories[i], closing[i], synergies[i], q, idx)
+        (errors if why else fr).append((int(i), why or verdicts[i].reason))
+    fa_rate = len(fa) / max(1, len(sa)) * len(accepted) / N
+    fr_rate = len(fr) / max(1, len(sr)) * len(searched) / N
+    out.update(
+        accepted_sample=len(sa),
+        false_accepts=fa,
+        rejected_sample=len(sr),
+        false_rejects=fr,
+        reference_errors=errors,
+        false_accept_rate=fa_rate,
+        false_reject_rate=fr_rate,
+        agreement=1.0 - fa_rate - fr_rate,
+    )
+    return out
