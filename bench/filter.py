@@ -71,10 +71,11 @@ def bench(name: str, kind: str, args) -> dict:
         "load_end": os.getloadavg()[0],
         "feasible_fraction": float(np.mean([v.feasible for v in batch])),
         "feasible_fraction_one_branch": float(np.mean([v.feasible for v in one_branch])),
-        "search_s": min(w for w, _ in t["search"]),
-        "search_cpu_s": min(c for _, c in t["search"]),
+        "batched_s": min(w for w, _ in t["search"]),  # the filter as shipped: with the branch search
+        "batched_cpu_s": min(c for _, c in t["search"]),
         "one_branch_s": min(w for w, _ in t["one_branch"]),
         "one_branch_cpu_s": min(c for _, c in t["one_branch"]),
+        "filter_reference_s_scaled": None,
     }
     if args.reference_sample:
         sample = rng.choice(n, min(n, args.reference_sample), replace=False)
@@ -93,8 +94,9 @@ def bench(name: str, kind: str, args) -> dict:
         )
         ind["seconds"] = time.perf_counter() - t0
         result["independent"] = ind
+        result["agreement_independent"] = ind["agreement"]
     print(
-        f"| {name} | {kind} | {n} | {result['search_s']:.2f} s ({result['search_cpu_s']:.2f}) | "
+        f"| {name} | {kind} | {n} | {result['batched_s']:.2f} s ({result['batched_cpu_s']:.2f}) | "
         f"{result['one_branch_s']:.2f} s ({result['one_branch_cpu_s']:.2f}) | "
         f"{100 * result['feasible_fraction']:.1f} % ({100 * result['feasible_fraction_one_branch']:.1f} %) | "
         + (
