@@ -12,6 +12,7 @@ them.
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass, field
 
 import coal
@@ -40,6 +41,23 @@ class CollisionReport:
         parts = [f"self-collision {a}-{b}" for a, b in self.self_pairs]
         parts += [f"{a} hits {b}" for a, b in self.environment_pairs]
         return "; ".join(parts) or "collision-free"
+
+
+_BVHS: dict[bytes, coal.BVHModelOBBRSS] = {}
+
+
+def _bvh(vertices: np.ndarray, faces: np.ndarray) -> coal.BVHModelOBBRSS:
+    """The mesh's bounding volume hierarchy, shared by every checker of the process (geometry is immutable; each
+    checker has its own placement and collision data)."""
+    key = hashlib.blake2b(vertices.tobytes() + b"|" + faces.tobytes() + str(vertices.shape).encode()).digest()
+    if key not in _BVHS:
+        bvh = coal.BVHModelOBBRSS()
+        bvh.beginModel(len(faces), len(vertices))
+        bvh.addVertices(vertices)
+        bvh.addTriangles(faces)
+        bvh.endModel()
+        _BVHS[key] = bvh
+    return _BVHS[key]
 
 
 def _robot_geometry(platform) -> tuple[pin.Model, pin.GeometryModel]:
@@ -74,13 +92,9 @@ class CollisionChecker:
         self._add(name, coal.Box(*map(float, size)), T_W, ignore_links)
 
     def add_mesh(self, name: str, vertices: np.ndarray, faces: np.ndarray, T_W: np.ndarray, ignore_links=()) -> None:
-        """A triangle mesh (object model) at pose ``T_W``; vertices in the mesh's own frame (m)."""
-        bvh = coal.BVHModelOBBRSS()
-        bvh.beginModel(len(faces), len(vertices))
-        bvh.addVertices(np.asarray(vertices, dtype=float))
-        bvh.addTriangles(np.asarray(faces, dtype=np.int64))
-        bvh.endModel()
-        self._add(name, bvh, T_W, ignore_links)
+        """A triangle mesh (object model) at pose ``T_W``; vertices in the mesh's own frame (m). Its BVH is built
+        once per process and mesh (a 16k-face object: ~50 ms, once per behaviour activation before)."""
+        self._add(name, _bvh(np.asarray(vertices, dtype=float), np.asarray(faces, dtype=np.int64)), T_W, ignore_links)
 
     def add_table(self, height: float = 0.0, size=(2.0, 2.0, 0.05), center_xy=(0.5, 0.0), name="table") -> None:
         """The support surface: its top at ``height``; the platform's base links rest on it and are not checked."""

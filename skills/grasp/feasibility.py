@@ -61,7 +61,6 @@ def check_trajectories(trajectories, closing, synergies, known_synergies) -> Non
         raise KinematicsError(
             f"filter: {len(trajectories)} trajectories, {len(closing)} closing indices, {len(synergies)} synergies"
         )
-    by_length: dict[int, list[int]] = {}
     for b, T in enumerate(trajectories):
         shape = np.shape(T)
         if len(shape) != 3 or shape[1:] != (4, 4) or shape[0] == 0:
@@ -72,20 +71,21 @@ def check_trajectories(trajectories, closing, synergies, known_synergies) -> Non
             raise KinematicsError(
                 f"filter: trajectory {b}: unknown synergy '{synergies[b]}'; known {sorted(known_synergies)}"
             )
-        by_length.setdefault(shape[0], []).append(b)
-    for rows in by_length.values():
-        T = np.stack([np.asarray(trajectories[b], dtype=float) for b in rows])  # (G, M, 4, 4)
-        finite = np.isfinite(T).all(axis=(-1, -2))
-        Tf = np.where(finite[..., None, None], T, np.eye(4))
-        R = Tf[..., :3, :3]
-        rigid = np.abs(np.einsum("gmij,gmkj->gmik", R, R) - np.eye(3)).max(axis=(-1, -2)) <= 1e-6
-        rigid &= np.abs(np.linalg.det(R) - 1) <= 1e-6
-        rigid &= np.abs(Tf[..., 3, :] - [0, 0, 0, 1]).max(axis=-1) <= 1e-9
-        bad = ~(finite & rigid)
-        if bad.any():
-            g, w = np.argwhere(bad)[0]
-            what = "contains NaN or inf" if not finite[g, w] else "is not a rigid transform"
-            raise KinematicsError(f"filter: trajectory {rows[g]}, waypoint {w}: the pose {what}")
+    if not len(trajectories):
+        return
+    T = np.concatenate([np.asarray(t, dtype=float) for t in trajectories])  # every waypoint at once: (sum M, 4, 4)
+    finite = np.isfinite(T).all(axis=(-1, -2))
+    Tf = np.where(finite[:, None, None], T, np.eye(4))
+    R = Tf[:, :3, :3]
+    rigid = np.abs(R @ R.transpose(0, 2, 1) - np.eye(3)).max(axis=(-1, -2)) <= 1e-6
+    rigid &= np.abs(np.linalg.det(R) - 1) <= 1e-6
+    rigid &= np.abs(Tf[:, 3, :] - [0, 0, 0, 1]).max(axis=-1) <= 1e-9
+    bad = np.flatnonzero(~(finite & rigid))
+    if bad.size:
+        starts = np.cumsum([0] + [len(t) for t in trajectories])
+        b = int(np.searchsorted(starts, bad[0], side="right")) - 1
+        what = "contains NaN or inf" if not finite[bad[0]] else "is not a rigid transform"
+        raise KinematicsError(f"filter: trajectory {b}, waypoint {bad[0] - starts[b]}: the pose {what}")
 
 
 def compress(T: np.ndarray, closing: int, cfg: FilterConfig) -> tuple[np.ndarray, int]:
