@@ -11,7 +11,7 @@ from qdgrasp.skills.grasp.experiment import grid_filter, grid_pairs
 from qdgrasp.skills.grasp.feasibility import FilterConfig
 from qdgrasp.skills.grasp.repertoire import Repertoire
 
-from filter_oracle import Judge, compare
+from filter_oracle import Judge, compare, stratified
 
 PAIRS = 14  # per grid: half drawn among what one IK branch rejects (the hard cases), half at random
 
@@ -65,3 +65,19 @@ def test_the_judge_catches_a_bad_path(platform):
     beyond = q.copy()
     beyond[-1, 0] = platform.limits.upper[0] + 0.1
     assert judge.replay(T, t.closing_index, t.synergy, beyond, idx) != ""
+
+
+def test_the_stratified_estimate_partitions_the_grid(platform):
+    """bench/filter.py's estimate: the strata (accepted, certainly out of reach, other rejected) partition the pairs,
+    the samples come from their strata, and the weighted rates follow from the counts."""
+    rep, picks, filt = _setup(platform)
+    pairs = grid_pairs(rep, "translation", 6, 0.0, picks, platform.T_W_B)
+    verdicts = filt.filter_batch(pairs.trajectories, pairs.closing, pairs.synergies)
+    out = stratified(filt, pairs.trajectories, pairs.closing, pairs.synergies, verdicts, n=2)
+    assert out["accepted"] == sum(v.feasible for v in verdicts)
+    assert out["accepted"] + out["certainly_out_of_reach"] + out["rejected_other"] == out["pairs"] == len(verdicts)
+    assert out["accepted_sample"] == min(2, out["accepted"]) and out["rejected_sample"] == min(2, out["rejected_other"])
+    assert out["false_accepts"] == [] and out["reference_errors"] == []
+    expected = len(out["false_rejects"]) / max(1, out["rejected_sample"]) * out["rejected_other"] / out["pairs"]
+    assert out["false_reject_rate"] == pytest.approx(expected)
+    assert out["agreement"] == pytest.approx(1 - out["false_reject_rate"])
