@@ -19,6 +19,7 @@ from qdgrasp.perception.camera import Frame
 from qdgrasp.perception.geometry import ModelGeometry, model_geometry
 from qdgrasp.perception.icp import COARSE_GATES, FINE_GATES, icp
 from qdgrasp.perception.metrics import pose_distance
+from qdgrasp.perception.parts import part_evidence, part_of
 from qdgrasp.perception.score import DepthAgreement
 from qdgrasp.perception.segment import Segment, TablePlane
 from qdgrasp.perception.threads import torch
@@ -28,6 +29,9 @@ PRUNE_AFTER = 4  # coarse ICP gates run on every hypothesis; then only the best-
 # an elongated object seen in part (its handle hidden or too thin to segment) is not centred on what is seen: its
 # resting hypotheses are also placed slid along the long axis by these fractions of its length
 ELONGATED, SLIDES = 2.2, (-1 / 6, 1 / 6)
+# a pixel of a symmetry-breaking part (a handle) seen where a pose puts it, or seen through, weighs this many
+# pixels of the body in the ranking: the part is what tells the body's equally good fits apart (parts.py)
+PART_WEIGHT = 4.0
 
 
 @dataclass
@@ -36,6 +40,12 @@ class PoseHypothesis:
     score: float  # rendered-depth/mask agreement, [0, 1]
     fitness: float  # share of observed points on the model surface
     rmse: float  # of those points, m
+    part: float = 0.0  # net pixels of a symmetry-breaking part that agree, per pixel of the region (parts.py)
+
+    @property
+    def evidence(self) -> float:
+        """What the hypotheses are ranked by: the agreement, and the part's evidence where the object has one."""
+        return self.score + PART_WEIGHT * self.part
 
 
 @dataclass
@@ -59,6 +69,12 @@ class PoseEstimate:
     @property
     def scores(self) -> np.ndarray:
         return np.array([h.score for h in self.hypotheses])
+
+    @property
+    def gap(self) -> float:
+        """How far the best hypothesis is ahead of the next one (evidence): near 0, a tie the view cannot break
+        (a hidden handle); the grasp skill then plans for each of them."""
+        return self.hypotheses[0].evidence - self.hypotheses[1].evidence if len(self.hypotheses) > 1 else np.inf
 
 
 def fibonacci_sphere(n: int) -> np.ndarray:
@@ -129,6 +145,7 @@ class PoseEstimator:
 
     def __init__(self, name: str, keep: int = 8, refine: int = 12, seed: int = 0, prune: float = 0.5):
         self.geom: ModelGeometry = model_geometry(name)
+        self.part = part_of(self.geom)
         self.keep, self.refine, self.seed, self.prune = keep, refine, seed, prune
 
     @property
@@ -166,9 +183,12 @@ class PoseEstimator:
         clock("fine_icp")
         s2, _ = self._scorer(frame, segment, coarse_points=False)(T2, g.points, g.normals)
         s2 *= self._support(T2, table)
-        keep = self._distinct(T2, s2, self.keep)
+        part = np.zeros(len(T2))
+        if self.part is not None:
+            T2, s2, fit, rmse, part = self._sides(frame, segment, table, T2, s2, fit, rmse)
+        keep = self._distinct(T2, s2 + PART_WEIGHT * part, self.keep)
         clock("fine_score")
-        hyps = [PoseHypothesis(T2[i], float(s2[i]), float(fit[i]), float(rmse[i])) for i in keep]
+        hyps = [PoseHypothesis(T2[i], float(s2[i]), float(fit[i]), float(rmse[i]), float(part[i])) for i in keep]
         stats = {"hypotheses": len(R), "refined": len(order), "coarse_best": float(s.max()), "seconds": clock.laps}
         return PoseEstimate(self.name, hyps, segment, time.perf_counter() - start, stats)
 
@@ -212,6 +232,20 @@ class PoseEstimator:
                 keep.append(i)
                 covered |= near[i]
         return np.array(keep)
+
+    def _sides(self, frame: Frame, segment: Segment, table: TablePlane | None, T, s, fit, rmse) -> tuple:
+        """Every refined pose turned through the body's symmetry (each side of the part), scored again, with the
+        part's evidence per pixel of the region (parts.py)."""
+        g, (part, idx) = self.geom, self.part
+        turns = part.body_turns
+        n = len(turns)
+        T = (T[:, None] @ turns[None]).reshape(-1, 4, 4)
+        s = np.concatenate([s[:, None], np.zeros((len(s), n - 1))], axis=1).ravel()
+        turned = np.arange(len(T)) % n != 0
+        scorer = self._scorer(frame, segment, coarse_points=False)
+        s[turned] = scorer(T[turned], g.points, g.normals)[0] * self._support(T[turned], table)
+        evidence = part_evidence(frame, T, g.points[idx], g.normals[idx]) / max(segment.pixels, 1)
+        return T, s, np.repeat(fit, n), np.repeat(rmse, n), evidence
 
     def _slid(self, T: np.ndarray) -> np.ndarray:
         """Copies of poses ``T`` moved along the model's long axis (none unless the model is elongated)."""

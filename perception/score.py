@@ -60,6 +60,19 @@ class DepthAgreement:
 
     def __call__(self, T_W_O: np.ndarray, points: np.ndarray, normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Scores (H,) and visible fractions (H,: the share of the model's image cells not hidden by something)."""
+        match, conflict, spill, seen, rendered = self._cells(T_W_O, points, normals)
+        score = match / (self.mask_cells + conflict + spill + 1e-9)
+        return score, seen / np.maximum(rendered, 1)
+
+    def part_cells(self, T_W_O: np.ndarray, points: np.ndarray, normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Cells (H,) where a part alone (``points``: its samples), rendered at each pose, matches the observation,
+        and cells where it conflicts with it (free space or another surface where it would be seen; its points
+        that fall outside the region count too). A part hidden behind the body or a distractor is neutral."""
+        match, conflict, spill, _, _ = self._cells(T_W_O, points, normals)
+        return match, conflict + spill
+
+    def _cells(self, T_W_O: np.ndarray, points: np.ndarray, normals: np.ndarray) -> tuple[np.ndarray, ...]:
+        """Per pose: matching, conflicting, spilled (outside the region), seen and rendered cell counts."""
         T = torch.as_tensor(self.T_C_W @ np.asarray(T_W_O, float), dtype=torch.float32)
         P, N = torch.as_tensor(points, dtype=torch.float32), torch.as_tensor(normals, dtype=torch.float32)
         pc = torch.einsum("hij,nj->hni", T[:, :3, :3], P) + T[:, None, :3, 3]
@@ -88,6 +101,5 @@ class DepthAgreement:
         agree = seen & valid & ((zr - zo).abs() <= tau)
         match = agree & mask
         conflict = seen & valid & ~match  # free space in front of the observation, or another surface
-        score = match.sum(1).double() / (mask.sum().double() + conflict.sum(1).double() + spill + 1e-9)
-        visible = seen.sum(1).double() / torch.clamp(rendered.sum(1).double(), min=1)
-        return score.numpy(), visible.numpy()
+        count = [c.sum(1).double().numpy() for c in (match, conflict, seen, rendered)]
+        return count[0], count[1], spill.numpy(), count[2], count[3]
