@@ -16,7 +16,16 @@ from qdgrasp.errors import NotFoundError, PerceptionError
 from qdgrasp.objects import load_object
 from qdgrasp.perception.camera import Frame
 from qdgrasp.perception.names import resolve_name
-from qdgrasp.perception.segment import Segment, TablePlane, fit_table, gap, join, segment_regions, size_fit
+from qdgrasp.perception.segment import (
+    Segment,
+    TablePlane,
+    fit_table,
+    gap,
+    join,
+    segment_regions,
+    shape_extents,
+    size_fit,
+)
 
 MIN_FIT = 0.15  # below this size/colour fit a region is not the object
 JOIN_GAP = 0.04  # m: regions this close may be parts of one object
@@ -68,7 +77,7 @@ class GeometricDetector:
             seen = ", ".join(f"{s.height * 100:.0f} cm tall ({f:.2f})" for s, f in ranked[:5]) or "nothing"
             raise PerceptionError(
                 f"'{obj}' is not in view: no region above the table fits its size "
-                f"({model.extents.round(3).tolist()} m); regions seen: {seen}"
+                f"({shape_extents(model).round(3).tolist()} m); regions seen: {seen}"
             )
         return Detection(obj, good, table)
 

@@ -19,15 +19,20 @@ def estimator(name: str) -> PoseEstimator:
     return _estimators[name]
 
 
-def estimate(frame: Frame, detection: Detection, confident: float = 0.6, presence: bool = True) -> PoseEstimate:
+def estimate(
+    frame: Frame, detection: Detection, confident: float = 0.6, fitting: float = 0.9, presence: bool = True
+) -> PoseEstimate:
     """Pose hypotheses of a detected object; among its candidate regions (best size fit first), the one with the
     highest presence score (pose agreement weighted by the region's fit) wins. A convincing pose ends the search
-    early. AbsentError when even that one does not pass the calibrated presence threshold (``presence``: decide)."""
+    early: agreement ``confident`` with the depth and ``fitting`` of the region's points on the model's surface
+    (agreement alone is not enough: a sphere agrees 0.7 with a cube's visible faces, and only half of the cube's
+    points lie on it). AbsentError when even the winner does not pass the calibrated presence threshold
+    (``presence``: decide)."""
     est = estimator(detection.object)
     results = []
     for segment, fit in detection.candidates:
         results.append((est.estimate(frame, segment, detection.table), fit))
-        if results[-1][0].best.score >= confident:
+        if results[-1][0].best.score >= confident and results[-1][0].best.fitness >= fitting:
             break
     best, fit = max(results, key=lambda r: presence_score(r[0].best.score, r[1], r[0].best.fitness))
     best.stats["presence"] = presence_score(best.best.score, fit, best.best.fitness)

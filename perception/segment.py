@@ -5,6 +5,7 @@ connected regions at depth discontinuities, and rank the regions by how well the
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from scipy.sparse import coo_matrix
@@ -17,6 +18,7 @@ from qdgrasp.perception.camera import Frame, backproject, pixels_to_world
 from qdgrasp.perception.noise import depth_sigma
 
 MAX_TILT_DEG = 30.0  # the table is roughly horizontal in the world (z up)
+OBLIQUE = 0.8  # an oriented bounding box below this share of the axis-aligned one's volume: the mesh is turned
 
 
 @dataclass(frozen=True)
@@ -211,13 +213,27 @@ def _footprint(points: np.ndarray, up: np.ndarray) -> np.ndarray:
     return np.sort(ext)[::-1]
 
 
+@lru_cache(maxsize=64)
+def _shape_extents(model: ObjectModel) -> tuple[float, float, float]:
+    box = model.mesh.bounding_box_oriented.primitive.extents
+    tighter = np.prod(box) < OBLIQUE * np.prod(model.extents)
+    return tuple(float(x) for x in (box if tighter else model.extents))
+
+
+def shape_extents(model: ObjectModel) -> np.ndarray:
+    """The sides of the model's own box: its mesh's axis-aligned extents, or the oriented bounding box's where that
+    is much tighter (a mesh turned in its frame: the Rubik's cube's 76 x 76 x 58 mm axis-aligned box is a 58 mm
+    cube's, and compared with it an orange would fit a cube's size)."""
+    return np.array(_shape_extents(model))
+
+
 def size_fit(segment: Segment, model: ObjectModel, use_colour: bool = True) -> float:
     """How well the region's size (and colour) fits ``model`` resting on the table, in (0, 1].
 
     The model may rest on any of its box faces; the visible footprint can be smaller than the model's (a partial
     view) but not larger, and the height must match one of the model's extents.
     """
-    e = np.asarray(model.extents, float)
+    e = shape_extents(model)
     best = np.inf
     for up in range(3):
         side = np.sort(np.delete(e, up))[::-1]

@@ -9,10 +9,12 @@ import pytest
 
 from qdgrasp.errors import PerceptionError
 from qdgrasp.objects import load_object
+from qdgrasp.perception.detect import Detection
 from qdgrasp.perception.geometry import model_geometry
-from qdgrasp.perception.locate import locate
+from qdgrasp.perception.locate import estimate, locate
 from qdgrasp.perception.metrics import pose_errors
 from qdgrasp.perception.parts import PARTS, part_of
+from qdgrasp.perception.segment import Segment, fit_table, segment_regions, size_fit
 from qdgrasp.platforms import load_platform
 from qdgrasp.sim.camera import render
 from qdgrasp.sim.grasp_episode import rest_pose
@@ -98,3 +100,32 @@ def test_a_cube_is_not_taken_for_the_orange(maker):
     _place(maker, {"rubiks_cube": (0.55, 0.0, 0.3)})
     with pytest.raises(PerceptionError, match="not in view"):
         locate(_view(maker, 180, 35), "orange")
+
+
+def _regions(frame, poses: dict[str, np.ndarray]) -> dict[str, Segment]:
+    """The detected region of each placed object (the one whose centroid is nearest to it)."""
+    segments, _ = segment_regions(frame, fit_table(frame))
+    return {n: min(segments, key=lambda s: np.linalg.norm(s.centroid[:2] - T[:2, 3])) for n, T in poses.items()}
+
+
+def test_sizes_are_compared_on_the_shapes_own_box(maker):
+    """The Rubik's cube's mesh is turned in its frame: on axis-aligned extents (76 x 76 x 58 mm) an orange's region
+    fits its size nearly as well as the cube's own region does."""
+    poses = _place(maker, {"rubiks_cube": (0.55, -0.08, 0.3), "orange": (0.55, 0.08, 0.0)})
+    regions = _regions(_view(maker, 180, 35), poses)
+    cube = load_object("rubiks_cube")
+    own, other = (size_fit(regions[n], cube, use_colour=False) for n in ("rubiks_cube", "orange"))
+    assert own - other > 0.2, f"the cube's region fits the cube {own:.2f}, the orange's {other:.2f}"
+
+
+def test_a_pose_that_fits_another_shape_does_not_end_the_search(maker):
+    """With the cube's region ranked first (as a size fit can rank it), a sphere agreeing with the cube's visible
+    faces must not stop the search before the orange's region is tried."""
+    poses = _place(maker, {"rubiks_cube": (0.55, -0.08, 0.3), "orange": (0.55, 0.08, 0.0)})
+    frame = _view(maker, 270, 15)
+    regions = _regions(frame, poses)
+    detection = Detection("orange", [(regions["rubiks_cube"], 0.9), (regions["orange"], 0.8)], fit_table(frame))
+    est = estimate(frame, detection)
+    centre = est.best.T_W_O[:3, :3] @ ORANGE_CENTRE + est.best.T_W_O[:3, 3]
+    true = poses["orange"][:3, :3] @ ORANGE_CENTRE + poses["orange"][:3, 3]
+    assert np.linalg.norm(centre - true) < 0.02, f"orange found at {centre.round(3)}, not at {true.round(3)}"
