@@ -1,7 +1,7 @@
 """Calibrate perception's presence decision: the threshold on the presence score (perception/presence.py) below
 which the named object is reported not in view.
 
-Scenes come from the project's generator (skills/perception/scenes.py). Each gives one present-target query (the
+Scenes come from the project's generator (skills/bench/scenes.py). Each gives one present-target query (the
 target asked for) and up to three absent-target ones: another catalogue object asked for (not on the table: the
 target and the distractors stand where it would be), the same camera after the target is taken away (only the
 distractors, or an empty table), the camera turned so that the target is out of its field of view. The exponent
@@ -32,7 +32,7 @@ from qdgrasp.perception.detect import GeometricDetector
 from qdgrasp.perception.locate import estimate
 from qdgrasp.perception.presence import presence_score
 from qdgrasp.platforms import load_platform
-from qdgrasp.skills.perception.scenes import SceneMaker
+from qdgrasp.skills.bench.scenes import SceneMaker
 
 EXPONENTS = [(a, b) for a in (0.0, 0.5, 1.0, 2.0) for b in (0.0, 0.5, 1.0, 2.0)]  # of the size fit, the fitness
 KINDS = ("present", "other_object", "removed", "out_of_view")

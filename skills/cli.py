@@ -259,7 +259,7 @@ def _bench_adapt(args) -> int:
 
 def _bench_perception(args) -> int:
     from qdgrasp.platforms import load_platform
-    from qdgrasp.skills.perception.benchmark import run_benchmark
+    from qdgrasp.skills.bench.benchmark import run_benchmark
 
     camera = args.camera or next(iter(load_platform(args.platform).config.cameras), None)
     if camera is None:

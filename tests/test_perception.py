@@ -20,7 +20,7 @@ from qdgrasp.perception.track import Tracker
 from qdgrasp.platforms import load_platform
 from qdgrasp.sim.camera import render
 from qdgrasp.sim.grasp_episode import rest_pose
-from qdgrasp.skills.perception.scenes import SceneMaker, look_at
+from qdgrasp.skills.bench.scenes import SceneMaker, look_at
 
 # objects whose visible depth can be explained by a wrong pose from some views (facts §6): top-1 may miss there,
 # the correct pose must still be among the hypotheses

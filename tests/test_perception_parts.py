@@ -18,7 +18,7 @@ from qdgrasp.perception.segment import Segment, fit_table, segment_regions, size
 from qdgrasp.platforms import load_platform
 from qdgrasp.sim.camera import render
 from qdgrasp.sim.grasp_episode import rest_pose
-from qdgrasp.skills.perception.scenes import SceneMaker, look_at
+from qdgrasp.skills.bench.scenes import SceneMaker, look_at
 
 MUG_AT = np.array([0.55, 0.0])
 ORANGE_CENTRE = np.asarray(load_object("orange").symmetry.centre)

@@ -25,7 +25,7 @@ from qdgrasp.perception.metrics import pose_errors
 from qdgrasp.perception.track import Tracker
 from qdgrasp.platforms import load_platform
 from qdgrasp.sim.camera import render
-from qdgrasp.skills.perception.scenes import SceneMaker, look_at
+from qdgrasp.skills.bench.scenes import SceneMaker, look_at
 
 
 def pca_icp(points: np.ndarray, name: str, camera: np.ndarray) -> np.ndarray:
