@@ -267,8 +267,8 @@ def _bench_perception(args) -> int:
     s = run_benchmark(args.scenes, Path(args.out), args.platform, camera, args.seed, args.track_frames)
     print(
         f"top-1 {s['top1']:.1%}, top-K {s['topk']:.1%}, median {s['runtime_median_s']:.2f} s per estimate "
-        f"(PCA+ICP baseline top-1 {s['pca_icp_top1']:.1%}; Open3D: "
-        f"{'not installed' if s['open3d_top1'] is None else format(s['open3d_top1'], '.1%')})"
+        f"(PCA+ICP baseline top-1 {s['pca_icp']:.1%}; Open3D: "
+        f"{'not installed' if s['open3d'] is None else format(s['open3d'], '.1%')})"
     )
     if s["tracking"]:
         t = s["tracking"]

@@ -1,0 +1,57 @@
+"""Perception benchmark on two independent scene generators with Open3D's baselines in the same run, as markdown
+tables (skills/bench/benchmark.py does the work; ``qdgrasp bench perception`` is the same with its defaults).
+
+    nice -n 10 python bench/perception.py --scenes 60 --out docs/bench/perception
+
+Open3D runs with one OpenMP thread (set here, before it is imported), as perception's torch does: on a loaded
+machine its default of a thread per core oversubscribes the cores and its times mean nothing.
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import argparse
+import json
+from pathlib import Path
+
+from qdgrasp.skills.bench.benchmark import GENERATORS, KEYS, run_benchmark
+
+COLUMNS = ("n", "top1", "topk", "strict_add_top1", "adds_top1", "open3d", "open3d_adds", "open3d8", "open3d8_topk")
+
+
+def table(title: str, groups: dict[str, dict]) -> str:
+    head = f"| {title} | " + " | ".join(COLUMNS) + " |\n|" + "---|" * (len(COLUMNS) + 1) + "\n"
+    cell = lambda v: "-" if v is None else f"{v:.0%}" if isinstance(v, float) else str(v)  # noqa: E731
+    return head + "".join(f"| {k} | " + " | ".join(cell(g.get(c)) for c in COLUMNS) + " |\n" for k, g in groups.items())
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scenes", type=int, default=60)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--generators", default=",".join(GENERATORS))
+    ap.add_argument("--no-baselines", action="store_true")
+    ap.add_argument("--track-frames", type=int, default=0)
+    ap.add_argument("--out", type=Path)
+    args = ap.parse_args()
+    s = run_benchmark(
+        args.scenes,
+        args.out,
+        seed=args.seed,
+        track_frames=args.track_frames,
+        generators=tuple(args.generators.split(",")),
+        baselines=not args.no_baselines,
+    )
+    print(table("all", {"all": {k: s.get(k) for k in (*KEYS, "n", "strict_add_top1")}}))
+    for facet in ("generator", "mount", "upright", "object"):
+        print(table(facet, s[f"by_{facet}"]))
+    keys = ("runtime_median_s", "runtime_p90_s", "open3d_median_s", "open3d8_median_s", "failures")
+    keys += ("lost_detections", "wrong_object", "false_detections", "false_rate", "seconds", "load_average")
+    print(json.dumps({k: s[k] for k in keys}, indent=1))
+
+
+if __name__ == "__main__":
+    main()
