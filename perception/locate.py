@@ -25,7 +25,7 @@ def estimate(
     """Pose hypotheses of a detected object; among its candidate regions (best size fit first), the one with the
     highest presence score (pose agreement weighted by the region's fit) wins. A convincing pose ends the search
     early: agreement ``confident`` with the depth and ``fitting`` of the region's points on the model's surface
-    (agreement alone is not enough: a sphere agrees 0.7 with a cube's visible faces, and only half of the cube's
+    (agreement alone is not enough: a sphere agrees 0.7 with a cube's visible faces, and only two thirds of the cube's
     points lie on it). AbsentError when even the winner does not pass the calibrated presence threshold
     (``presence``: decide)."""
     est = estimator(detection.object)

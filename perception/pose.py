@@ -19,6 +19,7 @@ from qdgrasp.perception.camera import Frame
 from qdgrasp.perception.geometry import ModelGeometry, model_geometry
 from qdgrasp.perception.icp import COARSE_GATES, FINE_GATES, icp
 from qdgrasp.perception.metrics import pose_distance
+from qdgrasp.perception.noise import depth_sigma
 from qdgrasp.perception.parts import part_evidence, part_of
 from qdgrasp.perception.score import DepthAgreement
 from qdgrasp.perception.segment import Segment, TablePlane
@@ -32,13 +33,14 @@ ELONGATED, SLIDES = 2.2, (-1 / 6, 1 / 6)
 # a pixel of a symmetry-breaking part (a handle) seen where a pose puts it, or seen through, weighs this many
 # pixels of the body in the ranking: the part is what tells the body's equally good fits apart (parts.py)
 PART_WEIGHT = 4.0
+FITNESS_TOLERANCE = 0.0015  # m beyond the depth noise and the model's sample spacing: a point on the surface
 
 
 @dataclass
 class PoseHypothesis:
     T_W_O: np.ndarray
     score: float  # rendered-depth/mask agreement, [0, 1]
-    fitness: float  # share of observed points on the model surface
+    fitness: float  # share of observed points on the model surface (within the depth noise)
     rmse: float  # of those points, m
     part: float = 0.0  # net pixels of a symmetry-breaking part that agree, per pixel of the region (parts.py)
 
@@ -188,6 +190,7 @@ class PoseEstimator:
             T2, s2, fit, rmse, part = self._sides(frame, segment, table, T2, s2, fit, rmse)
         keep = self._distinct(T2, s2 + PART_WEIGHT * part, self.keep)
         clock("fine_score")
+        fit[keep] = self._fitness(T2[keep], fine, camera)
         hyps = [PoseHypothesis(T2[i], float(s2[i]), float(fit[i]), float(rmse[i]), float(part[i])) for i in keep]
         stats = {"hypotheses": len(R), "refined": len(order), "coarse_best": float(s.max()), "seconds": clock.laps}
         return PoseEstimate(self.name, hyps, segment, time.perf_counter() - start, stats)
@@ -246,6 +249,17 @@ class PoseEstimator:
         s[turned] = scorer(T[turned], g.points, g.normals)[0] * self._support(T[turned], table)
         evidence = part_evidence(frame, T, g.points[idx], g.normals[idx]) / max(segment.pixels, 1)
         return T, s, np.repeat(fit, n), np.repeat(rmse, n), evidence
+
+    def _fitness(self, T: np.ndarray, pts: np.ndarray, camera: np.ndarray) -> np.ndarray:
+        """Share of the observed points (M,3) within the depth noise of the model's surface at each pose (H,4,4):
+        ICP's last gate (4 mm) rejects a third of the points of an object 1 m away, whatever the pose."""
+        g = self.geom
+        tolerance = FITNESS_TOLERANCE + 2 * depth_sigma(np.linalg.norm(pts - camera, axis=1)) + g.spacing / 2
+        out = np.empty(len(T))
+        for h, Th in enumerate(T):
+            d, _ = g.tree.query((pts - Th[:3, 3]) @ Th[:3, :3], workers=1)
+            out[h] = float(np.mean(d < tolerance))
+        return out
 
     def _slid(self, T: np.ndarray) -> np.ndarray:
         """Copies of poses ``T`` moved along the model's long axis (none unless the model is elongated)."""
