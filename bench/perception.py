@@ -17,7 +17,7 @@ import argparse
 import json
 from pathlib import Path
 
-from qdgrasp.skills.bench.benchmark import GENERATORS, KEYS, run_benchmark
+from qdgrasp.skills.bench.benchmark import KEYS, available_generators, run_benchmark
 
 COLUMNS = ("n", "top1", "topk", "strict_add_top1", "adds_top1", "open3d", "open3d_adds", "open3d8", "open3d8_topk")
 
@@ -32,7 +32,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenes", type=int, default=60)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--generators", default=",".join(GENERATORS))
+    ap.add_argument("--generators", default=",".join(available_generators()))
     ap.add_argument("--no-baselines", action="store_true")
     ap.add_argument("--track-frames", type=int, default=0)
     ap.add_argument("--out", type=Path)

@@ -107,6 +107,15 @@ GENERATORS = ("pybullet", "raycast")
 ABSENT = ("other_object", "removed", "out_of_view", "hidden")  # "hidden": the raycast generator's board
 
 
+def available_generators() -> tuple[str, ...]:
+    """The generators this install can run: the ray-cast one needs Open3D (``pip install qdgrasp[bench]``)."""
+    try:
+        import open3d  # noqa: F401
+    except ImportError:
+        return GENERATORS[:1]
+    return GENERATORS
+
+
 def _makers(generators, platform: str, camera: str, seed: int) -> dict:
     makers = {}
     for gen in generators:
@@ -200,11 +209,13 @@ def run_benchmark(
     seed: int = 0,
     track_frames: int = 300,
     progress=print,
-    generators: tuple[str, ...] = GENERATORS,
+    generators: tuple[str, ...] | None = None,
     baselines: bool = True,
     absent: bool = True,
 ) -> dict:
-    """Scenes alternate between ``generators``; each gives one present-target query and one absent-target one."""
+    """Scenes alternate between ``generators`` (default: both where Open3D is installed); each gives one
+    present-target query and one absent-target one."""
+    generators = generators or available_generators()
     makers = _makers(generators, platform, camera, seed)
     rng = np.random.default_rng(seed)
     rows = []
