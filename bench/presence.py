@@ -168,6 +168,7 @@ def main() -> None:
         "fitness_exponent": w[1],
         "score": "agreement * size_fit ** fit_exponent * fitness ** fitness_exponent (perception/presence.py)",
         "command": f"nice -n 5 python bench/presence.py --scenes {args.scenes} --budget {args.budget:g}"
+        + f" --train-seed {args.train_seed} --test-seed {args.test_seed}"
         + (f" --from-records {args.from_records}" if args.from_records else ""),
         "train": {"seed": args.train_seed, "scenes": len({r["scene"] for r in train}), **rates(train, w, t)},
         "held_out": {"seed": args.test_seed, "scenes": len({r["scene"] for r in test}), **rates(test, w, t)},
