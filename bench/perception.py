@@ -3,15 +3,11 @@ tables (skills/bench/benchmark.py does the work; ``qdgrasp bench perception`` is
 
     nice -n 10 python bench/perception.py --scenes 60 --out docs/bench/perception
 
-Open3D runs with one OpenMP thread (set here, before it is imported), as perception's torch does: on a loaded
-machine its default of a thread per core oversubscribes the cores and its times mean nothing.
+Open3D runs with one OpenMP thread unless OMP_NUM_THREADS says otherwise (``qdgrasp.skills.bench.open3d``), as
+perception's torch does.
 """
 
 from __future__ import annotations
-
-import os
-
-os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import argparse
 import json

@@ -32,6 +32,7 @@ from qdgrasp.perception.score import DepthAgreement
 from qdgrasp.perception.track import Tracker
 from qdgrasp.platforms import load_platform
 from qdgrasp.sim.camera import render
+from qdgrasp.skills.bench import open3d
 from qdgrasp.skills.bench.scenes import SceneMaker, look_at
 
 
@@ -61,7 +62,7 @@ def open3d_hypotheses(points: np.ndarray, name: str, n: int = 1, seed: int = 0) 
     """FPFH + RANSAC + point-to-plane ICP with Open3D, ``n`` times with different RANSAC seeds (its 8-hypothesis
     variant); None when Open3D is not installed (``pip install qdgrasp[bench]``)."""
     try:
-        import open3d as o3d
+        o3d = open3d()
     except ImportError:
         return None
     g = model_geometry(name)
@@ -110,7 +111,7 @@ ABSENT = ("other_object", "removed", "out_of_view", "hidden")  # "hidden": the r
 def available_generators() -> tuple[str, ...]:
     """The generators this install can run: the ray-cast one needs Open3D (``pip install qdgrasp[bench]``)."""
     try:
-        import open3d  # noqa: F401
+        open3d()
     except ImportError:
         return GENERATORS[:1]
     return GENERATORS

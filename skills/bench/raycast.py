@@ -19,6 +19,7 @@ import trimesh
 
 from qdgrasp.objects import catalogue, load_object
 from qdgrasp.perception.camera import Frame
+from qdgrasp.skills.bench import open3d
 from qdgrasp.skills.bench.scenes import Scene, look_at
 
 WIDTH, HEIGHT = 640, 480
@@ -156,8 +157,7 @@ class RaycastMaker:
         return None
 
     def render(self, bodies: dict[str, Body], T_W_C: np.ndarray) -> Frame:
-        import open3d as o3d
-
+        o3d = open3d()
         rc = o3d.t.geometry.RaycastingScene()
         order = [*bodies, *self.fixed]
         everything = {**bodies, **self.fixed}
