@@ -17,9 +17,9 @@ from qdgrasp.perception.locate import locate
 from qdgrasp.platforms import load_platform
 from qdgrasp.sim.camera import render
 from qdgrasp.sim.grasp_episode import rest_pose
+from qdgrasp.skills.bench.scenes import SceneMaker, look_at
 from qdgrasp.skills.mission import Executive, Mission
 from qdgrasp.skills.mission.session import open_session
-from qdgrasp.skills.bench.scenes import SceneMaker, look_at
 from qdgrasp.skills.tree import build, load_tree
 
 BOXES = [{"name": "cracker_box", "pose": [0.55, 0.12, 0.3]}, {"name": "pudding_box", "pose": [0.5, -0.12, 1.0]}]
