@@ -1,7 +1,7 @@
 """Calibrate perception's presence decision: the threshold on the presence score (perception/presence.py) below
 which the named object is reported not in view.
 
-Scenes come from the project's generator (skills/perception/scenes.py). Each gives one present-target query (the
+Scenes come from the project's generator (skills/bench/scenes.py). Each gives one present-target query (the
 target asked for) and up to three absent-target ones: another catalogue object asked for (not on the table: the
 target and the distractors stand where it would be), the same camera after the target is taken away (only the
 distractors, or an empty table), the camera turned so that the target is out of its field of view. The exponent
@@ -32,7 +32,7 @@ from qdgrasp.perception.detect import GeometricDetector
 from qdgrasp.perception.locate import estimate
 from qdgrasp.perception.presence import presence_score
 from qdgrasp.platforms import first_platform, load_platform
-from qdgrasp.skills.perception.scenes import SceneMaker
+from qdgrasp.skills.bench.scenes import SceneMaker
 
 EXPONENTS = [(a, b) for a in (0.0, 0.5, 1.0, 2.0) for b in (0.0, 0.5, 1.0, 2.0)]  # of the size fit, the fitness
 KINDS = ("present", "other_object", "removed", "out_of_view")
@@ -172,6 +172,7 @@ def main() -> None:
         "fitness_exponent": w[1],
         "score": "agreement * size_fit ** fit_exponent * fitness ** fitness_exponent (perception/presence.py)",
         "command": f"nice -n 5 python bench/presence.py --scenes {args.scenes} --budget {args.budget:g}"
+        + f" --train-seed {args.train_seed} --test-seed {args.test_seed}"
         + (f" --from-records {args.from_records}" if args.from_records else ""),
         "train": {"seed": args.train_seed, "scenes": len({r["scene"] for r in train}), **rates(train, w, t)},
         "held_out": {"seed": args.test_seed, "scenes": len({r["scene"] for r in test}), **rates(test, w, t)},

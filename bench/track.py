@@ -26,8 +26,8 @@ from qdgrasp.perception.locate import locate
 from qdgrasp.perception.track import Tracker
 from qdgrasp.platforms import first_platform, load_platform
 from qdgrasp.sim.camera import render
-from qdgrasp.skills.perception.benchmark import model_geometry, pose_errors
-from qdgrasp.skills.perception.scenes import SceneMaker, look_at
+from qdgrasp.skills.bench.benchmark import model_geometry, pose_errors
+from qdgrasp.skills.bench.scenes import SceneMaker, look_at
 
 
 def poses(T0: np.ndarray, frames: int) -> list[np.ndarray]:

@@ -250,7 +250,7 @@ def _bench_adapt(args) -> int:
 
 def _bench_perception(args) -> int:
     from qdgrasp.platforms import first_platform, load_platform
-    from qdgrasp.skills.perception.benchmark import run_benchmark
+    from qdgrasp.skills.bench.benchmark import run_benchmark
 
     name = args.platform or first_platform("has a camera", lambda p: bool(p.config.cameras))
     camera = args.camera or next(iter(load_platform(name).config.cameras), None)
@@ -259,8 +259,8 @@ def _bench_perception(args) -> int:
     s = run_benchmark(args.scenes, Path(args.out), name, camera, args.seed, args.track_frames)
     print(
         f"top-1 {s['top1']:.1%}, top-K {s['topk']:.1%}, median {s['runtime_median_s']:.2f} s per estimate "
-        f"(PCA+ICP baseline top-1 {s['pca_icp_top1']:.1%}; Open3D: "
-        f"{'not installed' if s['open3d_top1'] is None else format(s['open3d_top1'], '.1%')})"
+        f"(PCA+ICP baseline top-1 {s['pca_icp']:.1%}; Open3D: "
+        f"{'not installed' if s['open3d'] is None else format(s['open3d'], '.1%')})"
     )
     if s["tracking"]:
         t = s["tracking"]

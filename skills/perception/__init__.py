@@ -1,1 +1,0 @@
-"""Perception evaluation on simulated scenes: the harness behind ``qdgrasp bench perception``."""
