@@ -146,9 +146,11 @@ class World:
         )
 
     def link_pose(self, link: str) -> np.ndarray:
-        s = pb.getLinkState(
-            self.robot, self.link_index[link], computeForwardKinematics=True, physicsClientId=self.client
-        )
+        """The URDF frame of ``link`` (the base link too) in the world."""
+        index = self.link_index[link]
+        if index == -1:  # pybullet's base: its position is the inertial frame's, its URDF frame is the mounting pose
+            return self.platform.T_W_B
+        s = pb.getLinkState(self.robot, index, computeForwardKinematics=True, physicsClientId=self.client)
         return pb_to_pose(s[4], s[5])
 
     def tcp_pose(self) -> np.ndarray:

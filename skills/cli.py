@@ -450,9 +450,11 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--rerun", metavar="OUT.rrd", help="record the run for the Rerun viewer (needs qdgrasp[rerun])")
     run.set_defaults(func=_run)
 
+    from qdgrasp.skills.calibrate.cli import add_commands as add_calibrate
     from qdgrasp.skills.tree.cli import add_commands
 
     add_commands(sub)
+    add_calibrate(sub)
     return parser
 
 
