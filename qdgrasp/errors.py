@@ -39,3 +39,7 @@ class DriverError(QDGraspError):
 
 class PerceptionError(QDGraspError):
     """A frame or a perception query cannot be processed (empty depth, wrong intrinsics, object not in view)."""
+
+
+class CameraLostError(PerceptionError):
+    """The camera sends no frames (stalled, unplugged, its process dead): perception cannot see, the arm must stop."""

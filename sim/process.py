@@ -49,9 +49,16 @@ def die_with_parent(parent: int) -> None:
 class SimServerProcess:
     """The robot side in another process; ``kill()`` is the 'server killed' fault, ``start()`` a restart."""
 
-    def __init__(self, platform: Platform, objects: dict | None = None):
+    def __init__(
+        self,
+        platform: Platform,
+        objects: dict | None = None,
+        cameras: list[str] | None = None,
+        camera_rate: float | None = None,
+    ):
         self.platform = platform
         self.objects = objects or {}  # catalogue name -> T_W_O in the server's world
+        self.cameras, self.camera_rate = cameras or [], camera_rate  # rendered live, published as image arrays
         self.proc: subprocess.Popen | None = None
         self._lines: queue.Queue[str | None] = queue.Queue()
 
@@ -69,6 +76,10 @@ class SimServerProcess:
         for name, T in self.objects.items():
             pos, quat = pose_to_pb(T)
             args += ["--object", f"{name}@" + ",".join(f"{v:.9g}" for v in [*pos, *quat])]
+        if self.cameras:
+            args += ["--cameras", ",".join(self.cameras)]
+            if self.camera_rate:
+                args += ["--camera-rate", str(self.camera_rate)]
         # its own session: a Ctrl-C in the terminal reaches the parent, which stops the driver before the robot side
         self.proc = subprocess.Popen(
             args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True

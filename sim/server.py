@@ -14,7 +14,10 @@ hand's fault flag, SIGUSR2 its heartbeat between OPERATIONAL and STOPPED.
 from __future__ import annotations
 
 import json
+import os
 import signal
+import subprocess
+import sys
 import threading
 import time
 
@@ -38,6 +41,7 @@ class SimServer:
         status_rate: float = 1000.0,
         hand_rate: float = 100.0,
         watchdog: float = 0.1,
+        scene_rate: float = 0.0,
     ):
         self.platform = platform
         self.world = World(platform, gui=gui, seed=seed)
@@ -64,6 +68,14 @@ class SimServer:
         self.heartbeat = sih_can.OPERATIONAL
         self.fault: str | None = None  # a refused command: the arm holds and the status reports it until restart
         self._accepted = None  # the last command accepted (its q and receipt stamp)
+        self.scene = None  # the objects' poses for the camera process (lcmt_viewer_draw), when it runs
+        self.scene_rate = scene_rate
+        if scene_rate > 0:
+            from qdgrasp.platforms.transports.lcm_bus import LcmBus
+            from qdgrasp.sim.camera_server import image_url
+
+            arm = transports.get("arm")
+            self.scene = LcmBus(image_url(platform), bool(arm is not None and arm.allow_network))
 
     def summary(self) -> dict:
         """Counters for logs and benchmarks: statuses sent, commands received and rejected, watchdog stops."""
@@ -72,6 +84,8 @@ class SimServer:
         return {**self.stats, "commands_received": received, "rejected": dict(self.arm.rejected)}
 
     def close(self) -> None:
+        if self.scene is not None:
+            self.scene.close()
         self.arm.close()
         if self.hand is not None:
             self.hand.close()
@@ -121,7 +135,7 @@ class SimServer:
         """Serve until stopped (SIGINT/SIGTERM, ``stop_event``) or for ``duration`` seconds."""
         start = time.monotonic()
         period = 1.0 / self.status_rate
-        next_hand = next_heartbeat = start  # by time, not by tick: a loop that skips ticks must not skip the hand
+        next_hand = next_heartbeat = next_scene = start  # by time, not by tick: skipped ticks skip no hand or scene
         tick = 0
         if on_ready:
             on_ready()
@@ -141,11 +155,20 @@ class SimServer:
                 if hasattr(self.hand, "publish_heartbeat") and now >= next_heartbeat:
                     self.hand.publish_heartbeat(self.heartbeat)
                     next_heartbeat = max(next_heartbeat + 10.0 / self.hand_rate, now)
+            if self.scene is not None and now >= next_scene:
+                self._publish_scene()
+                next_scene = max(next_scene + 1.0 / self.scene_rate, now)
             tick += 1
             time.sleep(max(0.0, start + tick * period - time.monotonic()))
             if time.monotonic() - (start + tick * period) > 0.05:  # far behind: skip ticks rather than burst
                 tick = int((time.monotonic() - start) / period)
         self._say_stopping()
+
+    def _publish_scene(self) -> None:
+        from qdgrasp.platforms.transports.images import SCENE_CHANNEL, encode_poses
+
+        poses = {key: self.world.object_pose(key) for key in self.world.objects}
+        self.scene.publish(SCENE_CHANNEL, encode_poses(poses, self.world.time))
 
     def _publish_hand(self, healthy: bool) -> None:
         gq = np.array(list(self.world.gripper_state().values()))
@@ -164,12 +187,21 @@ class SimServer:
 
 
 def serve(
-    platform: Platform, gui: bool = False, seed: int = 0, duration: float | None = None, objects: dict | None = None
+    platform: Platform,
+    gui: bool = False,
+    seed: int = 0,
+    duration: float | None = None,
+    objects: dict | None = None,
+    cameras: list[str] | None = None,
+    camera_rate: float | None = None,
 ) -> None:
     """Entry point of ``qdgrasp sim-server``: prints one 'ready' line, serves until a signal. ``objects``: catalogue
-    name -> T_W_O placed on the table before serving. DriverError if another robot side publishes there."""
+    name -> T_W_O placed on the table before serving. ``cameras``: platform cameras rendered from the live scene
+    by a camera process (``sim.camera_server``) and published as drake image arrays. DriverError if another robot
+    side publishes there."""
     refuse_if_served(platform)
-    server = SimServer(platform, gui=gui, seed=seed)
+    camera_process = start_cameras(platform, cameras, camera_rate, seed) if cameras else None
+    server = SimServer(platform, gui=gui, seed=seed, scene_rate=30.0 if cameras else 0.0)
     for name, T in (objects or {}).items():
         server.world.add_object(name, T, key=name)
 
@@ -202,7 +234,40 @@ def serve(
         )
     finally:
         server.close()
+        if camera_process is not None:
+            camera_process.terminate()
+            try:
+                camera_process.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                camera_process.kill()
         print(f"qdgrasp sim-server stopped: {json.dumps(server.summary())}", flush=True)
+
+
+def start_cameras(platform: Platform, cameras: list[str], rate: float | None, seed: int) -> subprocess.Popen:
+    """The camera process, started and ready (it prints one line when it is); it dies with this process."""
+    unknown = sorted(set(cameras) - set(platform.config.cameras))
+    if unknown:
+        raise DriverError(
+            f"platform '{platform.name}' has no camera {unknown}; cameras: {sorted(platform.config.cameras) or 'none'}"
+        )
+    args = [sys.executable, "-m", "qdgrasp.sim.camera_server", str(os.getpid()), "--platform", str(platform.folder)]
+    args += ["--cameras", ",".join(cameras), "--seed", str(seed)]
+    if rate:
+        args += ["--rate", str(rate)]
+    for t in platform.config.driver.transports.values():
+        if t.kind == "lcm":
+            args += ["--lcm-url", t.url]
+        else:
+            args += ["--can-channel", t.channel, "--can-interface", t.interface]
+    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    lines = []
+    for line in proc.stdout:  # the child exits (EOF) if it fails; its ready line comes within seconds
+        lines.append(line)
+        if "camera server ready" in line:
+            threading.Thread(target=_forward, args=(proc,), daemon=True).start()
+            return proc
+    proc.wait()
+    raise DriverError("the sim-server's camera process did not start:\n" + "".join(lines))
 
 
 def refuse_if_served(platform: Platform, seconds: float = 0.25) -> None:
@@ -218,3 +283,9 @@ def refuse_if_served(platform: Platform, seconds: float = 0.25) -> None:
                 f"{heard} statuses in {seconds:g} s): refusing to start a second one there; "
                 "stop it or give this one other endpoints (--lcm-url, --can-channel)"
             )
+
+
+def _forward(proc: subprocess.Popen) -> None:
+    """The camera process's later lines (warnings, its exit) on this process's stderr; keeps its pipe drained."""
+    for line in proc.stdout:
+        print(line, end="", file=sys.stderr, flush=True)

@@ -127,7 +127,18 @@ def _sim_server(args) -> int:
         except ValueError:
             raise QDGraspError(f"--object {spec!r}: expected NAME@x,y,z,qx,qy,qz,qw") from None
         objects[name] = pb_to_pose(v[:3], v[3:])
-    serve(platform, gui=args.gui, seed=args.seed, duration=args.duration, objects=objects)
+    cameras = (
+        None if args.cameras is None else (args.cameras.split(",") if args.cameras else list(platform.config.cameras))
+    )
+    serve(
+        platform,
+        gui=args.gui,
+        seed=args.seed,
+        duration=args.duration,
+        objects=objects,
+        cameras=cameras,
+        camera_rate=args.camera_rate,
+    )
     return 0
 
 
@@ -362,6 +373,15 @@ def build_parser() -> argparse.ArgumentParser:
     srv.add_argument("--can-channel", help="override the platform's CAN channel")
     srv.add_argument("--can-interface", help="override the platform's python-can interface")
     srv.add_argument("--object", action="append", help="NAME@x,y,z,qx,qy,qz,qw: a catalogue object on the table")
+    srv.add_argument(
+        "--cameras",
+        nargs="?",
+        const="",
+        metavar="NAMES",
+        help="publish the platform's cameras (all, or these comma-separated) rendered from the live scene, as drake "
+        "lcmt_image_array on QDGRASP_RGBD_<NAME>",
+    )
+    srv.add_argument("--camera-rate", type=float, help="frames/s per camera, at most (default 5)")
     srv.set_defaults(func=_sim_server)
 
     tr = sub.add_parser("train", help="generate a grasp repertoire by Quality-Diversity search in simulation")

@@ -37,6 +37,16 @@ def lcm_url(url: str, allow_network: bool = False) -> str:
     return urlunsplit(parts._replace(query=urlencode({**query, "ttl": "0"})))
 
 
+def with_receive_buffer(url: str, size: int = 4 << 20) -> str:
+    """``url`` with a larger kernel receive buffer (LCM's ``recv_buf_size``; the kernel caps it at
+    ``net.core.rmem_max``): an image array is hundreds of kB in UDP fragments, which the 208 kB default drops."""
+    parts = urlsplit(url)
+    query = dict(parse_qsl(parts.query, keep_blank_values=True))
+    if parts.scheme != "udpm" or "recv_buf_size" in query:
+        return url
+    return urlunsplit(parts._replace(query=urlencode({**query, "recv_buf_size": str(size)})))
+
+
 def can_bus_kwargs(interface: str, bitrate: int, allow_network: bool = False) -> dict:
     """Keyword arguments of ``can.Bus`` for ``interface``: the TTL for udp_multicast, the bitrate for hardware."""
     if interface == "udp_multicast":

@@ -4,5 +4,9 @@ DO NOT MODIFY BY HAND!!!!
 lcm-gen 1.5.3
 """
 
+from .lcmt_header import lcmt_header as lcmt_header
+from .lcmt_image import lcmt_image as lcmt_image
+from .lcmt_image_array import lcmt_image_array as lcmt_image_array
+from .lcmt_viewer_draw import lcmt_viewer_draw as lcmt_viewer_draw
 from .lcmt_panda_command import lcmt_panda_command as lcmt_panda_command
 from .lcmt_panda_status import lcmt_panda_status as lcmt_panda_status

@@ -1,0 +1,83 @@
+"""A camera in another process as a frame source: drake ``lcmt_image_array`` messages on LCM (what the sim-server's
+camera process and drake's RGB-D sensor publishers send; ``platforms.transports.images`` is the codec).
+
+The intrinsics and ``T_W_C`` are the platform's (``cameras.<name>`` in platform.yaml; the image messages carry
+neither). ``read()`` returns the newest frame; it waits at most ``wait`` s for a first one and raises
+``CameraLostError`` (failure code ``camera_lost``) when the newest is older than ``stale`` s by this host's clock:
+a stalled or dead camera is a clear failure, never a hang or an old picture taken for a new one.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+
+from qdgrasp.errors import CameraLostError, DriverError
+from qdgrasp.perception.camera import Frame
+from qdgrasp.platforms.transports.images import channel, decode
+from qdgrasp.platforms.transports.lcm_bus import LcmBus
+from qdgrasp.platforms.transports.lcmtypes.drake import lcmt_image_array
+from qdgrasp.platforms.transports.network import with_receive_buffer
+
+STALE = 2.0  # s: a frame older than this is a camera that stopped (rates down to 1 Hz under load pass)
+WAIT = 20.0  # s for the first frame (a camera process starting beside the simulation)
+
+
+class LcmCamera:
+    def __init__(
+        self,
+        platform,
+        camera: str,
+        url: str,
+        *,
+        channel_name: str | None = None,
+        stale: float = STALE,
+        wait: float = WAIT,
+        allow_network: bool = False,
+    ):
+        cams = platform.config.cameras
+        if camera not in cams:
+            raise DriverError(f"platform '{platform.name}' has no camera '{camera}'; cameras: {sorted(cams)}")
+        cam = cams[camera]
+        self.name, self.stale, self.wait = camera, stale, wait
+        self.K = np.array([[cam.fx, 0.0, cam.cx], [0.0, cam.fy, cam.cy], [0.0, 0.0, 1.0]])
+        self.T_W_C = cam.T_W_C.matrix()
+        self.size = (cam.height, cam.width)
+        self.channel = channel_name or channel(camera)
+        self._latest: tuple[float, Frame] | None = None  # (receipt time, frame)
+        self._new = threading.Condition()
+        self.received = 0
+        self.bus = LcmBus(with_receive_buffer(url), allow_network)
+        self.bus.subscribe(self.channel, lcmt_image_array, self._on_images)
+        self.bus.start()
+
+    def _on_images(self, msg) -> bool:
+        images = decode(msg)  # a malformed message raises: the bus counts it as rejected
+        if images.depth.shape != self.size:
+            return False  # not this camera's resolution: another sender, or a misconfigured one
+        frame = Frame(images.rgb, images.depth, self.K, self.T_W_C, images.stamp)
+        with self._new:
+            self._latest = (time.monotonic(), frame)
+            self.received += 1
+            self._new.notify_all()
+        return True
+
+    def read(self) -> Frame:
+        with self._new:
+            if self._latest is None:
+                self._new.wait_for(lambda: self._latest is not None, timeout=self.wait)
+            if self._latest is None:
+                raise CameraLostError(
+                    f"camera '{self.name}': no image on LCM channel {self.channel} ({self.bus.url}) within "
+                    f"{self.wait:g} s; rejected messages: {dict(self.bus.rejected) or 'none'}"
+                )
+            received, frame = self._latest
+        age = time.monotonic() - received
+        if age > self.stale:
+            raise CameraLostError(f"camera '{self.name}': the newest image is {age:.1f} s old (limit {self.stale:g} s)")
+        return frame
+
+    def close(self) -> None:
+        self.bus.close()
