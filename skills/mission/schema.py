@@ -37,6 +37,28 @@ class PlacedObject(Strict):
         return v
 
 
+class CameraSource(Strict):
+    """Where the mission's camera frames come from; the intrinsics and ``T_W_C`` are always the platform's."""
+
+    kind: Literal["sim", "lcm", "realsense"] = Field(
+        description="sim: rendered in this process (world: sim); lcm: drake lcmt_image_array from another process "
+        "(a sim-server's cameras, a camera driver); realsense: an Intel RealSense D4xx on this host (pyrealsense2)"
+    )
+    url: str | None = Field(None, description="lcm: the LCM URL (default: the arm's LCM group, next port)")
+    channel: str | None = Field(None, description="lcm: the channel (default QDGRASP_RGBD_<CAMERA>)")
+    serial: str | None = Field(None, description="realsense: the device's serial number (default: the only one)")
+    fps: Annotated[int, Field(ge=1, le=90)] = 30
+    stale: Annotated[float, Field(gt=0, le=60, description="s: an older newest frame is a lost camera")] = 2.0
+
+    @field_validator("url")
+    @classmethod
+    def _host_only(cls, url: str | None) -> str | None:
+        problem = url and lcm_url_problem(url, False)
+        if problem:
+            raise ValueError(problem)
+        return url
+
+
 class World(Strict):
     kind: Literal["sim", "sim-server", "robot"] = Field(
         "sim",
@@ -44,6 +66,10 @@ class World(Strict):
         "platform's real drivers; robot: the real drivers at the platform's endpoints",
     )
     camera: str | None = Field(None, description="the platform camera perception uses (default: its first)")
+    camera_source: CameraSource | None = Field(
+        None,
+        description="default: sim for world sim, lcm (the sim-server's live cameras) for sim-server; robot: required",
+    )
     objects: list[PlacedObject] = []
     allow_network: AllowNetwork = False  # before lcm_url: its check reads it
     lcm_url: str | None = Field(None, description="replaces the platform's LCM URL; ttl must be 0 unless allow_network")
