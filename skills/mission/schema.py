@@ -40,10 +40,12 @@ class PlacedObject(Strict):
 class CameraSource(Strict):
     """Where the mission's camera frames come from; the intrinsics and ``T_W_C`` are always the platform's."""
 
-    kind: Literal["sim", "lcm", "realsense"] = Field(
+    kind: Literal["sim", "lcm", "realsense", "recorded"] = Field(
         description="sim: rendered in this process (world: sim); lcm: drake lcmt_image_array from another process "
-        "(a sim-server's cameras, a camera driver); realsense: an Intel RealSense D4xx on this host (pyrealsense2)"
+        "(a sim-server's cameras, a camera driver); realsense: an Intel RealSense D4xx on this host (pyrealsense2); "
+        "recorded: the frames a run recorded (path)"
     )
+    path: str | None = Field(None, description="recorded: the folder of frames.jsonl (relative to the mission file)")
     url: str | None = Field(None, description="lcm: the LCM URL (default: the arm's LCM group, next port)")
     channel: str | None = Field(None, description="lcm: the channel (default QDGRASP_RGBD_<CAMERA>)")
     serial: str | None = Field(None, description="realsense: the device's serial number (default: the only one)")
