@@ -15,7 +15,7 @@ import time
 import numpy as np
 
 from qdgrasp.errors import CameraLostError, DriverError
-from qdgrasp.perception.camera import Frame
+from qdgrasp.platforms.camera import Frame
 from qdgrasp.platforms.transports.images import channel, decode
 from qdgrasp.platforms.transports.lcm_bus import LcmBus
 from qdgrasp.platforms.transports.lcmtypes.drake import lcmt_image_array

@@ -15,7 +15,7 @@ import cv2
 import numpy as np
 
 from qdgrasp.errors import CameraLostError, NotFoundError, PerceptionError
-from qdgrasp.perception.camera import Frame, FrameSource
+from qdgrasp.platforms.camera import Frame, FrameSource
 
 INDEX = "frames.jsonl"
 

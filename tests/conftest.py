@@ -24,6 +24,7 @@ if not _inherited:
 
 from qdgrasp.platforms import available, load_platform  # noqa: E402
 from qdgrasp.platforms.scaffold import new_platform  # noqa: E402
+from qdgrasp.sim.process import SimServerProcess, private_endpoints  # noqa: E402
 
 if not _inherited:
     new_platform(SCAFFOLDED, "template", _scaffold_root)
@@ -33,6 +34,40 @@ PLATFORMS = available()
 @pytest.fixture(params=PLATFORMS)
 def platform(request):
     return load_platform(request.param)
+
+
+def platform_where(need: str, where=None) -> str:
+    """The first discovered platform with what a test needs (``where(platform)``), else the test is skipped: tests
+    that need some robot with a camera, a repertoire or a parallel gripper name none in particular."""
+    for name in PLATFORMS:
+        if where is None or where(load_platform(name)):
+            return name
+    pytest.skip(f"no discovered platform {need}")
+
+
+def shipped_repertoire(obj: str) -> tuple[str, Path]:
+    """The first discovered platform that ships a repertoire of ``obj``, and the file (skip if none does)."""
+    name = platform_where(f"ships a repertoire of {obj}", lambda p: (p.folder / "repertoires" / f"{obj}.npz").is_file())
+    return name, load_platform(name).folder / "repertoires" / f"{obj}.npz"
+
+
+def needs_platform(name: str):
+    """For a test about one platform's own files or numbers (fr3's datasheet limits): skipped where it is absent."""
+    return pytest.mark.skipif(name not in PLATFORMS, reason=f"platform '{name}' is not discovered")
+
+
+@pytest.fixture
+def endpoints(platform):
+    """``platform`` on private endpoints (a random LCM port and CAN group, loopback only)."""
+    return private_endpoints(platform)
+
+
+@pytest.fixture
+def server(endpoints):
+    """A sim-server child speaking ``endpoints``' wire protocols, killed after the test."""
+    srv = SimServerProcess(endpoints).start()
+    yield srv
+    srv.kill()
 
 
 @pytest.fixture(scope="session")

@@ -247,11 +247,13 @@ def test_data_blocks_parse(block):
         assert set(json.loads(block.code)) == {"tick", "time", "root", "nodes", "blackboard"}
     else:
         data = tomllib.loads(block.code)
+        from qdgrasp.platforms.registry import GRIPPER_KINDS, IK_BACKENDS, PROTOCOLS
         from qdgrasp.skills.tree.codes import ENTRY_POINT_GROUP as CODES_GROUP
         from qdgrasp.skills.tree.registry import ENTRY_POINT_GROUP
 
         groups = data.get("project", {}).get("entry-points", {})
         known = {ENTRY_POINT_GROUP, CODES_GROUP, "qdgrasp.platforms", "qdgrasp.detectors"}
+        known |= {r.group for r in (PROTOCOLS, IK_BACKENDS, GRIPPER_KINDS)}
         assert not groups or set(groups) <= known, groups
 
 
@@ -261,7 +263,7 @@ def test_tree_validation_example_is_what_load_tree_prints(tmp_path):
     written = _write_named(page, tmp_path)
     pick, detect = written["trees/pick.yaml"], written["trees/detect.yaml"]
     pick.write_text(
-        pick.read_text().replace('candidates: "{candidates}", pose:', 'candidates: "{candidates}", object_pose:')
+        pick.read_text().replace('candidates: "{candidates}", previous: "{tried}"', 'candidates: "{candidates}"')
     )
     detect.write_text("".join(line for line in detect.read_text().splitlines(True) if "memory: false" not in line))
     shown = next(b.code for b in blocks(page) if b.lang == "text" and b.code.startswith("trees/pick.yaml:"))

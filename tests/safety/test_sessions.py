@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import shipped_repertoire
 
 from qdgrasp.errors import ConfigError, QDGraspError
 from qdgrasp.platforms import load_platform
@@ -48,7 +49,7 @@ def _sim_servers(tag: str) -> list[int]:
     out = []
     for pid in _tagged(tag):
         with contextlib.suppress(OSError):
-            if b"sim-server" in Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0"):
+            if b"qdgrasp.sim.process" in Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0"):
                 out.append(pid)
     return out
 
@@ -78,9 +79,14 @@ def _env(tag: str) -> dict:
     return {**os.environ, "QDGRASP_TEST_TAG": tag}
 
 
+def _platform() -> str:
+    """The platform of these sessions: the first that ships a mug repertoire (POSE is reachable for it)."""
+    return shipped_repertoire("mug")[0]
+
+
 def _mission_dict(kind: str = "sim-server", tree: str = "grasp", params=None, **world) -> dict:
     return {
-        "platform": "fr3",
+        "platform": _platform(),
         "world": {"kind": kind, "objects": [{"name": "mug", "pose": POSE}], **world},
         "tasks": [{"tree": tree, "params": {"object": "mug"} if params is None else params, "timeout": 150}],
     }
@@ -93,7 +99,7 @@ def test_the_sim_server_child_dies_with_its_parent(tag, tmp_path):
         "import time\n"
         "from qdgrasp.platforms import load_platform\n"
         "from qdgrasp.sim.process import SimServerProcess, private_endpoints\n"
-        "s = SimServerProcess(private_endpoints(load_platform('fr3'))).start()\n"
+        f"s = SimServerProcess(private_endpoints(load_platform({_platform()!r}))).start()\n"
         "print(s.pid, flush=True)\n"
         "time.sleep(300)\n"
     )
@@ -125,7 +131,7 @@ def test_an_unknown_camera_fails_before_anything_starts_and_the_report_says_why(
 def test_world_robot_without_a_camera_driver_leaves_no_driver_streaming(tmp_path):
     """Reproduction: with `world: robot` the FR3 driver connected, then the camera check failed, and the driver kept
     streaming hold commands at 250 Hz (which defeats the robot's own watchdog)."""
-    endpoints = private_endpoints(load_platform("fr3"))
+    endpoints = private_endpoints(load_platform(_platform()))
     url = endpoints.config.driver.transports["arm"].url
     server = SimServerProcess(endpoints).start()
     try:
@@ -148,7 +154,7 @@ def test_a_mission_lcm_url_is_where_the_sim_server_runs_too(tag, tmp_path, monke
     """Reproduction: `world.lcm_url` with `sim-server` started the simulator on the platform's production URL while
     the driver used the mission's: the driver never heard it."""
     monkeypatch.setenv("QDGRASP_TEST_TAG", tag)
-    url = private_endpoints(load_platform("fr3")).config.driver.transports["arm"].url
+    url = private_endpoints(load_platform(_platform())).config.driver.transports["arm"].url
     stop = StopRequest()
     mission = Mission.model_validate(_mission_dict(lcm_url=url))
     ex = Executive(mission, "url", runs=tmp_path, progress=lambda *_: None, stop=stop)
@@ -346,19 +352,20 @@ def test_executes_fallback_plans_in_the_scene_plan_used(tmp_path):
     import py_trees
     from py_trees.common import Status
 
-    from qdgrasp.objects import load_object
+    from qdgrasp.objects import load_object, rest_pose
     from qdgrasp.platforms.trajectory import JointTrajectory
-    from qdgrasp.sim.grasp_episode import rest_pose
     from qdgrasp.sim.sim_driver import SimDriver
     from qdgrasp.sim.world import World
+    from qdgrasp.skills.context import SkillContext
     from qdgrasp.skills.grasp.adapt import adapt
     from qdgrasp.skills.grasp.behaviours import MAX_BEND
-    from qdgrasp.skills.grasp.context import SkillContext
     from qdgrasp.skills.grasp.execution import make_plan
     from qdgrasp.skills.grasp.feasibility import FeasibilityFilter
+    from qdgrasp.skills.grasp.repertoire import mission_repertoire
+    from qdgrasp.skills.grasp.scene import mission_scene
     from qdgrasp.skills.tree import build, load_tree
 
-    platform = load_platform("fr3")
+    platform = load_platform(_platform())
     mug = load_object("mug")
     T = rest_pose(mug, xy=tuple(POSE[:2]), yaw=POSE[2])
     world = World(platform)
@@ -367,8 +374,8 @@ def test_executes_fallback_plans_in_the_scene_plan_used(tmp_path):
     driver.connect()
     try:
         ctx = SkillContext(platform, driver, camera=None, world=world)
-        rep = ctx.repertoire("mug")
-        filt = FeasibilityFilter(platform, ctx.collision_scene("mug", T), object_body="object")
+        rep = mission_repertoire(ctx, "mug")
+        filt = FeasibilityFilter(platform, mission_scene(ctx, "mug", T), object_body="object")
         q_now = driver.read_state().q
         verdicts = filt.filter_batch(
             [adapt(t.tcp_poses, rep.T_W_Osim, T) for t in rep.trajectories],
@@ -378,14 +385,14 @@ def test_executes_fallback_plans_in_the_scene_plan_used(tmp_path):
         )
         k = next(i for i, v in enumerate(verdicts) if v.feasible)
         t = rep.trajectories[k]
-        plan = make_plan(ctx.grasp_scene("mug", T, t.synergy), verdicts[k], t.closing_index, t.synergy, q_now)
+        plan = make_plan(mission_scene(ctx, "mug", T, t.synergy), verdicts[k], t.closing_index, t.synergy, q_now)
         # the carried scene has the mug: the hand moved into the mug's middle collides there, not in a bare scene
         kin = platform.kinematics()
         T_in = kin.fk(verdicts[k].q[0])
         T_in[:3, 3] = T[:3, :3] @ mug.mesh.centroid + T[:3, 3]
         ik = kin.ik(T_in, verdicts[k].q[0])
         assert ik.success
-        assert plan.scene.in_collision(ik.q) and not ctx.collision_scene().in_collision(ik.q)
+        assert plan.scene.in_collision(ik.q) and not mission_scene(ctx).in_collision(ik.q)
         # the arm elsewhere: Execute's fallback plans the approach; every configuration it passes is collision-free
         lim = platform.limits
         away = q_now.copy()
