@@ -324,7 +324,8 @@ class LcmTransport(Strict):
 class CanTransport(Strict):
     kind: Literal["can"]
     protocol: Name = Field(
-        description="sih: the SIH hand frames (specified in platforms/transports/sih_can.py), or a CAN protocol a plugin registers"
+        description="sih: the SIH hand frames (specified in platforms/transports/sih_can.py), or a CAN protocol a "
+        "plugin registers"
     )
     interface: CanInterface = "udp_multicast"
     channel: Name
