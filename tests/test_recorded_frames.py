@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from qdgrasp.errors import CameraLostError, NotFoundError, PerceptionError
-from qdgrasp.perception.camera import Frame
 from qdgrasp.perception.recorded import INDEX, FrameRecorder, RecordedCamera
+from qdgrasp.platforms.camera import Frame
 
 
 class _Source:
