@@ -20,11 +20,10 @@ from pathlib import Path
 import numpy as np
 
 from qdgrasp.platforms import available, load_platform
-from qdgrasp.platforms.transports.images import channel
+from qdgrasp.platforms.transports.images import channel, image_url
 from qdgrasp.platforms.transports.lcm_bus import LcmBus
 from qdgrasp.platforms.transports.lcmtypes.drake import lcmt_image_array
 from qdgrasp.platforms.transports.network import with_receive_buffer
-from qdgrasp.sim.camera_server import image_url
 from qdgrasp.sim.process import SimServerProcess, private_endpoints
 from qdgrasp.sim.world import World
 

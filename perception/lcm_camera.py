@@ -2,15 +2,15 @@
 camera process and drake's RGB-D sensor publishers send; ``platforms.transports.images`` is the codec).
 
 The intrinsics and ``T_W_C`` are the platform's (``cameras.<name>`` in platform.yaml; the image messages carry
-neither). ``read()`` returns the newest frame; it waits at most ``wait`` s for a first one and raises
-``CameraLostError`` (failure code ``camera_lost``) when the newest is older than ``stale`` s by this host's clock:
-a stalled or dead camera is a clear failure, never a hang or an old picture taken for a new one.
+neither). ``read()`` returns the newest frame not returned before, as a camera's next frame: it waits at most
+``wait`` s for the first one and ``stale`` s for each next one, then raises ``CameraLostError`` (failure code
+``camera_lost``): a stalled or dead camera is a clear failure, never a hang, and never an old picture taken for a new
+one (tracking over five frames sees five frames).
 """
 
 from __future__ import annotations
 
 import threading
-import time
 
 import numpy as np
 
@@ -46,9 +46,10 @@ class LcmCamera:
         self.T_W_C = cam.T_W_C.matrix()
         self.size = (cam.height, cam.width)
         self.channel = channel_name or channel(camera)
-        self._latest: tuple[float, Frame] | None = None  # (receipt time, frame)
+        self._latest: Frame | None = None
         self._new = threading.Condition()
-        self.received = 0
+        self.received = 0  # frames accepted
+        self._returned = 0  # the count of the frame ``read`` returned last
         self.bus = LcmBus(with_receive_buffer(url), allow_network)
         self.bus.subscribe(self.channel, lcmt_image_array, self._on_images)
         self.bus.start()
@@ -59,25 +60,25 @@ class LcmCamera:
             return False  # not this camera's resolution: another sender, or a misconfigured one
         frame = Frame(images.rgb, images.depth, self.K, self.T_W_C, images.stamp)
         with self._new:
-            self._latest = (time.monotonic(), frame)
+            self._latest = frame
             self.received += 1
             self._new.notify_all()
         return True
 
     def read(self) -> Frame:
         with self._new:
-            if self._latest is None:
-                self._new.wait_for(lambda: self._latest is not None, timeout=self.wait)
-            if self._latest is None:
-                raise CameraLostError(
-                    f"camera '{self.name}': no image on LCM channel {self.channel} ({self.bus.url}) within "
-                    f"{self.wait:g} s; rejected messages: {dict(self.bus.rejected) or 'none'}"
-                )
-            received, frame = self._latest
-        age = time.monotonic() - received
-        if age > self.stale:
-            raise CameraLostError(f"camera '{self.name}': the newest image is {age:.1f} s old (limit {self.stale:g} s)")
-        return frame
+            first = self._latest is None
+            if not self._new.wait_for(
+                lambda: self.received > self._returned, timeout=self.wait if first else self.stale
+            ):
+                if first:
+                    raise CameraLostError(
+                        f"camera '{self.name}': no image on LCM channel {self.channel} ({self.bus.url}) within "
+                        f"{self.wait:g} s; rejected messages: {dict(self.bus.rejected) or 'none'}"
+                    )
+                raise CameraLostError(f"camera '{self.name}': no new image for {self.stale:g} s (the camera stopped)")
+            self._returned = self.received
+            return self._latest
 
     def close(self) -> None:
         self.bus.close()

@@ -17,12 +17,11 @@ import signal
 import sys
 import threading
 import time
-from urllib.parse import urlsplit, urlunsplit
 
 import numpy as np
 
 from qdgrasp.platforms.platform import Platform
-from qdgrasp.platforms.transports.images import SCENE_CHANNEL, channel, decode_poses, encode
+from qdgrasp.platforms.transports.images import SCENE_CHANNEL, channel, decode_poses, encode, image_url
 from qdgrasp.platforms.transports.lcm_bus import LcmBus
 from qdgrasp.platforms.transports.lcmtypes.drake import lcmt_viewer_draw
 from qdgrasp.platforms.transports.links import open_link
@@ -30,18 +29,8 @@ from qdgrasp.platforms.transports.network import with_receive_buffer
 from qdgrasp.sim.camera import render
 from qdgrasp.sim.world import World
 
+NICE = 10  # the camera process's niceness: a render (0.1-0.5 s of CPU) must not delay the sim-server's statuses
 DEFAULT_RATE = 5.0  # frames/s per camera, at most: a CPU render of 640 x 480 takes 0.1-0.5 s
-
-
-def image_url(platform: Platform) -> str:
-    """Where images and the scene travel: the arm's LCM group on the next port (images are hundreds of kB each;
-    on the control port every driver and robot-side socket would have to receive and drop them), else LCM's
-    default group on port 7668, this host only."""
-    arm = platform.config.driver.transports.get("arm")
-    if arm is None or arm.kind != "lcm" or not arm.url.startswith("udpm://"):
-        return "udpm://239.255.76.67:7668?ttl=0"
-    parts = urlsplit(arm.url)
-    return urlunsplit(parts._replace(netloc=f"{parts.hostname}:{(parts.port or 7667) + 1}"))
 
 
 class CameraServer:
@@ -134,6 +123,7 @@ def main(argv: list[str]) -> int:
     from qdgrasp.sim.process import die_with_parent
 
     die_with_parent(int(argv[0]))
+    os.nice(NICE)  # rendering yields to the robot side's control loop, never the reverse
     ap = argparse.ArgumentParser(prog="qdgrasp.sim.camera_server")
     ap.add_argument("--platform", required=True)
     ap.add_argument("--cameras", required=True, help="comma-separated camera names")

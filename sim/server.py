@@ -71,8 +71,8 @@ class SimServer:
         self.scene = None  # the objects' poses for the camera process (lcmt_viewer_draw), when it runs
         self.scene_rate = scene_rate
         if scene_rate > 0:
+            from qdgrasp.platforms.transports.images import image_url
             from qdgrasp.platforms.transports.lcm_bus import LcmBus
-            from qdgrasp.sim.camera_server import image_url
 
             arm = transports.get("arm")
             self.scene = LcmBus(image_url(platform), bool(arm is not None and arm.allow_network))

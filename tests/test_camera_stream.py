@@ -17,10 +17,11 @@ from qdgrasp.errors import CameraLostError, DriverError
 from qdgrasp.objects import load_object
 from qdgrasp.perception.lcm_camera import LcmCamera
 from qdgrasp.platforms.trajectory import JointTrajectory
-from qdgrasp.platforms.transports.images import channel, decode, encode
+from qdgrasp.platforms.transports.images import channel, decode, encode, image_url
 from qdgrasp.platforms.transports.lcmtypes.drake import lcmt_image_array
-from qdgrasp.sim.camera_server import image_url
 from qdgrasp.sim.process import SimServerProcess, private_endpoints
+
+from robot_side import robot_side_stalled
 
 
 def _images(h=24, w=32, seed=0):
@@ -77,7 +78,7 @@ def streaming(platform):
     endpoints = private_endpoints(platform)
     T = np.eye(4)
     T[:3, 3] = [0.5, -0.1, 0.05]
-    server = SimServerProcess(endpoints, objects={"soup_can": T}, cameras=cameras[:1], camera_rate=10).start()
+    server = SimServerProcess(endpoints, objects={"soup_can": T}, cameras=cameras[:1], camera_rate=5).start()
     camera = LcmCamera(endpoints, cameras[0], image_url(endpoints))
     yield endpoints, server, camera
     camera.close()
@@ -121,7 +122,15 @@ def test_the_sim_servers_camera_sees_the_live_scene_through_the_lcm_source(strea
         goal = q + np.r_[0.5, -0.3, np.zeros(platform.n_arm - 2)]
         goal = np.clip(goal, platform.limits.lower + 0.05, platform.limits.upper - 0.05)
         lim = platform.limits
-        driver.execute(JointTrajectory.linear(q, goal, lim.velocity, lim.acceleration, scale=0.5), blocking=True)
+        for attempt in range(3):
+            try:
+                q = driver.read_state().q
+                driver.execute(JointTrajectory.linear(q, goal, lim.velocity, lim.acceleration, scale=0.5))
+                break
+            except DriverError as exc:  # the simulated robot, another process here, stalled: the abort was right
+                if attempt == 2 or not robot_side_stalled(exc):
+                    raise
+                time.sleep(0.5)
         moved = _fresh(camera, time.time())
     finally:
         driver.close()
@@ -137,9 +146,11 @@ def test_a_dead_camera_is_a_camera_lost_failure_within_its_staleness_limit(strea
     for pid in children:
         os.kill(int(pid), signal.SIGKILL)
     camera.stale = 1.0
-    time.sleep(1.5)
-    with pytest.raises(CameraLostError, match="old"):
-        camera.read()
+    t = time.monotonic()
+    with pytest.raises(CameraLostError, match="no new image"):
+        for _ in range(5):  # the frames already on their way, then nothing
+            camera.read()
+    assert time.monotonic() - t < 10.0
     assert server.proc.poll() is None  # the robot side runs on: a camera fault is not a robot fault
 
 

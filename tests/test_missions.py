@@ -79,7 +79,8 @@ def test_grasp_missions_succeed_on_random_reachable_poses(platform, tmp_path):
 @pytest.mark.slow
 @pytest.mark.parametrize("platform", _platforms_with("mug"))
 def test_the_mission_runs_through_the_real_drivers_against_sim_server(platform, tmp_path):
-    """LCM for the FR3; LCM (arm) and CAN (SIH hand) for the UR5: the robot side is another process."""
+    """LCM for the FR3; LCM (arm) and CAN (SIH hand) for the UR5, the camera's frames as drake image arrays rendered
+    from the live scene: the robot side is another process."""
     why = []
     for seed in range(3):  # a grasp can fail for its own reasons; the drivers must carry one to success
         report = _run(_mission(platform, kind="sim-server"), tmp_path, seed=seed)
@@ -87,7 +88,7 @@ def test_the_mission_runs_through_the_real_drivers_against_sim_server(platform, 
             break
         why += [(seed, r.reason, r.message, [f.get("message") for f in r.failures]) for r in report.results]
     assert report.ok, f"{report.table()}\n{why}"
-    assert report.results[0].held is None  # no ground truth across the wire: the tree's verification decided
+    assert report.results[0].held is True  # the sim-server's own object poses: the mug is up in the hand
 
 
 @pytest.mark.slow

@@ -8,13 +8,19 @@ One codec for both ends: the sim-server's camera process encodes, ``perception.l
 
 from __future__ import annotations
 
+import threading
 import zlib
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
+from urllib.parse import urlsplit, urlunsplit
 
 import numpy as np
 
 from qdgrasp.errors import DriverError
 from qdgrasp.platforms.transports.lcmtypes.drake import lcmt_header, lcmt_image, lcmt_image_array, lcmt_viewer_draw
+
+if TYPE_CHECKING:
+    from qdgrasp.platforms.platform import Platform
 
 IMG = lcmt_image
 MAX_SIDE = 16384  # pixels: anything larger is a malformed message, not an image
@@ -28,6 +34,17 @@ def channel(camera: str) -> str:
 
 
 SCENE_CHANNEL = "QDGRASP_SIM_SCENE"  # lcmt_viewer_draw of the simulated objects (the sim-server publishes it)
+
+
+def image_url(platform: Platform) -> str:
+    """Where images and the scene travel: the arm's LCM group on the next port (images are hundreds of kB each;
+    on the control port every driver and robot-side socket would have to receive and drop them), else LCM's
+    default group on port 7668, this host only."""
+    arm = platform.config.driver.transports.get("arm")
+    if arm is None or arm.kind != "lcm" or not arm.url.startswith("udpm://"):
+        return "udpm://239.255.76.67:7668?ttl=0"
+    parts = urlsplit(arm.url)
+    return urlunsplit(parts._replace(netloc=f"{parts.hostname}:{(parts.port or 7667) + 1}"))
 
 
 @dataclass(frozen=True)
@@ -158,3 +175,30 @@ def decode_poses(msg: lcmt_viewer_draw) -> dict[str, np.ndarray]:
         T[:3, 3] = p
         out[name] = T
     return out
+
+
+class SceneListener:
+    """The newest ``lcmt_viewer_draw`` on ``SCENE_CHANNEL``: where a simulator says its objects are (ground truth for
+    reports and benchmarks of missions run against it; a robot's own skills never read it)."""
+
+    def __init__(self, url: str):
+        from qdgrasp.platforms.transports.lcm_bus import LcmBus
+
+        self._poses: dict[str, np.ndarray] | None = None
+        self._lock = threading.Lock()
+        self.bus = LcmBus(url)
+        self.bus.subscribe(SCENE_CHANNEL, lcmt_viewer_draw, self._on_scene)
+        self.bus.start()
+
+    def _on_scene(self, msg) -> bool:
+        poses = decode_poses(msg)
+        with self._lock:
+            self._poses = poses
+        return True
+
+    def pose(self, name: str) -> np.ndarray | None:
+        with self._lock:
+            return None if self._poses is None else self._poses.get(name)
+
+    def close(self) -> None:
+        self.bus.close()

@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, Any, ClassVar
 import numpy as np
 from py_trees.common import Status
 
-from qdgrasp.errors import DriverError, NotFoundError, PerceptionError
+from qdgrasp.errors import CameraLostError, DriverError, NotFoundError, PerceptionError
 from qdgrasp.skills.grasp.adapt import AdaptError
 from qdgrasp.skills.grasp.flow import AdaptedSet, Candidates, Located, Tried, frozen
 from qdgrasp.skills.grasp.repertoire import Repertoire, RepertoireError, mission_repertoire
@@ -55,6 +55,8 @@ class SkillLeaf(Leaf):
             return self.work(progress, cancelled) or {}
         except DriverError as exc:  # stale or faulty state wherever it is read: one code, before or during a motion
             raise Failure("driver_fault", str(exc)) from None
+        except CameraLostError as exc:  # wherever a frame is read: nothing to see, nothing to retry on
+            raise Failure("camera_lost", str(exc)) from None
 
     def work(self, progress, cancelled: threading.Event) -> dict[str, Any] | None:
         raise NotImplementedError

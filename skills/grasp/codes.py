@@ -7,6 +7,7 @@ here is a bug that ``Leaf.fail`` refuses.
 CODES: dict[str, str] = {
     "no_context": "the behaviour runs without a SkillContext (run it from the mission executive)",
     "driver_fault": "the driver refused a command, lost its connection or reported a fault",
+    "camera_lost": "the camera sends no frames (stalled, unplugged, its process dead)",
     "not_found": "the named object is not in view",
     "ambiguous_name": "the object name matches several known objects",
     "unknown_object": "the object name matches no known object",

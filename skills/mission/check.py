@@ -20,7 +20,7 @@ def check_mission(mission, path: Path | None = None) -> None:
     from qdgrasp.platforms import load_platform
 
     platform = load_platform(mission.platform)
-    problems = [*_objects(mission, platform), *_camera(mission, platform), *_task_objects(mission)]
+    problems = [*_objects(mission, platform), *_camera(mission, platform), *_source(mission), *_task_objects(mission)]
     if problems:
         lines = load_yaml(path)[1] if path is not None else LineMap("mission", {})
         raise lines.problems(sorted(problems, key=lambda p: lines.line(p[0]) or 0))
@@ -61,6 +61,18 @@ def _unknown_object(name: str, catalogue: dict[str, Path]) -> str:
         return f"'{name}' is another name of '{index[lookup_key(name)]}': the world names objects by catalogue name"
     hint = did_you_mean(name, catalogue) or did_you_mean(lookup_key(name), index)
     return f"unknown object '{name}';{hint} catalogue: {', '.join(sorted(catalogue))}"
+
+
+def _source(mission) -> list[Problem]:
+    """Where frames come from must be knowable before anything connects (``session.camera_source_kind``)."""
+    from qdgrasp.errors import QDGraspError
+    from qdgrasp.skills.mission.session import camera_source_kind
+
+    try:
+        camera_source_kind(mission)
+    except QDGraspError as exc:
+        return [(("world", "camera_source") if mission.world.camera_source else ("world", "kind"), str(exc))]
+    return []
 
 
 def _camera(mission, platform) -> list[Problem]:

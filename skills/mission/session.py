@@ -22,6 +22,7 @@ from qdgrasp.skills.mission.stop import StopRequest
 
 REACH_X, REACH_Y = 0.12, 0.15  # m around the repertoire's training pose where random poses are drawn
 MIN_FEASIBLE = 5  # repertoire trajectories that must be feasible at a random pose for it to count as reachable
+LIFTED = 0.03  # m above its placed height: held, by a sim-server's poses (grasp trees lift by 0.1 m or more)
 
 
 @dataclass
@@ -32,8 +33,9 @@ class Session:
     platform: Platform
     context: SkillContext | None
     objects: dict[str, np.ndarray]  # name -> T_W_O placed (ground truth at start)
-    world: object | None = None  # the simulated world perception sees (and, for kind sim, the robot's)
+    world: object | None = None  # the simulated world in this process (kind sim: the robot's and the camera's)
     server: object | None = None
+    scene: object | None = None  # a sim-server's object poses as it publishes them (ground truth behind one)
     _closers: list = field(default_factory=list)
 
     def __enter__(self) -> Session:
@@ -50,14 +52,19 @@ class Session:
                 close()
 
     def object_pose(self, name: str) -> np.ndarray | None:
-        """Simulation ground truth: the object's pose now (None without this process's simulated robot)."""
+        """Simulation ground truth: the object's pose now (None without a simulation to ask)."""
+        if self.scene is not None:
+            return self.scene.pose(name)
         if self.world is None or self.server is not None:
             return None
         return self.world.object_pose(name)
 
     def object_held(self, name: str) -> bool | None:
-        """Simulation ground truth: the object touches the robot and not the table (None without this process's
-        simulated robot, e.g. behind a sim-server)."""
+        """Simulation ground truth: in this process, the object touches the robot and not the table; behind a
+        sim-server (its poses only), the object is ``LIFTED`` above where it was placed. None without a simulation."""
+        if self.scene is not None:
+            T, start = self.scene.pose(name), self.objects.get(name)
+            return None if T is None or start is None else bool(T[2, 3] > start[2, 3] + LIFTED)
         w = self.world
         if w is None or self.server is not None:
             return None
@@ -122,20 +129,66 @@ def open_session(
         raise QDGraspError(
             f"mission world.camera '{camera}': platform '{platform.name}' has cameras {sorted(platform.config.cameras)}"
         )
-    if w.kind == "robot":  # checked before anything connects: the robot would be held by a session that cannot run
-        raise QDGraspError("world kind 'robot' needs a camera driver: add a RealSense source (not configured here)")
+    source = camera_source_kind(mission)  # checked before anything connects: a robot held by a session that cannot see
     session = Session(platform, None, {})
     try:
-        _open(session, mission, gui, seed, artefacts, detector, stop, camera)
+        _open(session, mission, gui, seed, artefacts, detector, stop, camera, source)
     except BaseException:
         session.close()
         raise
     return session
 
 
-def _open(session: Session, mission: Mission, gui, seed, artefacts, detector, stop: StopRequest, camera) -> None:
+def camera_source_kind(mission: Mission) -> str:
+    """Where the mission's frames come from: its ``world.camera_source``, else the world's own camera (rendered in
+    this process for ``sim``, the sim-server's live cameras over LCM for ``sim-server``); a robot must say."""
+    w = mission.world
+    if w.camera_source is not None:
+        if w.camera_source.kind == "sim" and w.kind != "sim":
+            raise QDGraspError(
+                f"world.camera_source 'sim' renders this process's simulation: world kind {w.kind!r} has none"
+            )
+        return w.camera_source.kind
+    if w.kind == "robot":
+        raise QDGraspError(
+            "world kind 'robot' needs world.camera_source: lcm (a camera process publishing drake lcmt_image_array), "
+            "realsense (a RealSense on this host) or recorded (a run's frames)"
+        )
+    return "sim" if w.kind == "sim" else "lcm"
+
+
+def open_camera(platform: Platform, mission: Mission, camera: str, kind: str, world=None):
+    """The mission's frame source of ``kind`` for the platform's camera ``camera`` (its intrinsics and ``T_W_C``)."""
+    src, w = mission.world.camera_source, mission.world
+    if kind == "sim":
+        from qdgrasp.sim.camera import SimCamera
+
+        return SimCamera(world, camera)
+    if kind == "lcm":
+        from qdgrasp.perception.lcm_camera import LcmCamera
+        from qdgrasp.platforms.transports.images import image_url
+
+        url = (src and src.url) or image_url(platform)
+        stale = src.stale if src else 2.0
+        return LcmCamera(
+            platform, camera, url, channel_name=src and src.channel, stale=stale, allow_network=w.allow_network
+        )
+    if kind == "realsense":
+        from qdgrasp.perception.realsense import RealSenseCamera
+
+        cam = platform.config.cameras[camera]
+        return RealSenseCamera(cam.T_W_C.matrix(), serial=src.serial, width=cam.width, height=cam.height, fps=src.fps)
+    from qdgrasp.perception.recorded import RecordedCamera
+
+    if not src.path:
+        raise QDGraspError("world.camera_source 'recorded' needs a path: the folder a run's frames were recorded to")
+    return RecordedCamera(Path(src.path))
+
+
+def _open(
+    session: Session, mission: Mission, gui, seed, artefacts, detector, stop: StopRequest, camera, source
+) -> None:
     from qdgrasp.objects import rest_pose
-    from qdgrasp.sim.camera import SimCamera
     from qdgrasp.sim.world import World
 
     platform, w, closers = session.platform, mission.world, session._closers
@@ -159,30 +212,33 @@ def _open(session: Session, mission: Mission, gui, seed, artefacts, detector, st
         poses = {name: world.object_pose(name) for name in poses}
         driver = SimDriver(platform, world=world, realtime=gui or w.realtime)
     else:
-        from qdgrasp.sim.process import SimServerProcess
-
         platform = mission_endpoints(platform, w)
-        server = SimServerProcess(platform, objects=poses)
-        closers.append(server.stop)
-        session.server = server
-        try:
-            server.start(cancelled=stop.is_set)
-        except QDGraspError:
-            stop.check("the sim-server's start")
-            raise
-        stop.check("session setup")
-        world = World(platform, seed=seed)  # a camera on a copy of the server's scene (the robot side has none)
-        closers.append(world.close)
-        for name, T in poses.items():
-            world.add_object(name, T, key=name)
+        world = None
+        if w.kind == "sim-server":
+            from qdgrasp.platforms.transports.images import SceneListener, image_url
+            from qdgrasp.sim.process import SimServerProcess
+
+            server = SimServerProcess(platform, objects=poses, cameras=[camera] if source == "lcm" else None)
+            closers.append(server.stop)
+            session.server = server
+            try:
+                server.start(cancelled=stop.is_set)
+            except QDGraspError:
+                stop.check("the sim-server's start")
+                raise
+            if source == "lcm":
+                session.scene = SceneListener(image_url(platform))
+                closers.append(session.scene.close)
         driver = platform.driver_class()(platform)
     session.platform, session.objects, session.world = platform, poses, world
     stop.check("session setup")
     closers.append(driver.close)  # closing cancels a motion and stops the streaming
     driver.connect()
     stop.check("the driver's connection")
-    context = SkillContext(platform, driver, SimCamera(world, camera), world=world, artefacts=artefacts)
-    context.live_camera = session.server is None  # behind a sim-server the camera renders a copy of the initial scene
+    frames = open_camera(platform, mission, camera, source, world)
+    closers.append(frames.close)
+    context = SkillContext(platform, driver, frames, world=world, artefacts=artefacts)
+    context.live_camera = source != "recorded"  # a recording does not show what the robot does now
     if detector is not None:
         context.detector = detector
     session.context = context
