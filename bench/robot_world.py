@@ -1,0 +1,125 @@
+"""Grasp success with ``world: robot`` (the hardware configuration: the mission knows only endpoints) against a
+sim-server in another process, beside ``world: sim`` (everything in this process) in the same run, interleaved, on
+the same random reachable mug poses. Success is the simulation's: in the hand and off the table (``world: sim``),
+up 3 cm above where it was placed by the sim-server's own object poses (``world: robot``).
+
+    python bench/robot_world.py [--platforms fr3,ur5_sih] [--poses 30] [--out FILE.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform as host
+import time
+from datetime import date
+from pathlib import Path
+
+import numpy as np
+
+from qdgrasp.platforms import available, load_platform
+from qdgrasp.platforms.transports.images import SceneListener, image_url
+from qdgrasp.sim.process import SimServerProcess, private_endpoints
+from qdgrasp.skills.mission import Executive, Mission
+from qdgrasp.skills.mission.session import reachable_pose
+
+OBJECT = "mug"
+
+
+def _sim(name: str, seed: int, runs: Path) -> dict:
+    mission = Mission.model_validate(
+        {
+            "platform": name,
+            "world": {"kind": "sim", "objects": [{"name": OBJECT, "pose": "random"}]},
+            "tasks": [{"tree": "grasp", "params": {"object": OBJECT}}],
+        }
+    )
+    t = time.perf_counter()
+    r = Executive(mission, "sim", seed=seed, runs=runs, progress=lambda *_: None).run().results[0]
+    return {"ok": r.ok, "success": bool(r.ok and r.held), "reason": r.reason, "seconds": time.perf_counter() - t}
+
+
+def _robot(name: str, seed: int, runs: Path) -> dict:
+    platform = private_endpoints(load_platform(name))
+    camera = next(iter(platform.config.cameras))
+    T = reachable_pose(platform, OBJECT, np.random.default_rng(seed))  # the pose world: sim draws for this seed
+    world = {"kind": "robot", "camera": camera, "camera_source": {"kind": "lcm"}}
+    for tr in platform.config.driver.transports.values():
+        if tr.kind == "lcm":
+            world["lcm_url"] = tr.url
+        else:
+            world["can_channel"], world["can_interface"] = tr.channel, tr.interface
+    mission = Mission.model_validate(
+        {"platform": name, "world": world, "tasks": [{"tree": "grasp", "params": {"object": OBJECT}}]}
+    )
+    t = time.perf_counter()
+    server = SimServerProcess(platform, objects={OBJECT: T}, cameras=[camera]).start()
+    scene = SceneListener(image_url(platform))
+    try:
+        r = Executive(mission, "robot", seed=seed, runs=runs, progress=lambda *_: None).run().results[0]
+        now = scene.pose(OBJECT)
+    finally:
+        scene.close()
+        server.stop()
+    lifted = now is not None and now[2, 3] > T[2, 3] + 0.03
+    return {"ok": r.ok, "success": bool(r.ok and lifted), "reason": r.reason, "seconds": time.perf_counter() - t}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--platforms", help="default: every discovered platform with a mug repertoire and a camera")
+    ap.add_argument("--poses", type=int, default=30)
+    ap.add_argument("--out", type=Path)
+    args = ap.parse_args(argv)
+    names = (
+        args.platforms.split(",")
+        if args.platforms
+        else [
+            n
+            for n in available()
+            if (load_platform(n).folder / "repertoires" / f"{OBJECT}.npz").exists() and load_platform(n).config.cameras
+        ]
+    )
+    runs = Path("runs") / "bench" / f"robot_world-{time.strftime('%Y%m%d-%H%M%S', time.gmtime())}-{os.getpid()}"
+    load = os.getloadavg()[0]
+    rows = []
+    for name in names:
+        sim, robot = [], []
+        for seed in range(args.poses):
+            sim.append(_sim(name, seed, runs))
+            robot.append(_robot(name, seed, runs))
+            print(
+                f"{name} pose {seed + 1}/{args.poses}: sim {'ok' if sim[-1]['success'] else sim[-1]['reason']}, "
+                f"robot {'ok' if robot[-1]['success'] else robot[-1]['reason']}",
+                flush=True,
+            )
+        row = {"platform": name, "poses": args.poses}
+        for kind, res in (("sim", sim), ("robot", robot)):
+            row[kind] = {
+                "success": float(np.mean([r["success"] for r in res])),
+                "false_successes": sum(r["ok"] and not r["success"] for r in res),
+                "seconds_median": float(np.median([r["seconds"] for r in res])),
+                "failures": [r["reason"] for r in res if not r["success"]],
+            }
+        rows.append(row)
+        print(f"{name}: success world: sim {row['sim']['success']:.0%}, world: robot {row['robot']['success']:.0%}")
+    if args.out:
+        args.out.write_text(
+            json.dumps(
+                {
+                    "date": date.today().isoformat(),
+                    "machine": f"{host.node()} {os.cpu_count()} cores",
+                    "load_before": load,
+                    "load_after": os.getloadavg()[0],
+                    "command": "python bench/robot_world.py " + " ".join(argv or []),
+                    "rows": rows,
+                },
+                indent=1,
+            )
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
