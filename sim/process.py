@@ -52,6 +52,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     parser.add_argument("--can-channel", help="override the platform's CAN channel")
     parser.add_argument("--can-interface", help="override the platform's python-can interface")
     parser.add_argument("--object", action="append", help="NAME@x,y,z,qx,qy,qz,qw: a catalogue object on the table")
+    parser.add_argument(
+        "--cameras",
+        nargs="?",
+        const="",
+        metavar="NAMES",
+        help="publish the platform's cameras (all, or these comma-separated) rendered from the live scene, as drake "
+        "lcmt_image_array on QDGRASP_RGBD_<NAME>",
+    )
+    parser.add_argument("--camera-rate", type=float, help="frames/s per camera, at most (default 5)")
     return parser
 
 
@@ -72,7 +81,18 @@ def run(args: argparse.Namespace) -> int:
         except ValueError:
             raise QDGraspError(f"--object {spec!r}: expected NAME@x,y,z,qx,qy,qz,qw") from None
         objects[name] = pb_to_pose(v[:3], v[3:])
-    serve(platform, gui=args.gui, seed=args.seed, duration=args.duration, objects=objects)
+    cameras = None
+    if args.cameras is not None:
+        cameras = args.cameras.split(",") if args.cameras else list(platform.config.cameras)
+    serve(
+        platform,
+        gui=args.gui,
+        seed=args.seed,
+        duration=args.duration,
+        objects=objects,
+        cameras=cameras,
+        camera_rate=args.camera_rate,
+    )
     return 0
 
 
@@ -90,9 +110,16 @@ def die_with_parent(parent: int) -> None:
 class SimServerProcess:
     """The robot side in another process; ``kill()`` is the 'server killed' fault, ``start()`` a restart."""
 
-    def __init__(self, platform: Platform, objects: dict | None = None):
+    def __init__(
+        self,
+        platform: Platform,
+        objects: dict | None = None,
+        cameras: list[str] | None = None,
+        camera_rate: float | None = None,
+    ):
         self.platform = platform
         self.objects = objects or {}  # catalogue name -> T_W_O in the server's world
+        self.cameras, self.camera_rate = cameras or [], camera_rate  # rendered live, published as image arrays
         self.proc: subprocess.Popen | None = None
         self._lines: queue.Queue[str | None] = queue.Queue()
 
@@ -110,6 +137,10 @@ class SimServerProcess:
         for name, T in self.objects.items():
             pos, quat = pose_to_pb(T)
             args += ["--object", f"{name}@" + ",".join(f"{v:.9g}" for v in [*pos, *quat])]
+        if self.cameras:
+            args += ["--cameras", ",".join(self.cameras)]
+            if self.camera_rate:
+                args += ["--camera-rate", str(self.camera_rate)]
         # its own session: a Ctrl-C in the terminal reaches the parent, which stops the driver before the robot side
         self.proc = subprocess.Popen(
             args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True

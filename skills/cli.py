@@ -487,9 +487,11 @@ def build_parser() -> argparse.ArgumentParser:
     mon.add_argument("--duration", type=float, help="stop after this many seconds (default: until Ctrl-C)")
     mon.set_defaults(func=_monitor)
 
+    from qdgrasp.skills.calibrate.cli import add_commands as add_calibrate
     from qdgrasp.skills.tree.cli import add_commands
 
     add_commands(sub)
+    add_calibrate(sub)
     return parser
 
 
