@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from qdgrasp.platforms import available, load_platform
-from qdgrasp.platforms.transports.images import SceneListener, image_url
+from qdgrasp.platforms.transports.images import SceneListener, scene_url
 from qdgrasp.sim.process import SimServerProcess, private_endpoints
 from qdgrasp.skills.mission import Executive, Mission
 from qdgrasp.skills.mission.session import reachable_pose
@@ -55,7 +55,7 @@ def _robot(name: str, seed: int, runs: Path) -> dict:
     )
     t = time.perf_counter()
     server = SimServerProcess(platform, objects={OBJECT: T}, cameras=[camera]).start()
-    scene = SceneListener(image_url(platform))
+    scene = SceneListener(scene_url(platform))
     try:
         r = Executive(mission, "robot", seed=seed, runs=runs, progress=lambda *_: None).run().results[0]
         now = scene.pose(OBJECT)

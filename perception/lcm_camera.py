@@ -46,7 +46,7 @@ class LcmCamera:
         self.T_W_C = cam.T_W_C.matrix()
         self.size = (cam.height, cam.width)
         self.channel = channel_name or channel(camera)
-        self._latest: Frame | None = None
+        self._latest = None  # the newest lcmt_image_array, not decoded yet
         self._new = threading.Condition()
         self.received = 0  # frames accepted
         self._returned = 0  # the count of the frame ``read`` returned last
@@ -55,30 +55,40 @@ class LcmCamera:
         self.bus.start()
 
     def _on_images(self, msg) -> bool:
-        images = decode(msg)  # a malformed message raises: the bus counts it as rejected
-        if images.depth.shape != self.size:
+        """Keep the newest array that claims this camera's resolution; pixels are decoded only when read (a mission
+        reads a few frames of the stream, and decoding every one would take the interpreter from the driver's
+        threads during a motion)."""
+        if msg.num_images < 2 or any((img.height, img.width) != self.size for img in msg.images[: msg.num_images]):
             return False  # not this camera's resolution: another sender, or a misconfigured one
-        frame = Frame(images.rgb, images.depth, self.K, self.T_W_C, images.stamp)
         with self._new:
-            self._latest = frame
+            self._latest = msg
             self.received += 1
             self._new.notify_all()
         return True
 
     def read(self) -> Frame:
-        with self._new:
-            first = self._latest is None
-            if not self._new.wait_for(
-                lambda: self.received > self._returned, timeout=self.wait if first else self.stale
-            ):
-                if first:
+        """The next frame: newer than the last one returned (see the module docstring)."""
+        while True:
+            with self._new:
+                first = self._returned == 0
+                if not self._new.wait_for(
+                    lambda: self.received > self._returned, timeout=self.wait if first else self.stale
+                ):
+                    if first:
+                        raise CameraLostError(
+                            f"camera '{self.name}': no image on LCM channel {self.channel} ({self.bus.url}) within "
+                            f"{self.wait:g} s; rejected messages: {dict(self.bus.rejected) or 'none'}"
+                        )
                     raise CameraLostError(
-                        f"camera '{self.name}': no image on LCM channel {self.channel} ({self.bus.url}) within "
-                        f"{self.wait:g} s; rejected messages: {dict(self.bus.rejected) or 'none'}"
+                        f"camera '{self.name}': no new image for {self.stale:g} s (the camera stopped)"
                     )
-                raise CameraLostError(f"camera '{self.name}': no new image for {self.stale:g} s (the camera stopped)")
-            self._returned = self.received
-            return self._latest
+                self._returned, msg = self.received, self._latest
+            try:
+                images = decode(msg)
+            except DriverError:  # malformed pixels behind a plausible header: counted, and the next one awaited
+                self.bus.rejected[self.channel] += 1
+                continue
+            return Frame(images.rgb, images.depth, self.K, self.T_W_C, images.stamp)
 
     def close(self) -> None:
         self.bus.close()

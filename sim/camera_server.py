@@ -2,9 +2,10 @@
 publishes them on LCM as drake's ``lcmt_image_array`` (``platforms.transports.images``), as a camera driver would.
 
 It sees the scene as a real camera sees a real robot: the arm's and the hand's joints from their status messages
-on the platform's own transports, the objects from the sim-server's ``lcmt_viewer_draw`` on ``SCENE_CHANNEL``. It
-renders into a mirror world of its own, so the physics loop of the sim-server never waits for a render (hundreds of
-milliseconds on a CPU), and a stalled or killed camera process is a camera fault, not a robot fault.
+on the platform's own transports, the objects from the sim-server's ``lcmt_viewer_draw`` on ``SCENE_CHANNEL`` (on
+the control port: small messages); it publishes on the image port. It renders into a mirror world of its own, so
+the physics loop of the sim-server never waits for a render (hundreds of milliseconds on a CPU), and a stalled or
+killed camera process is a camera fault, not a robot fault.
 
     python -m qdgrasp.sim.camera_server PARENT_PID --platform FOLDER --cameras front,top [--rate 5] [endpoints]
 """
@@ -21,11 +22,10 @@ import time
 import numpy as np
 
 from qdgrasp.platforms.platform import Platform
-from qdgrasp.platforms.transports.images import SCENE_CHANNEL, channel, decode_poses, encode, image_url
+from qdgrasp.platforms.transports.images import SCENE_CHANNEL, channel, decode_poses, encode, image_url, scene_url
 from qdgrasp.platforms.transports.lcm_bus import LcmBus
 from qdgrasp.platforms.transports.lcmtypes.drake import lcmt_viewer_draw
 from qdgrasp.platforms.transports.links import open_link
-from qdgrasp.platforms.transports.network import with_receive_buffer
 from qdgrasp.sim.camera import render
 from qdgrasp.sim.world import World
 
@@ -50,11 +50,12 @@ class CameraServer:
             lower, upper = [lim[j][0] for j in g.actuated], [lim[j][1] for j in g.actuated]
             self.hand = open_link(transports["hand"], len(g.actuated), lower, upper)
         allow = transports["arm"].allow_network if "arm" in transports else False
-        self.bus = LcmBus(with_receive_buffer(image_url(platform)), allow)
+        self.bus = LcmBus(image_url(platform), allow)  # publishes only: nothing received on the image port
         self._poses: dict[str, np.ndarray] | None = None  # None until the sim-server's first scene message
         self._lock = threading.Lock()
-        self.bus.subscribe(SCENE_CHANNEL, lcmt_viewer_draw, self._on_scene)
-        self.bus.start()
+        self.scene = LcmBus(scene_url(platform), allow)
+        self.scene.subscribe(SCENE_CHANNEL, lcmt_viewer_draw, self._on_scene)
+        self.scene.start()
         self.stop_event = threading.Event()
         self.sent = 0
         self._seq = 0
@@ -111,6 +112,7 @@ class CameraServer:
             self.stop_event.wait(max(0.0, next_tick - time.monotonic()))
 
     def close(self) -> None:
+        self.scene.close()
         self.bus.close()
         self.arm.close()
         if self.hand is not None:

@@ -71,11 +71,11 @@ class SimServer:
         self.scene = None  # the objects' poses for the camera process (lcmt_viewer_draw), when it runs
         self.scene_rate = scene_rate
         if scene_rate > 0:
-            from qdgrasp.platforms.transports.images import image_url
+            from qdgrasp.platforms.transports.images import scene_url
             from qdgrasp.platforms.transports.lcm_bus import LcmBus
 
             arm = transports.get("arm")
-            self.scene = LcmBus(image_url(platform), bool(arm is not None and arm.allow_network))
+            self.scene = LcmBus(scene_url(platform), bool(arm is not None and arm.allow_network))
 
     def summary(self) -> dict:
         """Counters for logs and benchmarks: statuses sent, commands received and rejected, watchdog stops."""

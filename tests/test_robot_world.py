@@ -15,7 +15,7 @@ from conftest import shipped_repertoire
 
 from qdgrasp.errors import ConfigError
 from qdgrasp.platforms import available, load_platform
-from qdgrasp.platforms.transports.images import SceneListener, image_url
+from qdgrasp.platforms.transports.images import SceneListener, scene_url
 from qdgrasp.sim.process import SimServerProcess, private_endpoints
 from qdgrasp.skills.mission import Executive, Mission, check_mission, load_mission
 from qdgrasp.skills.mission.session import reachable_pose
@@ -54,7 +54,7 @@ def test_a_robot_world_mission_grasps_the_mug_held_by_a_sim_server(name, tmp_pat
         camera = next(iter(platform.config.cameras))
         T = reachable_pose(platform, "mug", np.random.default_rng(seed))
         server = SimServerProcess(platform, objects={"mug": T}, cameras=[camera]).start()
-        scene = SceneListener(image_url(platform))
+        scene = SceneListener(scene_url(platform))
         try:
             report = Executive(_robot_mission(platform, camera), "robot", runs=tmp_path, progress=lambda *_: None).run()
             lifted = scene.pose("mug")

@@ -36,14 +36,18 @@ def channel(camera: str) -> str:
 SCENE_CHANNEL = "QDGRASP_SIM_SCENE"  # lcmt_viewer_draw of the simulated objects (the sim-server publishes it)
 
 
-def image_url(platform: Platform) -> str:
-    """Where images and the scene travel: the arm's LCM group on the next port (images are hundreds of kB each;
-    on the control port every driver and robot-side socket would have to receive and drop them), else LCM's
-    default group on port 7668, this host only."""
+def scene_url(platform: Platform) -> str:
+    """Where the scene's small messages travel: the arm's LCM URL, else LCM's default group, this host only."""
     arm = platform.config.driver.transports.get("arm")
     if arm is None or arm.kind != "lcm" or not arm.url.startswith("udpm://"):
-        return "udpm://239.255.76.67:7668?ttl=0"
-    parts = urlsplit(arm.url)
+        return "udpm://239.255.76.67:7667?ttl=0"
+    return arm.url
+
+
+def image_url(platform: Platform) -> str:
+    """Where images travel: the scene's LCM group on the next port. Images are hundreds of kB each: on the
+    control port every driver and robot-side socket would have to receive and drop them."""
+    parts = urlsplit(scene_url(platform))
     return urlunsplit(parts._replace(netloc=f"{parts.hostname}:{(parts.port or 7667) + 1}"))
 
 

@@ -215,7 +215,7 @@ def _open(
         platform = mission_endpoints(platform, w)
         world = None
         if w.kind == "sim-server":
-            from qdgrasp.platforms.transports.images import SceneListener, image_url
+            from qdgrasp.platforms.transports.images import SceneListener, scene_url
             from qdgrasp.sim.process import SimServerProcess
 
             server = SimServerProcess(platform, objects=poses, cameras=[camera] if source == "lcm" else None)
@@ -227,7 +227,7 @@ def _open(
                 stop.check("the sim-server's start")
                 raise
             if source == "lcm":
-                session.scene = SceneListener(image_url(platform))
+                session.scene = SceneListener(scene_url(platform))
                 closers.append(session.scene.close)
         driver = platform.driver_class()(platform)
     session.platform, session.objects, session.world = platform, poses, world
