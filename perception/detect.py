@@ -25,7 +25,7 @@ from qdgrasp.perception.segment import (
     shape_extents,
     size_fit,
 )
-from qdgrasp.platforms.camera import Frame
+from qdgrasp.platforms.camera import Frame, world_image
 
 MIN_FIT = 0.15  # below this size/colour fit a region is not the object
 JOIN_GAP = 0.04  # m: regions this close may be parts of one object
@@ -56,9 +56,9 @@ class GeometricDetector:
 
     def detect(self, frame: Frame, name: str) -> Detection:
         obj = resolve_name(name)
-        frame.check()
-        table = fit_table(frame)
-        segments, parts = segment_regions(frame, table)
+        cloud = world_image(frame.check())  # checked and back-projected once, for the table and the regions
+        table = fit_table(frame, cloud=cloud)
+        segments, parts = segment_regions(frame, table, cloud=cloud)
         model = load_object(obj)
         scored = [(s, size_fit(s, model)) for s in segments]
         # parts of one object that depth discontinuities cut apart: a pair close in 3-D whose union fits better;

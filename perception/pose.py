@@ -278,7 +278,7 @@ class PoseEstimator:
     def _scorer(self, frame: Frame, segment: Segment, coarse_points: bool) -> DepthAgreement:
         g = self.geom
         ys, xs = np.nonzero(segment.mask)
-        T_C_W = np.linalg.inv(frame.T_W_C)
+        T_C_W = frame.T_C_W
         z = float(np.median(segment.points @ T_C_W[2, :3] + T_C_W[2, 3]))
         f = float(frame.K[0, 0])
         margin = int(0.6 * g.diameter * f / z)

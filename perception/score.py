@@ -52,7 +52,7 @@ class DepthAgreement:
         self.mask = torch.as_tensor(m.ravel())
         self.tau = torch.as_tensor(tolerance + 3 * depth_sigma(np.nan_to_num(zo, nan=1.0).ravel()), dtype=torch.float32)
         self.K = frame.K
-        self.T_C_W = np.linalg.inv(frame.T_W_C)
+        self.T_C_W = frame.T_C_W
 
     @property
     def mask_cells(self) -> int:

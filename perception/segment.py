@@ -14,7 +14,7 @@ from scipy.spatial import cKDTree
 
 from qdgrasp.errors import PerceptionError
 from qdgrasp.objects import ObjectModel
-from qdgrasp.platforms.camera import Frame, backproject, pixels_to_world
+from qdgrasp.platforms.camera import Frame, backproject, world_image
 from qdgrasp.platforms.depth_noise import depth_sigma
 
 MAX_TILT_DEG = 30.0  # the table is roughly horizontal in the world (z up)
@@ -54,10 +54,16 @@ class Segment:
 
 
 def fit_table(
-    frame: Frame, iterations: int = 200, tolerance: float = 0.006, rng: np.random.Generator | None = None
+    frame: Frame,
+    iterations: int = 200,
+    tolerance: float = 0.006,
+    rng: np.random.Generator | None = None,
+    cloud: np.ndarray | None = None,
 ) -> TablePlane:
-    """RANSAC for the largest near-horizontal plane, refined by least squares on its inliers."""
-    pts = backproject(frame.check())
+    """RANSAC for the largest near-horizontal plane, refined by least squares on its inliers. ``cloud``: the
+    frame's ``world_image``, when the caller has checked and back-projected the frame already."""
+    # the valid pixels, in the row-major order backproject gives them
+    pts = backproject(frame.check()) if cloud is None else cloud[np.isfinite(cloud[..., 0])]
     rng = rng or np.random.default_rng(0)
     sample = pts[rng.choice(len(pts), min(len(pts), 6000), replace=False)]
     if len(sample) < 50:
@@ -88,28 +94,29 @@ def segment_regions(
     min_pixels: int = 60,
     depth_edge: float = 0.012,
     merge_distance: float = 0.015,
+    cloud: np.ndarray | None = None,
 ) -> tuple[list[Segment], list[list[Segment]]]:
     """Connected regions standing above ``table``, split where depth jumps, then regions closer than
     ``merge_distance`` in 3-D joined again (a mug's rim and its inside are one object), largest first; and, for each
     region made of several such parts, the parts: two objects that touch are one region, and the right object is
-    then a part or a union of parts."""
-    frame.check()
+    then a part or a union of parts. ``cloud``: the frame's ``world_image``, when the caller has checked and
+    back-projected the frame already."""
+    if cloud is None:
+        cloud = world_image(frame.check())
     H, W = frame.shape
     z = frame.depth.astype(float)
     valid = np.isfinite(z) & (z > 0)
     v, u = np.nonzero(valid)
     height = np.full((H, W), -np.inf)
-    pts = np.full((H, W, 3), np.nan)
-    pts[v, u] = pixels_to_world(u, v, z[v, u], frame.K, frame.T_W_C)
-    height[v, u] = table.height(pts[v, u])
+    height[v, u] = table.height(cloud[v, u])
     sigma = np.where(valid, depth_sigma(np.nan_to_num(z)), 0.0)
     above = valid & (height > np.maximum(min_height, 3 * sigma))
     pieces = _components(above, np.where(valid, z, 0.0), depth_edge + 3 * sigma)
-    labels = _merge_close(pieces, pts, merge_distance, min_pixels=10)
+    labels = _merge_close(pieces, cloud, merge_distance, min_pixels=10)
     rgb = frame.rgb.astype(float) / 255.0 if frame.rgb is not None else None
 
     def segment(mask: np.ndarray) -> Segment:
-        p = pts[mask]
+        p = cloud[mask]
         ys, xs = np.nonzero(mask)
         return Segment(
             mask=mask,

@@ -34,6 +34,14 @@ class Frame:
     segmentation: np.ndarray | None = None
 
     @property
+    def T_C_W(self) -> np.ndarray:
+        """The world in the camera's optical frame: the inverse of ``T_W_C``, for world-to-image steps."""
+        R, t = np.asarray(self.T_W_C, float)[:3, :3], np.asarray(self.T_W_C, float)[:3, 3]
+        T = np.eye(4)
+        T[:3, :3], T[:3, 3] = R.T, -R.T @ t
+        return T
+
+    @property
     def shape(self) -> tuple[int, int]:
         return self.depth.shape  # type: ignore[return-value]
 
@@ -68,6 +76,17 @@ class FrameSource(Protocol):
     def read(self) -> Frame: ...
 
     def close(self) -> None: ...
+
+
+def world_image(frame: Frame) -> np.ndarray:
+    """Every pixel's world point (H,W,3), NaN where there is no depth: the frame back-projected once, for every step
+    of a detection to share."""
+    H, W = frame.depth.shape
+    out = np.full((H, W, 3), np.nan)
+    valid = np.isfinite(frame.depth) & (frame.depth > 0)
+    v, u = np.nonzero(valid)
+    out[v, u] = pixels_to_world(u, v, frame.depth[v, u].astype(float), frame.K, frame.T_W_C)
+    return out
 
 
 def backproject(frame: Frame, mask: np.ndarray | None = None) -> np.ndarray:

@@ -40,7 +40,7 @@ def test_planned_adapted_grasp_lifts_the_mug_at_a_new_pose():
                 if v.feasible:
                     break
             assert v.feasible, "no feasible trajectory among the best 15 at a reachable pose"
-            plan = make_plan(checker, v, t.closing_index, t.synergy, driver.read_state().q)
+            plan = make_plan(checker, v, t.synergy, driver.read_state().q)
             before = world.object_pose("mug")
             driver.execute(plan.approach)
             moved = np.linalg.norm(world.object_pose("mug")[:3, 3] - before[:3, 3])

@@ -339,7 +339,7 @@ class Plan(SkillLeaf):
         checker = mission_scene(self.ctx, rep.object, cands.pose, t.synergy)
         try:
             q_now = self.ctx.driver.read_state().q
-            plan = make_plan(checker, cand.verdict, t.closing_index, t.synergy, q_now, self.ctx.scale)
+            plan = make_plan(checker, cand.verdict, t.synergy, q_now, self.ctx.scale)
         except PlanningError as exc:
             raise Failure("no_plan", f"trajectory {cand.index}: {exc}") from None
         progress(f"trajectory {cand.index} ({t.synergy}): {plan.duration:.1f} s")

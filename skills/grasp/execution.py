@@ -35,17 +35,16 @@ class GraspPlan:
 def make_plan(
     checker: CollisionChecker,
     verdict: Verdict,
-    closing_waypoint: int,
     synergy: str,
     q_now: np.ndarray,
     scale: float = 0.3,
     **plan_kw,
 ) -> GraspPlan:
-    """``verdict`` must be feasible; ``closing_waypoint`` is the trajectory's closing index (original numbering)."""
+    """``verdict`` must be feasible: its joint path, split where the hand closes (``verdict.closing``)."""
     if not verdict.feasible:
         raise ValueError(f"cannot plan an infeasible trajectory: {verdict.reason}")
     limits = checker.platform.limits
-    c = int(np.searchsorted(verdict.waypoints, closing_waypoint))
+    c = verdict.closing
     q = verdict.q
     approach = plan_approach(checker, q_now, q[0], limits, scale=scale, **plan_kw)
     reach = JointTrajectory.through(q[: c + 1], limits, scale)

@@ -51,6 +51,7 @@ class Verdict:
     waypoint: int = -1
     q: np.ndarray | None = None  # (M', n) joint solutions of the kept waypoints when feasible
     waypoints: np.ndarray | None = None  # indices into the trajectory of the kept waypoints
+    closing: int = -1  # when feasible: the closing waypoint's position among the kept ones (where the hand closes)
 
 
 def check_trajectories(trajectories, closing, synergies, known_synergies) -> None:
@@ -270,7 +271,7 @@ class FeasibilityFilter:
                 continue
             idx, close = kept[b]
             v = self._collisions(q_all[b], idx, close, synergies[b])
-            verdicts[b] = v or Verdict(True, "feasible", "", -1, q_all[b], idx)
+            verdicts[b] = v or Verdict(True, "feasible", "", -1, q_all[b], idx, close)
         if self.cfg.search:
             self._search(
                 verdicts,
@@ -319,7 +320,7 @@ class FeasibilityFilter:
         idx, close = kept[b]
         for q in paths:
             if self._collisions(q, idx, close, synergies[b], name=False) is None:  # the one check, on the path found
-                verdicts[b] = Verdict(True, "feasible (branch search)", "", -1, q, idx)
+                verdicts[b] = Verdict(True, "feasible (branch search)", "", -1, q, idx, close)
                 return True
         return False
 
@@ -347,7 +348,7 @@ class FeasibilityFilter:
             q = r.q
             qs.append(q)
         v = self._collisions(np.array(qs), idx, close, synergy, exhaustive=True)
-        return v or Verdict(True, "feasible", "", -1, np.array(qs), idx)
+        return v or Verdict(True, "feasible", "", -1, np.array(qs), idx, close)
 
 
 @dataclass

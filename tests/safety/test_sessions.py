@@ -385,7 +385,7 @@ def test_executes_fallback_plans_in_the_scene_plan_used(tmp_path):
         )
         k = next(i for i, v in enumerate(verdicts) if v.feasible)
         t = rep.trajectories[k]
-        plan = make_plan(mission_scene(ctx, "mug", T, t.synergy), verdicts[k], t.closing_index, t.synergy, q_now)
+        plan = make_plan(mission_scene(ctx, "mug", T, t.synergy), verdicts[k], t.synergy, q_now)
         # the carried scene has the mug: the hand moved into the mug's middle collides there, not in a bare scene
         kin = platform.kinematics()
         T_in = kin.fk(verdicts[k].q[0])
