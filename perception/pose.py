@@ -33,6 +33,7 @@ ELONGATED, SLIDES = 2.2, (-1 / 6, 1 / 6)
 # a pixel of a symmetry-breaking part (a handle) seen where a pose puts it, or seen through, weighs this many
 # pixels of the body in the ranking: the part is what tells the body's equally good fits apart (parts.py)
 PART_WEIGHT = 4.0
+PART_TIE = 0.05  # agreement within this of the best: an equally good fit of the body, whose side the part decides
 FITNESS_TOLERANCE = 0.0015  # m beyond the depth noise and the model's sample spacing: a point on the surface
 
 
@@ -188,6 +189,7 @@ class PoseEstimator:
         part = np.zeros(len(T2))
         if self.part is not None:
             T2, s2, fit, rmse, part = self._sides(frame, segment, table, T2, s2, fit, rmse)
+            part[s2 < s2.max() - PART_TIE] = 0.0  # the part ranks the body's equally good fits, not worse ones
         keep = self._distinct(T2, s2 + PART_WEIGHT * part, self.keep)
         clock("fine_score")
         fit[keep] = self._fitness(T2[keep], fine, camera)

@@ -29,8 +29,8 @@ from qdgrasp.platforms.transports.links import open_link
 from qdgrasp.sim.camera import render
 from qdgrasp.sim.world import World
 
-NICE = 10  # the camera process's niceness: a render (0.1-0.5 s of CPU) must not delay the sim-server's statuses
-DEFAULT_RATE = 5.0  # frames/s per camera, at most: a CPU render of 640 x 480 takes 0.1-0.5 s
+NICE = 19  # the camera process's niceness: a render (0.1-0.5 s of CPU) must not delay the sim-server's statuses
+DEFAULT_RATE = 2.0  # frames/s per camera, at most: a CPU render of 640 x 480 takes 0.1-0.5 s of a 2-core budget
 
 
 class CameraServer:

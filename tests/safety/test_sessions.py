@@ -128,15 +128,16 @@ def test_an_unknown_camera_fails_before_anything_starts_and_the_report_says_why(
     assert report["ok"] is False and "no_such_camera" in report["stopped"]
 
 
-def test_world_robot_without_a_camera_driver_leaves_no_driver_streaming(tmp_path):
+def test_world_robot_without_a_camera_source_leaves_no_driver_streaming(tmp_path):
     """Reproduction: with `world: robot` the FR3 driver connected, then the camera check failed, and the driver kept
-    streaming hold commands at 250 Hz (which defeats the robot's own watchdog)."""
+    streaming hold commands at 250 Hz (which defeats the robot's own watchdog). A robot world without a camera source
+    is now refused before anything connects."""
     endpoints = private_endpoints(load_platform(_platform()))
     url = endpoints.config.driver.transports["arm"].url
     server = SimServerProcess(endpoints).start()
     try:
         mission = Mission.model_validate(_mission_dict(kind="robot", lcm_url=url))
-        with pytest.raises(QDGraspError, match="camera driver"):
+        with pytest.raises(QDGraspError, match=r"world\.camera_source"):
             Executive(mission, "robot", runs=tmp_path, progress=lambda *_: None).run()
         channel = endpoints.config.driver.transports["arm"].command_channel
         bus = LcmBus(url)
