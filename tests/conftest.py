@@ -73,3 +73,15 @@ def server(endpoints):
 @pytest.fixture(scope="session")
 def scaffold_root() -> Path:
     return _scaffold_root
+
+
+# Tests whose simulated robot also renders its cameras (a sim-server with its camera process): on 2 cores two of them
+# at once starve each other's robot side beyond the drivers' 150 ms status limit, so they share one xdist worker
+# (pyproject's `--dist loadgroup`); every other test spreads over the workers as before.
+LIVE_CAMERAS = ("test_robot_world.py", "test_camera_stream.py", "test_missions.py::test_the_mission_runs_through")
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if any(key in item.nodeid for key in LIVE_CAMERAS):
+            item.add_marker(pytest.mark.xdist_group("live_cameras"))
