@@ -30,7 +30,7 @@ from qdgrasp.sim.camera import render
 from qdgrasp.sim.world import World
 
 NICE = 19  # the camera process's niceness: a render (0.1-0.5 s of CPU) must not delay the sim-server's statuses
-DEFAULT_RATE = 2.0  # frames/s per camera, at most: a CPU render of 640 x 480 takes 0.1-0.5 s of a 2-core budget
+DEFAULT_RATE = 1.0  # frames/s per camera, at most: a CPU render of 640 x 480 takes 0.1-0.5 s of a 2-core budget
 
 
 class CameraServer:

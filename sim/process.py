@@ -60,7 +60,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
         help="publish the platform's cameras (all, or these comma-separated) rendered from the live scene, as drake "
         "lcmt_image_array on QDGRASP_RGBD_<NAME>",
     )
-    parser.add_argument("--camera-rate", type=float, help="frames/s per camera, at most (default 2)")
+    parser.add_argument("--camera-rate", type=float, help="frames/s per camera, at most (default 1)")
     return parser
 
 

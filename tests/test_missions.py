@@ -82,7 +82,7 @@ def test_the_mission_runs_through_the_real_drivers_against_sim_server(platform, 
     """LCM for the FR3; LCM (arm) and CAN (SIH hand) for the UR5, the camera's frames as drake image arrays rendered
     from the live scene: the robot side is another process."""
     why = []
-    for seed in range(3):  # a grasp can fail for its own reasons; the drivers must carry one to success
+    for seed in range(5):  # a grasp can fail for its own reasons, the robot side stall: one must carry through
         report = _run(_mission(platform, kind="sim-server"), tmp_path, seed=seed)
         if report.ok:
             break

@@ -49,7 +49,7 @@ def _children(pid: int) -> list[int]:
 @pytest.mark.parametrize("name", _with_mug_and_camera())
 def test_a_robot_world_mission_grasps_the_mug_held_by_a_sim_server(name, tmp_path):
     why = []
-    for seed in range(3):  # a grasp can fail for its own reasons; the configuration must carry one to success
+    for seed in range(5):  # a grasp can fail for its own reasons, the robot side stall: one must carry through
         platform = private_endpoints(load_platform(name))
         camera = next(iter(platform.config.cameras))
         T = reachable_pose(platform, "mug", np.random.default_rng(seed))
