@@ -27,6 +27,16 @@ class Bench:
     baseline: str  # what the baseline column is
     measures: Callable[[dict], list[Measure]]  # from the result as stored
     result_file: str = ""  # inside {outdir}, for benchmarks that write a folder
+    record: str = ""  # the harness's record in docs/bench/ (default <name>.json; another where that is the script's)
+
+    @property
+    def record_file(self) -> str:
+        return self.record or f"{self.name}.json"
+
+    @property
+    def script(self) -> str | None:
+        """The bench/*.py file this benchmark runs (None for a ``qdgrasp`` subcommand)."""
+        return next((a for a in self.command if a.endswith(".py")), None)
 
 
 def read_result(out: Path, result_file: str) -> dict:
@@ -131,7 +141,8 @@ def _track(d: dict) -> list[Measure]:
 def _perception(d: dict) -> list[Measure]:
     s = d
     pca = [r["pca_icp_s"] for r in d.get("scenes", []) if "pca_icp_s" in r]
-    return [
+    pca_top1 = s.get("pca_icp", s.get("pca_icp_top1"))  # the summary's key before and after it was renamed
+    out: list[Measure] = [
         (
             "estimate, median (vs PCA + ICP on true pixels)",
             "s",
@@ -143,11 +154,17 @@ def _perception(d: dict) -> list[Measure]:
             "top-1 success (vs PCA + ICP on true pixels)",
             "%",
             100 * s["top1"],
-            100 * s["pca_icp_top1"] if s["pca_icp_top1"] is not None else None,
+            None if pca_top1 is None else 100 * pca_top1,
             "accuracy",
         ),
-        ("top-K success", "%", 100 * s["topk"], None, "accuracy"),
     ]
+    if s.get("open3d") is not None:
+        out.append(
+            ("estimate, median (vs Open3D RANSAC + ICP)", "s", s["runtime_median_s"], s["open3d_median_s"], "time")
+        )
+        out.append(("top-1 success (vs Open3D RANSAC + ICP)", "%", 100 * s["top1"], 100 * s["open3d"], "accuracy"))
+    out.append(("top-K success", "%", 100 * s["topk"], None, "accuracy"))
+    return out
 
 
 def _collision(d: dict) -> list[Measure]:
@@ -251,6 +268,18 @@ def _qd_cost(d: dict) -> list[Measure]:
                 "rate",
             )
         )
+    ag = d.get("agreement", {})
+    same = ag.get("after_vs_itself_chunks_reversed")
+    if same:
+        out.append(
+            (
+                f"same result, {ag['genomes']} genomes, chunks dealt in reverse (vs the old episode fed in reverse)",
+                "%",
+                100 * min(same.values()) / ag["genomes"],
+                100 * min(ag["before_vs_itself_reversed"].values()) / ag["genomes"],
+                "accuracy",
+            )
+        )
     return out
 
 
@@ -307,6 +336,230 @@ def _faults(d: dict) -> list[Measure]:
     ]
 
 
+def _calibrate(d: dict) -> list[Measure]:
+    out: list[Measure] = []
+    for key, label in (("eye_to_hand", "fixed camera"), ("eye_in_hand", "wrist camera")):
+        if key not in d:
+            continue
+        sm = d[key]["summary"]
+        best = min(("tsai", "park", "daniilidis"), key=lambda k: sm[k]["median_mm"])  # the best closed form here
+        out.append(
+            (
+                f"{label}: position error, median (vs {best}, the best closed form)",
+                "mm",
+                sm["ours"]["median_mm"],
+                sm[best]["median_mm"],
+                "accuracy_lower",
+            )
+        )
+        out.append(
+            (
+                f"{label}: rotation error, median (vs {best})",
+                "deg",
+                sm["ours"]["median_deg"],
+                sm[best]["median_deg"],
+                "accuracy_lower",
+            )
+        )
+        out.append(
+            (f"{label}: one calibration, median", "s", median(r["seconds"] for r in d[key]["rows"]), None, "time")
+        )
+    return out
+
+
+def _camera_stream(d: dict) -> list[Measure]:
+    out: list[Measure] = []
+    for r in d["rows"]:
+        tag = f"{r['platform']} {r['camera']}"
+        out.append(
+            (f"{tag}: frames/s on LCM (vs rendered in-process)", "1/s", r.get("fps"), r["in_process_fps"], "rate")
+        )
+        out.append((f"{tag}: capture to receipt, median", "ms", r.get("latency_p50_ms"), None, "time"))
+        out.append((f"{tag}: capture to receipt, p99", "ms", r.get("latency_p99_ms"), None, "time"))
+        out.append((f"{tag}: frames lost", "%", 100 * r.get("loss", 1.0), None, "accuracy_lower"))
+    return out
+
+
+def _dynamic(d: dict) -> list[Measure]:
+    cells: dict[tuple, dict] = {}
+    for c in d["results"]:
+        cells.setdefault((c["platform"], c["object"], c["scenario"], c["size"]), {})[c["pipeline"]] = c
+    out: list[Measure] = []
+    for (plat, obj, kind, size), by in cells.items():
+        ours, base = by.get("closed_loop"), by.get("open_loop")
+        unit = "cm/s" if kind == "conveyor" else "cm"
+        tag = f"{plat} {obj}, {kind} {size:g} {unit}"
+        if ours:
+            n = ours["runs"]
+            b = base or {}
+            out.append(
+                (
+                    f"{tag}: success of {n} (vs open loop)",
+                    "%",
+                    100 * ours["success"],
+                    100 * b["success"] if b else None,
+                    "accuracy",
+                )
+            )
+            out.append(
+                (
+                    f"{tag}: grasp time, median (vs open loop)",
+                    "s",
+                    ours["grasp_s_median"],
+                    b.get("grasp_s_median"),
+                    "time",
+                )
+            )
+    return out
+
+
+def _monitor(d: dict) -> list[Measure]:
+    m, b = d["monitored"], d["baseline"]
+    return [
+        (
+            f"tick at 50 Hz, mean, {d['monitor']} monitor polled (vs no monitor)",
+            "ms",
+            m["mean_ms"],
+            b["mean_ms"],
+            "time",
+        ),
+        (f"tick at 50 Hz, p99, {d['monitor']} monitor polled (vs no monitor)", "ms", m["p99_ms"], b["p99_ms"], "time"),
+    ]
+
+
+def _presence(d: dict) -> list[Measure]:
+    h = d["held_out_all"]
+    return [
+        (
+            f"false detections, held out ({h['absent_queries']} absent queries)",
+            "%",
+            100 * h["false_rate"],
+            None,
+            "accuracy_lower",
+        ),
+        (
+            f"lost detections, held out ({h['present_queries']} present queries)",
+            "%",
+            100 * h["lost_rate"],
+            None,
+            "accuracy_lower",
+        ),
+        ("presence, CPU per present query, median", "s", h["present_cpu_median_s"], None, "time"),
+    ]
+
+
+def _robot_world(d: dict) -> list[Measure]:
+    out: list[Measure] = []
+    for r in d["rows"]:
+        tag = f"{r['platform']}, {r['poses']} poses"
+        out.append(
+            (
+                f"{tag}: success, world: robot (vs world: sim)",
+                "%",
+                100 * r["robot"]["success"],
+                100 * r["sim"]["success"],
+                "accuracy",
+            )
+        )
+        out.append(
+            (
+                f"{tag}: grasp, median, world: robot (vs world: sim)",
+                "s",
+                r["robot"]["seconds_median"],
+                r["sim"]["seconds_median"],
+                "time",
+            )
+        )
+    return out
+
+
+def _rtde_bridge(d: dict) -> list[Measure]:
+    o, b = d["bridge"], d["baseline_direct_ur_rtde"]
+    return [
+        (
+            "command to controller, median (vs servoJ called directly)",
+            "ms",
+            o["latency_ms_p50"],
+            b["latency_ms_p50"],
+            "time",
+        ),
+        (
+            "command to controller, p99 (vs servoJ called directly)",
+            "ms",
+            o["latency_ms_p99"],
+            b["latency_ms_p99"],
+            "time",
+        ),
+        (
+            "servoJ received/s (vs servoJ called directly)",
+            "1/s",
+            o["servoj_received_per_s"],
+            b["servoj_received_per_s"],
+            "rate",
+        ),
+    ]
+
+
+def _simcheck(d: dict) -> list[Measure]:
+    s = d["summary"]
+    pct = lambda x: None if x is None else 100 * x  # noqa: E731
+    out: list[Measure] = [
+        (
+            f"Filter + check of the top {s['top']}, median per pose (vs Filter alone)",
+            "s",
+            s["median_filter_plus_check_s"],
+            s["median"]["filter_s"],
+            "time",
+        ),
+        (
+            f"first candidate succeeds, {s['poses']} poses (vs Filter's first, unchecked)",
+            "%",
+            pct(s["success_checked_first"]),
+            pct(s["success_unchecked_first"]),
+            "accuracy",
+        ),
+    ]
+    agreement = s.get("agreement")  # verdicts against executions, where the script measures them
+    if agreement and agreement.get("pairs"):
+        out.append(
+            (
+                f"check's verdict agrees with the execution, {agreement['pairs']} pairs",
+                "%",
+                100 * agreement["agree"],
+                None,
+                "accuracy",
+            )
+        )
+    return out
+
+
+def _face_seeds(d: dict) -> list[Measure]:
+    tried = f"{d['object']}@{d['face']} on {d['platform']}"
+    return [
+        (
+            f"another face's grasps that grasp at once, {tried}",
+            "%",
+            100 * d["succeeded"] / d["genomes"],
+            None,
+            "accuracy",
+        )
+    ]
+
+
+def _splice(d: dict) -> list[Measure]:
+    return [
+        (
+            "first new command after the call, median (vs execute from rest)",
+            "ms",
+            d["splice_first_command_ms"]["median"],
+            d["execute_first_command_ms"]["median"],
+            "time",
+        ),
+        ("the call, median (vs execute from rest)", "ms", d["splice_ms"]["median"], d["execute_ms"]["median"], "time"),
+        ("building a continuation, median", "ms", d["build_ms"]["median"], None, "time"),
+    ]
+
+
 BENCHES = [
     Bench(
         "ik",
@@ -356,10 +609,10 @@ BENCHES = [
     Bench(
         "perception",
         "Pose estimation",
-        ["-m", "qdgrasp.skills.cli", "bench", "perception", "--out", "{outdir}", "--track-frames", "0"],
+        ["bench/perception.py", "--out", "{outdir}", "--track-frames", "0"],
         ["--scenes", "200"],
         ["--scenes", "10"],
-        "PCA + ICP on true pixels",
+        "PCA + ICP on true pixels; Open3D RANSAC + ICP",
         _perception,
         result_file="summary.json",
     ),
@@ -384,6 +637,7 @@ BENCHES = [
         ],
         "filter_reference",
         _filter,
+        record="filter_all.json",  # filter.json is the filter's published record
     ),
     Bench(
         "adapt",
@@ -410,7 +664,7 @@ BENCHES = [
         "QD evaluation cost",
         ["bench/qd_cost.py", "--out", "{out}"],
         ["--agree", "120", "--rounds", "4", "--chunk", "50", "--cells-budget", "400"],
-        ["--skip", "agree,cells", "--rounds", "2", "--chunk", "15"],
+        ["--agree", "20", "--rounds", "2", "--chunk", "10", "--cells-budget", "50", "--cells-repeats", "1"],
         "the previous episode",
         _qd_cost,
     ),
@@ -450,4 +704,99 @@ BENCHES = [
         "-",
         _faults,
     ),
+    Bench(
+        "calibrate",
+        "Hand-eye calibration",
+        ["bench/calibrate.py", "--out", "{out}"],
+        ["--setups", "10", "--views", "15"],
+        ["--setups", "2", "--views", "8"],
+        "OpenCV calibrateHandEye, best of Tsai/Park/Daniilidis",
+        _calibrate,
+        record="calibrate_all.json",  # calibrate.json is the published full-size run
+    ),
+    Bench(
+        "camera_stream",
+        "Camera stream on LCM",
+        ["bench/camera_stream.py", "--out", "{out}"],
+        ["--seconds", "20"],
+        ["--seconds", "8"],
+        "the same camera rendered in-process",
+        _camera_stream,
+    ),
+    Bench(
+        "robot_world",
+        "world: robot against a sim-server",
+        ["bench/robot_world.py", "--out", "{out}"],
+        ["--poses", "30"],
+        ["--platforms", "fr3", "--poses", "1"],
+        "world: sim on the same poses",
+        _robot_world,
+    ),
+    Bench(
+        "rtde_bridge",
+        "UR RTDE bridge",
+        ["bench/rtde_bridge.py", "--out", "{out}"],
+        ["--seconds", "10"],
+        ["--seconds", "3"],
+        "servoJ called directly through ur-rtde",
+        _rtde_bridge,
+        record="rtde_bridge_all.json",  # rtde_bridge.json is the script's own default output
+    ),
+    Bench(
+        "splice",
+        "Trajectory splice",
+        ["bench/splice.py", "--out", "{out}"],
+        ["--platform", "ur5_sih", "--trials", "20"],
+        ["--platform", "ur5_sih", "--trials", "4"],
+        "execute from rest",
+        _splice,
+    ),
+    Bench(
+        "simcheck",
+        "Simulation check of candidates",
+        ["bench/simcheck.py", "--out", "{out}"],
+        ["--poses", "10", "--top", "3"],
+        ["--poses", "2", "--top", "2"],
+        "Filter alone",
+        _simcheck,
+    ),
+    Bench(
+        "face_seeds",
+        "Seeds for a resting face",
+        ["bench/face_seeds.py", "--out", "{out}"],
+        ["--platform", "fr3", "--object", "mug", "--face", "1", "--seeds", "platforms/fr3/repertoires/mug.npz"],
+        ["--platform", "fr3", "--object", "mug", "--face", "1", "--seeds", "platforms/fr3/repertoires/mug.npz"],
+        "-",
+        _face_seeds,
+    ),
+    Bench(
+        "dynamic",
+        "Closed-loop grasping",
+        ["bench/dynamic.py", "--out", "{out}"],
+        ["--runs", "30"],
+        ["--platforms", "fr3", "--objects", "mug", "--speeds", "2", "--pushes", "", "--runs", "1"],
+        "the open-loop pipeline on the same seeds",
+        _dynamic,
+    ),
+    Bench(
+        "presence",
+        "Presence decision",
+        ["bench/presence.py", "--out", "{out}"],
+        ["--scenes", "120", "--held-out", "120", "--raycast", "60", "--workers", "2"],
+        ["--from-records", "docs/bench/perception/presence_records.json"],
+        "-",
+        _presence,
+    ),
+    Bench(
+        "monitor",
+        "Live monitoring",
+        ["bench/monitor.py", "--out", "{out}"],
+        ["--seconds", "10", "--phases", "4"],
+        ["--seconds", "2", "--phases", "2"],
+        "the same tree without the monitor",
+        _monitor,
+    ),
 ]
+
+# bench/*.py files that are not benchmarks: modules a benchmark imports
+NOT_BENCHMARKS = {"all.py", "qd_episode_before.py"}

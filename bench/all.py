@@ -8,18 +8,22 @@ machine, and docs/benchmarks.md's generated tables rewritten from those records.
 
 Each benchmark runs as its own process (``bench/<name>.py ... --out FILE``, the baseline inside it), twice: "idle"
 (nothing added: on a shared machine, whatever else runs; the load average is recorded before and after) and
-"loaded" (two busy processes started and stopped here, bench/_load.py). The record, docs/bench/<name>.json, holds per
-load: the command, size, date, git commit, machine and CPU model, load average before and after, the thread policy
-(qdgrasp/threads.py), wall time, exit status and the script's own result. Loads not re-run keep their previous
-record. docs/benchmarks.md is edited only between ``<!-- bench:NAME -->`` and ``<!-- /bench:NAME -->`` markers (and
-the ``index`` block): prose around them stays; a block not in the file yet is added at its end.
+"loaded" (two busy processes started and stopped here, bench/_load.py). The record, docs/bench/<name>.json (or the
+``record`` its entry names where that file is the script's own), holds per load: the command, size, date, git
+commit, machine and CPU model, load average before and after, the thread policy (qdgrasp/threads.py), wall time,
+exit status and the script's own result. Loads not re-run keep their previous record. docs/benchmarks.md is edited
+only between ``<!-- bench:NAME -->`` and ``<!-- /bench:NAME -->`` markers (and the ``index`` block): prose around
+them stays; a block not in the file yet is added at its end.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
+import shlex
+import signal
 import subprocess
 import sys
 import tempfile
@@ -40,7 +44,7 @@ LOADS = ("idle", "loaded")
 
 def shown(argv: list[str]) -> str:
     """A command as a user types it."""
-    return " ".join(["python", *argv]).replace("python -m qdgrasp.skills.cli", "qdgrasp")
+    return shlex.join(["python", *argv]).replace("python -m qdgrasp.skills.cli", "qdgrasp")
 
 
 def without(argv: list[str], marker: str) -> list[str]:
@@ -85,25 +89,44 @@ def run_one(b: Bench, size: str, load: str, logs: Path, timeout: float) -> dict:
     }
     print(f"[{now()}] {b.name} ({size}, {load}): {' '.join(argv[1:])}", flush=True)
     t0 = time.monotonic()
+    ran = work / "threads.json"  # what the benchmark's own pools ran with, written as it exits (qdgrasp/threads.py)
+    env = {**os.environ, threads.REPORT_ENV: str(ran)}
     with busy(BUSY if load == "loaded" else 0), log.open("w") as f:
-        try:
-            rc = subprocess.run(argv, cwd=ROOT, stdout=f, stderr=subprocess.STDOUT, timeout=timeout).returncode
-        except subprocess.TimeoutExpired:
-            rc = "timeout"
+        rc = run_bounded(argv, env, f, timeout)
         rec["loadavg_after"] = loadavg()
     rec["wall_s"] = round(time.monotonic() - t0, 1)
     rec["returncode"] = rc
+    rec["threads_ran"] = json.loads(ran.read_text()) if ran.exists() else None  # None: it never loaded the policy
     path = out / b.result_file if b.result_file else out
-    if rc == 0 and path.exists():
+    if path.exists():  # after a timeout too: scripts that write as they go keep what they measured
         rec["result"] = read_result(out, b.result_file)
         measures(b, rec)
-    else:
-        rec["error"] = f"exit {rc}: " + " | ".join(log.read_text(errors="replace").splitlines()[-5:])
+    if rc != 0:
+        tail = [line for line in log.read_text(errors="replace").splitlines() if line.strip()][-5:]
+        rec["error"] = f"exit {rc}" + (" (partial result)" if "result" in rec else "") + ": " + " | ".join(tail)
     print(
         f"  {rec['wall_s']} s, load {rec['loadavg_before'][0]} -> {rec['loadavg_after'][0]}, {rec.get('error', 'ok')}",
         flush=True,
     )
     return rec
+
+
+def run_bounded(argv: list[str], env: dict, log, timeout: float) -> int | str:
+    """Run a benchmark in its own process group; past ``timeout`` the whole group is stopped (its pool workers
+    and servers too, not only the script). Its exit status, or "timeout"."""
+    proc = subprocess.Popen(argv, cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+    try:
+        return proc.wait(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        return "timeout"
+    finally:  # also after a normal exit: a script may leave children behind in its group
+        with contextlib.suppress(ProcessLookupError, PermissionError):
+            os.killpg(proc.pid, signal.SIGTERM)
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            proc.wait(10)
+        with contextlib.suppress(ProcessLookupError, PermissionError):
+            os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
 
 
 def measures(b: Bench, rec: dict) -> list:
@@ -170,12 +193,17 @@ def _commit(c: str | None) -> str:
 def _run_line(rec: dict) -> str:
     m = rec["machine"]
     t = rec["threads"]
+    ran = rec.get("threads_ran")
+    if ran is None:
+        pools = f"policy numba {t['numba_threads']}, torch {t['torch_threads']}"
+        pools += " (not loaded by it)" if "threads_ran" in rec else ""
+    else:
+        pools = f"numba {ran.get('numba_threads', 'not loaded')}, torch {ran.get('torch_threads', 'not loaded')}"
     return (
         f"{rec['load']}: {rec['date']}, commit {_commit(rec.get('commit'))}, {m['cpu_model']}, {m['cpus']} CPUs "
         f"({m['affinity']} usable), nice {m['nice']}, background {rec['background']}, load average "
-        f"{rec['loadavg_before'][0]} -> {rec['loadavg_after'][0]}, {rec['wall_s']} s; threads: numba "
-        f"{t['numba_threads']}, torch {t['torch_threads']}, OMP_WAIT_POLICY {t['OMP_WAIT_POLICY']}"
-        + (f"; **failed**: {rec['error']}" if rec.get("error") else "")
+        f"{rec['loadavg_before'][0]} -> {rec['loadavg_after'][0]}, {rec['wall_s']} s; threads: {pools}, "
+        f"OMP_WAIT_POLICY {t['OMP_WAIT_POLICY']}" + (f"; **failed**: {rec['error']}" if rec.get("error") else "")
     )
 
 
@@ -251,7 +279,7 @@ def replace_block(text: str, name: str, body: str) -> str:
 
 
 def write_docs(out_dir: Path, doc_path: Path) -> None:
-    docs = {b.name: _read(out_dir / f"{b.name}.json") for b in BENCHES}
+    docs = {b.name: _read(out_dir / b.record_file) for b in BENCHES}
     for b in BENCHES:
         for rec in (docs[b.name] or {}).get("runs", {}).values():
             measures(b, rec)
@@ -270,13 +298,16 @@ def _read(path: Path) -> dict | None:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="small sizes (~10 min on 2 cores)")
-    ap.add_argument("--only", help=f"comma-separated subset of: {','.join(b.name for b in BENCHES)}")
+    ap.add_argument(
+        "--only", help=f"comma-separated subset, run in that order, of: {','.join(b.name for b in BENCHES)}"
+    )
     ap.add_argument("--loads", default=",".join(LOADS), help="idle, loaded or both")
     ap.add_argument("--out-dir", type=Path, default=ROOT / "docs" / "bench", help="where the records go")
     ap.add_argument("--doc", type=Path, default=DOC, help="the markdown whose generated tables are rewritten")
     ap.add_argument("--timeout", type=float, help="seconds per benchmark run (default: 900 quick, 4 h full)")
     ap.add_argument("--docs-only", action="store_true", help="only rewrite the tables from the records")
     args = ap.parse_args(argv)
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # stopped: the background load and the run end too
     names = [b.name for b in BENCHES]
     only = args.only.split(",") if args.only else names
     unknown = sorted(set(only) - set(names))
@@ -292,10 +323,9 @@ def main(argv: list[str] | None = None) -> int:
         logs.mkdir(parents=True, exist_ok=True)
         print(f"logs in {logs}", flush=True)
         args.out_dir.mkdir(parents=True, exist_ok=True)
-        for b in BENCHES:
-            if b.name not in only:
-                continue
-            path = args.out_dir / f"{b.name}.json"
+        by_name = {b.name: b for b in BENCHES}
+        for b in (by_name[n] for n in dict.fromkeys(only)):  # in the order --only names them
+            path = args.out_dir / b.record_file
             doc = _read(path) or {}
             doc = {"name": b.name, "title": b.title, "baseline": b.baseline, "runs": doc.get("runs", {})}
             for load in loads:

@@ -20,6 +20,7 @@ mean tick time (TaskResult.tick_ms); ``--only web``: the web monitor alone, poll
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import statistics
 import subprocess
@@ -268,6 +269,7 @@ def main() -> None:
         "--only", choices=("both", "groot", "rerun", "web"), default="both", help="monitors (--missions)"
     )
     parser.add_argument("--monitor", choices=("groot", "web"), default="groot", help="the monitor of the tree phases")
+    parser.add_argument("--out", type=Path, help="write the tree phases' tick times as JSON here")
     args = parser.parse_args()
     if args.missions:
         return missions(args.missions, args.only)
@@ -300,6 +302,19 @@ def main() -> None:
         f"added per tick: {1e3 * (statistics.mean(mon) - statistics.mean(base)):+.3f} ms (mean), "
         f"{1e3 * (statistics.median(mon) - statistics.median(base)):+.3f} ms (median); goal <= 1 ms"
     )
+    if args.out:
+
+        def summary(ts: list[float]) -> dict:
+            q = statistics.quantiles(ts, n=100)
+            return {
+                "ticks": len(ts),
+                "mean_ms": 1e3 * statistics.mean(ts),
+                "median_ms": 1e3 * q[49],
+                "p99_ms": 1e3 * q[98],
+            }
+
+        result = {"monitor": args.monitor, "nodes": nodes, "replies": replies, "load": os.getloadavg()}
+        args.out.write_text(json.dumps({**result, "baseline": summary(base), "monitored": summary(mon)}, indent=1))
 
 
 if __name__ == "__main__":

@@ -32,6 +32,7 @@ def main() -> None:
     ap.add_argument("--no-baselines", action="store_true")
     ap.add_argument("--track-frames", type=int, default=0)
     ap.add_argument("--out", type=Path)
+    ap.add_argument("--objects", help="comma-separated targets (default: the whole catalogue)")
     args = ap.parse_args()
     s = run_benchmark(
         args.scenes,
@@ -40,10 +41,11 @@ def main() -> None:
         track_frames=args.track_frames,
         generators=tuple(args.generators.split(",")),
         baselines=not args.no_baselines,
+        objects=args.objects.split(",") if args.objects else None,
     )
     print(table("all", {"all": {k: s.get(k) for k in (*KEYS, "n", "strict_add_top1")}}))
-    for facet in ("generator", "mount", "upright", "object"):
-        print(table(facet, s[f"by_{facet}"]))
+    for facet in ("generator", "mount", "upright", "object", "part"):
+        print(table(facet, s.get(f"by_{facet}", {})))
     keys = ("runtime_median_s", "runtime_p90_s", "open3d_median_s", "open3d8_median_s", "failures")
     keys += ("lost_detections", "wrong_object", "false_detections", "false_rate", "seconds", "load_average")
     print(json.dumps({k: s[k] for k in keys}, indent=1))

@@ -1,7 +1,7 @@
 """What one QD evaluation costs, before and after the cost fixes, measured interleaved in the same run.
 
     python bench/qd_cost.py [--platform fr3] [--object mug] [--agree 200] [--rounds 4] [--chunk 50]
-                            [--cells-budget 400] [--out docs/bench/qd/cost.json]
+                            [--cells-budget 400] [--cells-repeats 2] [--out FILE.json]
 
 "before" is the evaluation as it was: numba's default thread count for the IK kernel (one per core) and the episode
 of ``qd_episode_before.py`` (a frozen copy); "after" is what the workers do now (``worker_setup``: one numba thread;
@@ -108,9 +108,17 @@ def agreement(platform: str, obj: str, n: int, seed: int = 0) -> dict:
         (_before if before else _after)()
         for order in ("forward", "reverse"):
             ev = old if name == "before" and order == "forward" else _evaluator(platform, obj, before)
-            seq = genomes if order == "forward" else genomes[::-1]
-            out = [ev.evaluate(g) for g in seq]
-            results[name, order] = out if order == "forward" else out[::-1]
+            if before:  # one genome after the other, as the old pool did within a worker
+                seq = genomes if order == "forward" else genomes[::-1]
+                out = [ev.evaluate(g) for g in seq]
+                results[name, order] = out if order == "forward" else out[::-1]
+            else:  # as the workers do now: chunks from a fresh world, here dealt in reverse (another worker count)
+                tasks = workers.chunks(genomes)
+                done = {
+                    i: workers.evaluate_chunk(ev, tasks[i])
+                    for i in (range(len(tasks))[:: 1 if order == "forward" else -1])
+                }
+                results[name, order] = [e for i in range(len(tasks)) for e in done[i]]
             ev.close()
     bf, af = results["before", "forward"], results["after", "forward"]
     return {
@@ -119,7 +127,7 @@ def agreement(platform: str, obj: str, n: int, seed: int = 0) -> dict:
         "successes_after": sum(r.success for r in af),
         "before_vs_after": _same(bf, af),
         "before_vs_itself_reversed": _same(bf, results["before", "reverse"]),
-        "after_vs_itself_reversed": _same(af, results["after", "reverse"]),
+        "after_vs_itself_chunks_reversed": _same(af, results["after", "reverse"]),
         "reasons_before_to_after": sorted(
             {f"{x.reason} -> {y.reason}" for x, y in zip(bf, af, strict=True) if x.reason != y.reason}
         ),
@@ -144,9 +152,14 @@ def per_core(platform: str, obj: str, rounds: int, chunk: int) -> dict:
     for i in range(rounds):
         for k, r in runs.items():
             (_before if k == "before" else _after)()
+            part = genomes[i * chunk : (i + 1) * chunk]
             t0 = time.perf_counter()
-            for g in genomes[i * chunk : (i + 1) * chunk]:
-                r.ev.evaluate(g)
+            if k == "before":
+                for g in part:
+                    r.ev.evaluate(g)
+            else:  # what a worker does, fresh world per chunk included
+                for task in workers.chunks(part):
+                    workers.evaluate_chunk(r.ev, task)
             wall[k] += time.perf_counter() - t0
     n = rounds * chunk
     out = {"raw_steps_per_s_at_rest": raw, "genomes": n}
@@ -170,6 +183,15 @@ class _BeforePool(workers.LocalPool):
         self.workers = n
         self.pool = mp.get_context("spawn").Pool(n, initializer=_init_before, initargs=(platform, obj, scene))
 
+    def map(self, genomes: np.ndarray) -> list:
+        """As it was: ``workers * 4`` chunks dealt to whichever worker is free, no fresh world between them."""
+        parts = [c for c in np.array_split(genomes, max(1, self.workers * 4)) if len(c)]
+        return [e for part in self.pool.map(_evaluate_before, parts) for e in part]
+
+
+def _evaluate_before(genomes: np.ndarray) -> list:
+    return [workers._worker.evaluate(g).compact() for g in genomes]
+
 
 def _init_before(platform: str, obj: str, scene: dict) -> None:
     import contextlib
@@ -179,7 +201,7 @@ def _init_before(platform: str, obj: str, scene: dict) -> None:
     workers._worker = _evaluator(platform, obj, True, **scene)
 
 
-def cells_per_minute(platform: str, obj: str, budget: int, repeats: int = 2) -> dict:
+def cells_per_minute(platform: str, obj: str, budget: int, repeats: int) -> dict:
     make = search.make_pool
     out = {"before": [], "after": []}
     try:
@@ -204,8 +226,9 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=4)
     ap.add_argument("--chunk", type=int, default=50)
     ap.add_argument("--cells-budget", type=int, default=400)
+    ap.add_argument("--cells-repeats", type=int, default=2, help="before/after pairs of the 2-core runs")
     ap.add_argument("--skip", default="", help="comma-separated parts to leave out: agree, core, cells")
-    ap.add_argument("--out", default="docs/bench/qd/cost.json")
+    ap.add_argument("--out", help="results file (default: a file of this run's own under runs/bench/)")
     args = ap.parse_args()
     args.platform = args.platform or first_platform()
     skip = set(filter(None, args.skip.split(",")))
@@ -218,19 +241,21 @@ def main() -> None:
         "load_before": os.getloadavg(),
     }
     os.nice(workers.WORKER_NICENESS)  # this process measures at the workers' priority
-    if "agree" not in skip:
-        result["agreement"] = agreement(args.platform, args.object, args.agree)
-        print(json.dumps(result["agreement"], indent=1), flush=True)
-    if "core" not in skip:
-        result["per_core"] = per_core(args.platform, args.object, args.rounds, args.chunk)
-        print(json.dumps(result["per_core"], indent=1), flush=True)
-    if "cells" not in skip:
-        result["two_cores"] = cells_per_minute(args.platform, args.object, args.cells_budget)
-        print(json.dumps(result["two_cores"], indent=1), flush=True)
-    result["load_after"] = os.getloadavg()
-    out = Path(args.out)
+    out = Path(args.out or f"runs/bench/qd_cost-{time.strftime('%Y%m%d-%H%M%S', time.gmtime())}-{os.getpid()}.json")
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(result, indent=2))
+
+    def save(key: str, value) -> None:  # after each part: a stopped run keeps what it measured
+        result[key] = value
+        result["load_after"] = os.getloadavg()
+        out.write_text(json.dumps(result, indent=2))
+        print(json.dumps(value, indent=1), flush=True)
+
+    if "agree" not in skip:
+        save("agreement", agreement(args.platform, args.object, args.agree))
+    if "core" not in skip:
+        save("per_core", per_core(args.platform, args.object, args.rounds, args.chunk))
+    if "cells" not in skip:
+        save("two_cores", cells_per_minute(args.platform, args.object, args.cells_budget, args.cells_repeats))
     print(f"wrote {out}")
 
 

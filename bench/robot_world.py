@@ -22,7 +22,7 @@ from qdgrasp.platforms import available, load_platform
 from qdgrasp.platforms.transports.images import SceneListener, scene_url
 from qdgrasp.sim.process import SimServerProcess, private_endpoints
 from qdgrasp.skills.mission import Executive, Mission
-from qdgrasp.skills.mission.session import reachable_pose
+from qdgrasp.skills.mission.session import reachable_pose, robot_world
 
 OBJECT = "mug"
 
@@ -44,14 +44,12 @@ def _robot(name: str, seed: int, runs: Path) -> dict:
     platform = private_endpoints(load_platform(name))
     camera = next(iter(platform.config.cameras))
     T = reachable_pose(platform, OBJECT, np.random.default_rng(seed))  # the pose world: sim draws for this seed
-    world = {"kind": "robot", "camera": camera, "camera_source": {"kind": "lcm"}}
-    for tr in platform.config.driver.transports.values():
-        if tr.kind == "lcm":
-            world["lcm_url"] = tr.url
-        else:
-            world["can_channel"], world["can_interface"] = tr.channel, tr.interface
     mission = Mission.model_validate(
-        {"platform": name, "world": world, "tasks": [{"tree": "grasp", "params": {"object": OBJECT}}]}
+        {
+            "platform": name,
+            "world": robot_world(platform, camera),
+            "tasks": [{"tree": "grasp", "params": {"object": OBJECT}}],
+        }
     )
     t = time.perf_counter()
     server = SimServerProcess(platform, objects={OBJECT: T}, cameras=[camera]).start()

@@ -2,16 +2,18 @@
 on the same pre-rendered frames (rendering excluded from both; its time is reported beside).
 
 The cracker box moved smoothly on the table (up to 5 mm/frame and ±23° of yaw), seen from a 45° mount, as in
-``qdgrasp bench perception``'s tracking run. The tracker runs on every frame (it needs the previous pose); the
+``qdgrasp bench perception``'s tracking run; frames stamped at ``--fps`` (the tracker's velocity filter runs on the
+stamps). The tracker runs on every frame (it needs the previous pose); the
 baseline on every ``--stride``-th frame, interleaved with it. Accuracy: drift of the box's centre and ADD.
 
-    python bench/track.py [--frames 300] [--stride 10] [--out runs/bench/track.json]
+    python bench/track.py [--frames 300] [--stride 10] [--fps 30] [--out runs/bench/track.json]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from datetime import date
@@ -48,6 +50,7 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--platform", help="default: the first discovered platform with a camera")
     ap.add_argument("--camera", help="default: its first camera")
     ap.add_argument("--object", default="cracker_box")
+    ap.add_argument("--fps", type=float, default=30.0, help="the frames' stamps: k / fps")
     ap.add_argument("--out")
     args = ap.parse_args(argv)
     name = args.platform or first_platform("has a camera", lambda p: bool(p.config.cameras))
@@ -61,21 +64,23 @@ def main(argv: list[str] | None = None) -> dict:
         first = render(w.client, maker.camera, T_W_C=cam, noise="d435", rng=maker.rng)
         truth = poses(scene.T_W_O, args.frames)
         frames, render_s = [], []
-        for T in truth:
+        for k, T in enumerate(truth):
             w.set_object_pose("o0", T)
             t0 = time.perf_counter()
-            frames.append(render(w.client, maker.camera, T_W_C=cam, noise="d435", rng=maker.rng))
+            frames.append(render(w.client, maker.camera, T_W_C=cam, noise="d435", rng=maker.rng, stamp=k / args.fps))
             render_s.append(time.perf_counter() - t0)
     finally:
         maker.close()
     est = locate(first, scene.target)
     tracker = Tracker(scene.target, est.best.T_W_O, est.stats["table"])
     centre = g.model.mesh.bounding_box.centroid
+    track_cpu: list[float] = []  # CPU seconds (this process, all threads): what a loaded machine does not inflate
     track_s, locate_s, drift, err, lost, locate_ok = [], [], [], [], 0, 0
     for k, (frame, T) in enumerate(zip(frames, truth, strict=True)):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         st = tracker.update(frame)
         track_s.append(time.perf_counter() - t0)
+        track_cpu.append(time.process_time() - c0)
         lost += st.lost
         drift.append(np.linalg.norm((st.T_W_O[:3, :3] @ centre + st.T_W_O[:3, 3]) - (T[:3, :3] @ centre + T[:3, 3])))
         err.append(pose_errors(g, st.T_W_O, T)["error"])
@@ -91,6 +96,10 @@ def main(argv: list[str] | None = None) -> dict:
         "frames": args.frames,
         "tracker_ms_median": 1e3 * float(np.median(track_s)),
         "tracker_hz": float(1 / np.mean(track_s)),
+        "tracker_cpu_ms_median": 1e3 * float(np.median(track_cpu)),
+        "tracker_cpu_hz": float(1 / np.mean(track_cpu)),
+        "camera": f"{maker.camera.width}x{maker.camera.height}",
+        "load_1min": os.getloadavg()[0],
         "locate_ms_median": 1e3 * float(np.median(locate_s)),
         "locate_hz": float(1 / np.mean(locate_s)),
         "locate_frames": len(locate_s),

@@ -15,15 +15,28 @@ if TYPE_CHECKING:
 
 
 def rest_pose(
-    obj: ObjectModel, xy=(0.55, 0.0), yaw: float = 0.0, table_height: float = 0.0, stance: str = "mesh"
+    obj: ObjectModel,
+    xy=(0.55, 0.0),
+    yaw: float = 0.0,
+    table_height: float = 0.0,
+    stance: str = "mesh",
+    face: int | None = None,
 ) -> np.ndarray:
     """The object frame resting on the table at ``xy`` with ``yaw``, its lowest vertex on the table top.
 
     ``stance``: "mesh" keeps the mesh's own up axis (how YCB objects stand); "edge" stands a flat object on its long
     edge, thinnest side facing world y, so a parallel gripper closing along y can hold it (the pudding box).
+    ``face``, if given, overrides ``stance``: the object on that stable face (``objects.faces``).
     """
     R = np.eye(3)
-    if stance == "edge":
+    if face is not None:
+        from qdgrasp.objects.faces import stable_faces
+
+        faces = stable_faces(obj)
+        if not 0 <= face < len(faces):
+            raise ValueError(f"{obj.name} has {len(faces)} stable faces (0..{len(faces) - 1}); found face {face}")
+        R = np.array(faces[face].R_rest)
+    elif stance == "edge":
         obb = obj.mesh.bounding_box_oriented.primitive
         thin, mid, long = np.argsort(obb.extents)
         R_W_obb = np.zeros((3, 3))

@@ -83,6 +83,33 @@ class Symmetry(Strict):
         return axes
 
 
+class Part(Strict):
+    """A part that breaks the symmetry of the object's body (a mug's handle, a bottle's spray head), in the object
+    frame: perception turns each pose of the body through the body's symmetry and lets the part's evidence decide.
+
+    The body maps onto itself by ``turns``-fold rotations about ``axis`` through ``centre`` (0: any angle, sampled
+    at ``steps``). The part's surface is what lies farther than ``radius`` from that axis, or beyond ``above`` along it.
+    """
+
+    name: Annotated[str, Field(min_length=1)]
+    centre: Vec3
+    axis: Vec3 = [0.0, 0.0, 1.0]
+    turns: int = Field(0, ge=0, le=64, description="0: a body of revolution; n >= 2: n-fold")
+    steps: int = Field(12, ge=2, le=360, description="turns sampled when turns is 0")
+    radius: float | None = Field(None, gt=0, le=10.0, description="m from the axis")
+    above: float | None = Field(None, ge=-10.0, le=10.0, description="m along the axis from the centre")
+
+    @model_validator(mode="after")
+    def _where(self) -> Part:
+        if self.radius is None and self.above is None:
+            raise PydanticCustomError("part", "radius or above (where the part is)")
+        if self.turns == 1:
+            raise PydanticCustomError("turns", "0 (any angle) or at least 2")
+        if math.hypot(*self.axis) < 1e-9:
+            raise PydanticCustomError("axis", "a non-zero axis")
+        return self
+
+
 class Vhacd(Strict):
     """Parameters ``objects/tools/decompose.py`` passes to ``pybullet.vhacd`` (deterministic for fixed values)."""
 
@@ -112,6 +139,7 @@ class ObjectConfig(Strict):
     symmetry: Symmetry = Symmetry()
     collision: Collision = Collision()
     rgba: Annotated[list[Unit], Field(min_length=4, max_length=4)] = [0.6, 0.6, 0.6, 1.0]
+    parts: list[Part] = Field([], max_length=1, description="the part that breaks the body's symmetry, if any")
 
     @field_validator("ycb_id")
     @classmethod

@@ -16,6 +16,7 @@ TRANSLATION_GATES = (0.06, 0.045)
 COARSE_GATES = (*TRANSLATION_GATES, 0.03, 0.02, 0.015, 0.01, 0.007)
 FINE_GATES = (0.012, 0.008, 0.005, 0.004, 0.004)
 MAX_TURN = 0.25  # rad per iteration
+TREE_WORKERS = 1  # threads of the k-d tree's queries: one per process, as torch (qdgrasp/threads.py)
 
 
 def so3_exp(w: torch.Tensor) -> torch.Tensor:
@@ -56,7 +57,9 @@ def icp(
         p = (P[None] - t[:, None]) @ R  # object frame: R^T (p - t)
         cam = ((cam_W - t)[:, None] @ R)[:, 0]
         if exact:
-            dist, idx = geom.tree.query(p.reshape(-1, 3).numpy(), k=FIELD_K, distance_upper_bound=gate, workers=-1)
+            dist, idx = geom.tree.query(
+                p.reshape(-1, 3).numpy(), k=FIELD_K, distance_upper_bound=gate, workers=TREE_WORKERS
+            )
             inside = torch.as_tensor(np.isfinite(dist).reshape(H, M, FIELD_K))
             idx = torch.as_tensor(np.minimum(idx, len(geom.points) - 1).reshape(H, M, FIELD_K))
         else:

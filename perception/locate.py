@@ -6,7 +6,7 @@ import time
 
 from qdgrasp.perception.detect import Detection, Detector, GeometricDetector
 from qdgrasp.perception.pose import PoseEstimate, PoseEstimator
-from qdgrasp.perception.presence import check_presence, presence_score
+from qdgrasp.perception.presence import check_presence, features, presence_score
 from qdgrasp.platforms.camera import Frame
 
 _estimators: dict[str, PoseEstimator] = {}
@@ -23,22 +23,26 @@ def estimate(
     frame: Frame, detection: Detection, confident: float = 0.6, fitting: float = 0.9, presence: bool = True
 ) -> PoseEstimate:
     """Pose hypotheses of a detected object; among its candidate regions (best size fit first), the one with the
-    highest presence score (pose agreement weighted by the region's fit) wins. A convincing pose ends the search
+    highest presence score (presence.py) wins. A convincing pose ends the search
     early: agreement ``confident`` with the depth and ``fitting`` of the region's points on the model's surface
     (agreement alone is not enough: a sphere agrees 0.7 with a cube's visible faces, and only two thirds of the cube's
     points lie on it). AbsentError when even the winner does not pass the calibrated presence threshold
     (``presence``: decide)."""
     est = estimator(detection.object)
+    camera = frame.T_W_C[:3, 3]
     results = []
     for segment, fit in detection.candidates:
-        results.append((est.estimate(frame, segment, detection.table), fit))
-        if results[-1][0].best.score >= confident and results[-1][0].best.fitness >= fitting:
+        r = est.estimate(frame, segment, detection.table)
+        r.stats["size_fit"] = fit
+        r.stats["features"] = features(r, est.geom.model, detection.table, camera)
+        r.stats["presence"] = presence_score(r.stats["features"])
+        results.append(r)
+        if r.best.score >= confident and r.best.fitness >= fitting:
             break
-    best, fit = max(results, key=lambda r: presence_score(r[0].best.score, r[1], r[0].best.fitness))
-    best.stats["presence"] = presence_score(best.best.score, fit, best.best.fitness)
-    best.stats["size_fit"] = fit
+    best = max(results, key=lambda r: r.stats["presence"])
+    best.stats["considered"] = [(r.stats["features"], r.segment) for r in results]  # bench/presence.py reads them
     if presence:
-        check_presence(detection.object, best.best.score, fit, best.best.fitness)
+        check_presence(detection.object, best.stats["features"])
     best.stats["candidates"] = len(results)
     best.stats["table"] = detection.table
     return best

@@ -15,6 +15,8 @@ from functools import cached_property
 
 import numpy as np
 
+from qdgrasp.objects import ObjectModel
+from qdgrasp.objects.catalogue import load_config
 from qdgrasp.objects.geometry import rotation_matrix
 from qdgrasp.perception.geometry import ModelGeometry
 from qdgrasp.platforms.camera import Frame
@@ -23,7 +25,8 @@ from qdgrasp.platforms.depth_noise import depth_sigma
 
 @dataclass(frozen=True)
 class Part:
-    """A part that breaks the symmetry of its object's body, in the object frame.
+    """A part that breaks the symmetry of its object's body, in the object frame (the ``parts`` entry of its
+    object.yaml, objects/schema.py).
 
     The body maps onto itself by ``turns``-fold rotations about ``axis`` through ``centre`` (0: any angle, sampled
     at ``steps``). The part's surface samples are those farther than ``radius`` from the axis, or beyond ``above``
@@ -62,17 +65,18 @@ class Part:
         return out
 
 
-# measured on the catalogue meshes: the mug's body is a cylinder of radius 46 mm about (-20.5, 17.2) mm; the bleach
-# bottle's body below 15 cm maps onto itself turned half a turn about (-19.5, 11.7) mm (2.6 mm mean distance)
-PARTS = {
-    "mug": Part("handle", centre=(-0.0205, 0.0172, 0.0), turns=0, steps=12, radius=0.051),
-    "bleach_cleanser": Part("spray head", centre=(-0.0195, 0.0117, 0.0), turns=2, above=0.15),
-}
+def declared_part(model: ObjectModel) -> Part | None:
+    """The part the object's catalogue entry declares (``parts`` in its object.yaml), or None."""
+    cfg, _ = load_config(model.folder)
+    if not cfg.parts:
+        return None
+    p = cfg.parts[0]
+    return Part(p.name, tuple(p.centre), tuple(p.axis), p.turns, p.steps, p.radius, p.above)
 
 
 def part_of(geom: ModelGeometry) -> tuple[Part, np.ndarray] | None:
     """The object's part and the indices of its dense surface samples, or None."""
-    part = PARTS.get(geom.model.name)
+    part = declared_part(geom.model)
     return None if part is None else (part, np.flatnonzero(part.selects(geom.points)))
 
 
@@ -80,6 +84,13 @@ def part_evidence(frame: Frame, T_W_O: np.ndarray, points: np.ndarray, normals: 
     """Per pose (H,4,4): (pixels where the part is seen where the pose puts it − pixels where the camera sees
     farther, through where it would be), each camera-facing part sample (N,3) counted once per pixel. Pixels
     where something is nearer (the body, a distractor) or without depth are neutral."""
+    return part_votes(frame, T_W_O, points, normals)[0]
+
+
+def part_votes(frame: Frame, T_W_O: np.ndarray, points: np.ndarray, normals: np.ndarray) -> tuple:
+    """``part_evidence`` per pose (H,), and the pixels the part covers in the image there (H,), hidden or not: their
+    ratio is the share of the part confirmed, 0 for a part that cannot be seen, whatever hides it. The presence
+    decision reads it (presence.py): a mug whose handle is nowhere is more likely a can."""
     T_C_W = np.linalg.inv(frame.T_W_C)
     T = T_C_W[None] @ np.asarray(T_W_O, float)
     pc = np.einsum("hij,nj->hni", T[:, :3, :3], points) + T[:, None, :3, 3]
@@ -96,11 +107,12 @@ def part_evidence(frame: Frame, T_W_O: np.ndarray, points: np.ndarray, normals: 
     tau = 0.008 + 3 * depth_sigma(np.nan_to_num(z, nan=1.0))
     seen = inside & np.isfinite(zo)
     vote = np.where(seen & (np.abs(zo - z) <= tau), 1, np.where(seen & (zo > z + tau), -1, 0))
-    out = np.zeros(len(T))
+    net, cover = np.zeros(len(T)), np.zeros(len(T))
     for h in range(len(T)):  # one vote per pixel: the part's samples are denser than the pixels
         pix = v[h] * W + u[h]
+        cover[h] = len(np.unique(pix[inside[h]]))
         keep = vote[h] != 0
         if keep.any():
             _, first = np.unique(pix[keep], return_index=True)
-            out[h] = vote[h][keep][first].sum()
-    return out
+            net[h] = vote[h][keep][first].sum()
+    return net, cover

@@ -17,8 +17,8 @@ import numpy as np
 from qdgrasp.errors import PerceptionError
 from qdgrasp.perception.geometry import ModelGeometry, model_geometry
 from qdgrasp.perception.icp import COARSE_GATES, FINE_GATES, icp
-from qdgrasp.perception.metrics import pose_distance
-from qdgrasp.perception.parts import part_evidence, part_of
+from qdgrasp.perception.metrics import pose_distances
+from qdgrasp.perception.parts import part_of, part_votes
 from qdgrasp.perception.score import DepthAgreement
 from qdgrasp.perception.segment import Segment, TablePlane
 from qdgrasp.perception.threads import torch
@@ -44,6 +44,8 @@ class PoseHypothesis:
     fitness: float  # share of observed points on the model surface (within the depth noise)
     rmse: float  # of those points, m
     part: float = 0.0  # net pixels of a symmetry-breaking part that agree, per pixel of the region (parts.py)
+    visible: float = 1.0  # share of the model's image cells not hidden by something in front (score.py)
+    part_share: float | None = None  # of the part's pixels, the net share seen where the pose puts it (parts.py)
 
     @property
     def evidence(self) -> float:
@@ -184,17 +186,33 @@ class PoseEstimator:
         clock("coarse_score")
         T2, fit, rmse = icp(g, fine, T[order], camera, FINE_GATES, exact=True)
         clock("fine_icp")
-        s2, _ = self._scorer(frame, segment, coarse_points=False)(T2, g.points, g.normals)
+        s2, vis = self._scorer(frame, segment, coarse_points=False)(T2, g.points, g.normals)
         s2 *= self._support(T2, table)
-        part = np.zeros(len(T2))
+        part, share = np.zeros(len(T2)), None
         if self.part is not None:
-            T2, s2, fit, rmse, part = self._sides(frame, segment, table, T2, s2, fit, rmse)
+            T2, s2, vis, fit, rmse, part, share = self._sides(frame, segment, table, T2, s2, vis, fit, rmse)
             part[s2 < s2.max() - PART_TIE] = 0.0  # the part ranks the body's equally good fits, not worse ones
         keep = self._distinct(T2, s2 + PART_WEIGHT * part, self.keep)
         clock("fine_score")
         fit[keep] = self._fitness(T2[keep], fine, camera)
-        hyps = [PoseHypothesis(T2[i], float(s2[i]), float(fit[i]), float(rmse[i]), float(part[i])) for i in keep]
+        hyps = [
+            PoseHypothesis(
+                T2[i],
+                float(s2[i]),
+                float(fit[i]),
+                float(rmse[i]),
+                float(part[i]),
+                float(vis[i]),
+                None if share is None else float(share[i]),
+            )
+            for i in keep
+        ]
+        # the best pose scored against the whole region, its holes filled (Segment.solid; presence.py reads it): the
+        # ranking stays on the segmented pixels, where a pose fitted to the rim alone cannot win by its inside
+        whole, seen = self._scorer(frame, segment, coarse_points=False, whole=True)(T2[keep[:1]], g.points, g.normals)
+        whole *= self._support(T2[keep[:1]], table)
         stats = {"hypotheses": len(R), "refined": len(order), "coarse_best": float(s.max()), "seconds": clock.laps}
+        stats["whole"] = {"agreement": float(whole[0]), "visible": float(seen[0])}
         return PoseEstimate(self.name, hyps, segment, time.perf_counter() - start, stats)
 
     # -- steps ---------------------------------------------------------------------------------------------------
@@ -238,19 +256,22 @@ class PoseEstimator:
                 covered |= near[i]
         return np.array(keep)
 
-    def _sides(self, frame: Frame, segment: Segment, table: TablePlane | None, T, s, fit, rmse) -> tuple:
+    def _sides(self, frame: Frame, segment: Segment, table: TablePlane | None, T, s, vis, fit, rmse) -> tuple:
         """Every refined pose turned through the body's symmetry (each side of the part), scored again, with the
-        part's evidence per pixel of the region (parts.py)."""
+        part's evidence per pixel of the region and per pixel of the part (parts.py)."""
         g, (part, idx) = self.geom, self.part
         turns = part.body_turns
         n = len(turns)
         T = (T[:, None] @ turns[None]).reshape(-1, 4, 4)
         s = np.concatenate([s[:, None], np.zeros((len(s), n - 1))], axis=1).ravel()
+        vis = np.repeat(vis, n)
         turned = np.arange(len(T)) % n != 0
         scorer = self._scorer(frame, segment, coarse_points=False)
-        s[turned] = scorer(T[turned], g.points, g.normals)[0] * self._support(T[turned], table)
-        evidence = part_evidence(frame, T, g.points[idx], g.normals[idx]) / max(segment.pixels, 1)
-        return T, s, np.repeat(fit, n), np.repeat(rmse, n), evidence
+        s[turned], vis[turned] = scorer(T[turned], g.points, g.normals)
+        s[turned] *= self._support(T[turned], table)
+        net, cover = part_votes(frame, T, g.points[idx], g.normals[idx])
+        evidence, share = net / max(segment.pixels, 1), net / np.maximum(cover, 1)
+        return T, s, vis, np.repeat(fit, n), np.repeat(rmse, n), evidence, share
 
     def _fitness(self, T: np.ndarray, pts: np.ndarray, camera: np.ndarray) -> np.ndarray:
         """Share of the observed points (M,3) within the depth noise of the model's surface at each pose (H,4,4):
@@ -277,7 +298,7 @@ class PoseEstimator:
             S[:, :3, 3] += (S[:, :3, :3] @ axis) * f * length
         return np.concatenate(out)
 
-    def _scorer(self, frame: Frame, segment: Segment, coarse_points: bool) -> DepthAgreement:
+    def _scorer(self, frame: Frame, segment: Segment, coarse_points: bool, whole: bool = False) -> DepthAgreement:
         g = self.geom
         ys, xs = np.nonzero(segment.mask)
         T_C_W = frame.T_C_W
@@ -286,7 +307,8 @@ class PoseEstimator:
         margin = int(0.6 * g.diameter * f / z)
         roi = (xs.min() - margin, ys.min() - margin, xs.max() + 1 + margin, ys.max() + 1 + margin)
         spacing = g.spacing * (np.sqrt(len(g.points) / 1500) if coarse_points else 1.0)
-        return DepthAgreement(frame, roi, int(np.ceil(1.6 * spacing * f / z)), mask=segment.mask)
+        cell = int(np.ceil(1.6 * spacing * f / z))
+        return DepthAgreement(frame, roi, cell, mask=segment.solid if whole else segment.mask)
 
     def _support(self, T: np.ndarray, table: TablePlane | None) -> np.ndarray:
         """1 for poses resting on or above the table, falling to 0 as they sink 2 cm into it."""
@@ -304,6 +326,6 @@ class PoseEstimator:
         for i in np.argsort(-score):
             if len(kept) == n:
                 break
-            if all(pose_distance(self.geom, T[i], T[j], points=64) > limit for j in kept):
+            if not kept or (pose_distances(self.geom, T[i], T[kept], points=64) > limit).all():
                 kept.append(int(i))
         return kept

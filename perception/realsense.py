@@ -10,7 +10,7 @@ import time
 
 import numpy as np
 
-from qdgrasp.errors import PerceptionError
+from qdgrasp.errors import CameraLostError, PerceptionError
 from qdgrasp.platforms.camera import Frame
 
 
@@ -39,15 +39,17 @@ class RealSenseCamera:
         # the SDK's principal point is in the pixel-corner convention that Frame uses (pixel u spans [u, u+1))
         self.K = np.array([[intr.fx, 0.0, intr.ppx + 0.5], [0.0, intr.fy, intr.ppy + 0.5], [0.0, 0.0, 1.0]])
 
-    def read(self, timeout_ms: int = 1000) -> Frame:
+    def read(self, timeout: float | None = None) -> Frame:
+        """The next frame within ``timeout`` s (default 1 s), stamped on arrival (wall clock)."""
+        timeout_ms = max(1, round(1000 * (1.0 if timeout is None else timeout)))
         try:
             frames = self.align.process(self.pipeline.wait_for_frames(timeout_ms))
         except RuntimeError as exc:
-            raise PerceptionError(f"RealSense: no frame within {timeout_ms} ms ({exc})") from exc
+            raise CameraLostError(f"RealSense: no frame within {timeout_ms} ms ({exc})") from exc
         depth = np.asanyarray(frames.get_depth_frame().get_data()).astype(np.float32) * self.scale
         depth[depth <= 0] = np.nan
         rgb = np.asanyarray(frames.get_color_frame().get_data()).copy()
-        return Frame(rgb, depth, self.K, self.T_W_C, stamp=time.monotonic())
+        return Frame(rgb, depth, self.K, self.T_W_C, stamp=time.time())
 
     def close(self) -> None:
         self.pipeline.stop()

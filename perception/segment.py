@@ -5,9 +5,10 @@ connected regions at depth discontinuities, and rank the regions by how well the
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cached_property, lru_cache
 
 import numpy as np
+from scipy.ndimage import binary_fill_holes
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
@@ -51,6 +52,17 @@ class Segment:
     @property
     def pixels(self) -> int:
         return int(self.mask.sum())
+
+    @cached_property
+    def solid(self) -> np.ndarray:
+        """The mask with its holes filled: what the object covers in the image. Seen from above, a mug's or a
+        bowl's inside lies too low above the table to be segmented, a third of its pixels; scored against the bare
+        mask, the model's own inside would count against it (its agreement 0.5 instead of 0.8)."""
+        ys, xs = np.nonzero(self.mask)
+        y0, y1, x0, x1 = ys.min(), ys.max() + 1, xs.min(), xs.max() + 1
+        out = np.zeros_like(self.mask)
+        out[y0:y1, x0:x1] = binary_fill_holes(self.mask[y0:y1, x0:x1])
+        return out
 
 
 def fit_table(

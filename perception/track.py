@@ -1,17 +1,26 @@
-"""Frame-to-frame pose tracking with a loss detector.
+"""Frame-to-frame pose tracking with a loss detector and a constant-velocity filter on the pose.
 
-Each frame: predict (constant velocity), gather the depth points around the predicted model, refine by exact ICP,
-and score with the same rendered-depth agreement as detection. The track is *lost* after ``lost_after`` consecutive
-frames below ``low`` (or with the model mostly hidden), and only counts as regained above ``high`` (hysteresis), so
-a lost track asks the caller to re-detect instead of drifting silently.
+Each frame: predict to the frame's stamp (constant velocity), gather the depth points around the predicted model,
+refine by exact ICP, and score with the same rendered-depth agreement as detection. The track is *lost* after
+``lost_after`` consecutive frames below ``low`` (or with the model mostly hidden), and only counts as regained above
+``high`` (hysteresis), so a lost track asks the caller to re-detect instead of drifting silently.
+
+The velocity (linear m/s, angular rad/s about the object's origin, in the world) is an alpha-beta filter over the
+measured poses, on the frames' clock (``Frame.stamp``; frames without increasing stamps count one time unit each):
+``predict(t)`` extrapolates the last measured pose to any time on that clock, e.g. to now (the latency since the
+frame) or to when the hand closes. While the track is failing, predictions coast on the last velocity for at most
+``COAST`` s, so an object occluded on a conveyor is searched for where it went. With the table known, the velocity
+is that of an object resting on it: along the table and about its normal.
 """
 
 from __future__ import annotations
 
+import threading
 import time
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from qdgrasp.errors import PerceptionError
 from qdgrasp.perception.geometry import model_geometry
@@ -21,6 +30,8 @@ from qdgrasp.perception.segment import TablePlane
 from qdgrasp.platforms.camera import Frame, pixels_to_world, project
 
 TRACK_GATES = (0.02, 0.01, 0.006, 0.004, 0.004)
+VELOCITY_GAIN = 0.5  # beta of the alpha-beta filter (alpha = 1: ICP's pose is kept as measured)
+COAST = 1.0  # s (time units without stamps): how far past the last good frame a prediction extrapolates
 
 
 @dataclass
@@ -31,6 +42,8 @@ class TrackState:
     lost: bool
     frames_low: int
     runtime: float
+    stamp: float = 0.0  # of the frame
+    velocity: np.ndarray | None = None  # (6,): m/s then rad/s, world frame, after this frame
 
 
 class Tracker:
@@ -48,18 +61,21 @@ class Tracker:
     ):
         self.geom = model_geometry(name)
         self.T = np.array(T_W_O, float)
-        self.velocity = np.eye(4)
+        self.v = np.zeros(6)  # linear m/s, angular rad/s (world frame, about the object origin)
+        self.stamp: float | None = None  # of the last good frame
         self.table = table
         self.low, self.high, self.lost_after, self.max_points = low, high, lost_after, max_points
         self.frames_low = 0
         self.lost = False
         self.rng = np.random.default_rng(0)
+        self._lock = threading.Lock()
 
     def update(self, frame: Frame) -> TrackState:
         start = time.perf_counter()
         frame.check()
         g = self.geom
-        predicted = self.velocity @ self.T if not self.lost else self.T
+        dt = self._dt(frame.stamp)
+        predicted = self._extrapolate(dt)
         roi, (u, v, pts) = self._pixels_near(frame, predicted)
         score, visible = 0.0, 0.0
         T = predicted
@@ -74,18 +90,59 @@ class Tracker:
             s, vis = DepthAgreement(frame, roi[:4], roi[4], mask=mask)(T[None], g.points[sparse], g.normals[sparse])
             score, visible = float(s[0]), float(vis[0])
         good = score >= (self.high if self.lost else self.low) and visible >= 0.3
-        if good:
-            self.velocity = T @ np.linalg.inv(self.T) if not self.lost else np.eye(4)
-            self.T, self.frames_low, self.lost = T, 0, False
-        else:
-            self.frames_low += 1
-            self.velocity = np.eye(4)
-            self.lost = self.lost or self.frames_low >= self.lost_after
-        return TrackState(self.T.copy(), score, visible, self.lost, self.frames_low, time.perf_counter() - start)
+        with self._lock:  # predict() may run in another thread: it sees the state before or after, never between
+            if good:
+                if self.lost or self.stamp is None:
+                    self.v = np.zeros(6)  # a regained track starts from rest: its last velocity is stale
+                elif dt > 0:
+                    self.v = self._on_table(self.v + VELOCITY_GAIN * _twist(predicted, T) / dt)
+                self.T, self.stamp, self.frames_low, self.lost = T, float(frame.stamp), 0, False
+            else:
+                self.frames_low += 1
+                self.lost = self.lost or self.frames_low >= self.lost_after
+        return TrackState(
+            self.T.copy(), score, visible, self.lost, self.frames_low, time.perf_counter() - start,
+            float(frame.stamp), self.v.copy(),
+        )  # fmt: skip
+
+    def predict(self, t: float, now: float | None = None) -> np.ndarray:
+        """The object's pose at time ``t`` on the frames' clock: the last measured pose moved on at the filtered
+        velocity (not before it). ``COAST`` bounds the staleness, not the look-ahead: a track that had its last good
+        frame more than ``COAST`` s before ``now`` (default ``t``) is extrapolated from that frame for ``COAST`` s
+        plus ``t - now``, so a prediction of when the hand closes, seconds ahead, goes all the way there."""
+        with self._lock:
+            if now is None or self.stamp is None or t <= now:
+                return self._extrapolate(self._dt(t))
+            return self._extrapolate(min(self._dt(now), COAST) + (float(t) - float(now)), coast=False)
 
     def reset(self, T_W_O: np.ndarray) -> None:
         """Restart from a new pose (after re-detection)."""
-        self.T, self.velocity, self.frames_low, self.lost = np.array(T_W_O, float), np.eye(4), 0, False
+        with self._lock:
+            self.T, self.v, self.stamp = np.array(T_W_O, float), np.zeros(6), None
+            self.frames_low, self.lost = 0, False
+
+    # -- motion model --------------------------------------------------------------------------------------------
+    def _on_table(self, v: np.ndarray) -> np.ndarray:
+        """An object resting on the known table moves in its plane: the velocity along the normal and the turn about
+        any other axis are ICP's noise, and extrapolated seconds ahead (to when the hand closes) they would tilt it."""
+        if self.table is None:
+            return v
+        n = np.asarray(self.table.normal, float)
+        return np.r_[v[:3] - (v[:3] @ n) * n, (v[3:] @ n) * n]
+
+    def _dt(self, t: float) -> float:
+        """Time from the last good frame to ``t``: one unit per frame when the frames carry no increasing stamps."""
+        if self.stamp is None:
+            return 0.0
+        dt = float(t) - self.stamp
+        return dt if dt > 0 else (1.0 + self.frames_low if t == 0.0 == self.stamp else 0.0)
+
+    def _extrapolate(self, dt: float, coast: bool = True) -> np.ndarray:
+        dt = min(dt, COAST) if coast and self.stamp != 0.0 else dt  # unit steps (no stamps): one-frame prediction
+        T = self.T.copy()
+        T[:3, :3] = Rotation.from_rotvec(self.v[3:] * dt).as_matrix() @ T[:3, :3]
+        T[:3, 3] += self.v[:3] * dt
+        return T
 
     # -- helpers -------------------------------------------------------------------------------------------------
     def _pixels_near(self, frame: Frame, T: np.ndarray) -> tuple[tuple, tuple[np.ndarray, np.ndarray, np.ndarray]]:
@@ -118,6 +175,11 @@ class Tracker:
         if self.table is not None:
             near &= self.table.height(pts) > 0.006
         return (x0, y0, x1, y1, cell, stride), (u[near], v[near], pts[near])
+
+
+def _twist(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """(6,): the translation and the world-frame rotation vector taking pose A to pose B."""
+    return np.concatenate([B[:3, 3] - A[:3, 3], Rotation.from_matrix(B[:3, :3] @ A[:3, :3].T).as_rotvec()])
 
 
 def _fill(mask: np.ndarray, stride: int) -> np.ndarray:

@@ -20,7 +20,8 @@ from qdgrasp.errors import PerceptionError
 
 @dataclass
 class Frame:
-    """One RGB-D frame: colour (H,W,3 uint8), depth (H,W float32 metres, NaN invalid), intrinsics K, extrinsic T_W_C.
+    """One RGB-D frame: colour (H,W,3 uint8), depth (H,W float32 metres, NaN invalid), intrinsics K, extrinsic T_W_C
+    (for a wrist camera: its pose at capture), ``stamp`` the capture time (s; see ``FrameSource`` for the clock).
 
     ``segmentation`` (per-pixel body ids) exists only for simulated frames; perception never reads it, tests and
     benchmarks use it as ground truth.
@@ -71,9 +72,13 @@ class Frame:
 
 class FrameSource(Protocol):
     """Anything that yields frames: a simulated camera (``qdgrasp.sim.camera.SimCamera``), a RealSense
-    (``qdgrasp.perception.realsense.RealSenseCamera``), or your own driver."""
+    (``qdgrasp.perception.realsense.RealSenseCamera``), or your own driver.
 
-    def read(self) -> Frame: ...
+    ``read`` waits at most ``timeout`` s (None: the source's own limit) and raises ``CameraLostError`` when no
+    frame comes; each frame's ``stamp`` is its capture time, in wall-clock seconds unless the source has a ``now()``
+    giving its clock (a simulation's time). ``qdgrasp.perception.freshness`` judges the frames' age."""
+
+    def read(self, timeout: float | None = None) -> Frame: ...
 
     def close(self) -> None: ...
 

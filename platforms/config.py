@@ -11,6 +11,7 @@ robot. docs/platforms.md lists the ranges with their reasons.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from functools import lru_cache
 from typing import Annotated, Any, Literal
 from urllib.parse import parse_qs
@@ -382,14 +383,71 @@ class Training(Strict):
 
 
 class Camera(Strict):
+    """A pinhole RGB-D camera, fixed in the world (``T_W_C``) or carried by a robot link (``link`` and ``T_L_C``: a
+    wrist camera, whose world pose is the link's at the moment of capture)."""
+
     width: int = Field(gt=0, le=16384)
     height: int = Field(gt=0, le=16384)
     fx: float = Field(gt=0, le=1e5, description="pixels")
     fy: float = Field(gt=0, le=1e5, description="pixels")
     cx: float = Field(ge=-16384, le=16384, description="pixels")
     cy: float = Field(ge=-16384, le=16384, description="pixels")
-    T_W_C: Pose = Field(description="camera pose in the world (optical frame: z forward, x right, y down)")
+    T_W_C: Pose | None = Field(
+        None, description="a world-fixed camera's pose in the world (optical frame: z forward, x right, y down)"
+    )
+    link: Name | None = Field(None, description="a wrist camera: the URDF link that carries it")
+    T_L_C: Pose | None = Field(None, description="a wrist camera: its optical frame in the frame of `link`")
     depth_noise: Literal["none", "d435", "d455"] = "d435"
+    rate: float = Field(30.0, gt=0, le=1000, description="frames/s the camera delivers")
+    max_age: float | None = Field(
+        None,
+        gt=0,
+        le=60,
+        description="s: a frame stamped earlier than this is stale (default: 5 frame periods, >= 0.2 s)",
+    )
+    timeout: float | None = Field(
+        None,
+        gt=0,
+        le=600,
+        description="s without a fresh frame before the camera counts as lost (default: 2 max_age, >= 1 s)",
+    )
+
+    @model_validator(mode="after")
+    def _one_mount(self) -> Camera:
+        if self.link is None and self.T_L_C is not None:
+            raise ValueError("T_L_C is the pose on a link: give `link` too (or T_W_C for a world-fixed camera)")
+        if self.link is not None and self.T_L_C is None:
+            raise ValueError(f"a camera on link '{self.link}' needs T_L_C, its optical frame in the link's frame")
+        if (self.link is None) == (self.T_W_C is None):
+            raise ValueError(
+                "give either T_W_C (a world-fixed camera) or link and T_L_C (a camera on a robot link), not both"
+                if self.link
+                else "expected T_W_C (a world-fixed camera) or link and T_L_C (a camera on a robot link); found neither"
+            )
+        return self
+
+    @property
+    def on_link(self) -> bool:
+        return self.link is not None
+
+    def pose(self, link_pose: Callable[[str], np.ndarray] | None = None) -> np.ndarray:
+        """``T_W_C`` now: the fixed pose, or for a wrist camera ``link_pose(link) @ T_L_C`` (the link's world pose
+        at capture, e.g. from the arm's forward kinematics or the simulator)."""
+        if self.link is None:
+            return self.T_W_C.matrix()
+        if link_pose is None:
+            raise ValueError(f"the camera on link '{self.link}' moves with the arm: its pose needs the link's pose")
+        return np.asarray(link_pose(self.link), float) @ self.T_L_C.matrix()
+
+    @property
+    def stale_after(self) -> float:
+        """s: the age beyond which a frame is stale (``max_age``, default five frame periods, at least 0.2 s)."""
+        return self.max_age if self.max_age is not None else max(0.2, 5.0 / self.rate)
+
+    @property
+    def lost_after(self) -> float:
+        """s without a fresh frame before the camera is lost (``timeout``, default twice the age limit, >= 1 s)."""
+        return self.timeout if self.timeout is not None else max(1.0, 2.0 * self.stale_after)
 
 
 class PlatformConfig(Strict):

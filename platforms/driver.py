@@ -17,10 +17,23 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from qdgrasp.errors import DriverError, NotFoundError
-from qdgrasp.platforms.trajectory import JointTrajectory, check_trajectory, streamed_from
+from qdgrasp.platforms.trajectory import (
+    MAX_WAYPOINTS,
+    JointTrajectory,
+    SplicePoint,
+    TrajectoryError,
+    check_splice,
+    check_trajectory,
+    spliced,
+    streamed_from,
+)
+
+__all__ = ["Driver", "Motion", "RobotState", "SplicePoint", "SpliceRefused"]
 
 if TYPE_CHECKING:
     from qdgrasp.platforms.platform import Platform
+
+STALL_S = 5.0  # s a blocking wait lets a motion's progress stand still before it fails (its driver is stuck)
 
 
 @dataclass
@@ -33,6 +46,10 @@ class RobotState:
     stamp: float = 0.0  # time.monotonic() of reception (sim drivers: simulated time)
     healthy: bool = True
     message: str = ""
+
+
+class SpliceRefused(DriverError):
+    """A splice was refused; the running motion goes on untouched (not a fault of the robot)."""
 
 
 class Motion:
@@ -95,6 +112,8 @@ class Driver(abc.ABC):
 
     #: how far (rad) the first trajectory sample may be from the measured position
     start_tolerance = 0.02
+    #: how far a continuation's start may be from its splice point (rad, rad/s): rounding, not a step
+    splice_tolerance = 1e-6
 
     def __init__(self, platform: Platform, **options):
         self.platform = platform
@@ -188,8 +207,98 @@ class Driver(abc.ABC):
             self.read_state()
             self._motion = self._start_trajectory(streamed)
         if blocking:
-            self._motion.wait(timeout if timeout is not None else streamed.duration + 5.0)
+            self._wait(self._motion, timeout)
         return self._motion
+
+    @staticmethod
+    def _wait(motion: Motion, timeout: float | None) -> None:
+        """Wait for ``motion``: ``timeout`` s, or (None) for as long as it progresses. A simulated robot on a busy
+        machine runs slower than the wall clock, so a bound in wall time would trip without a fault; a motion
+        whose progress stands still for ``STALL_S`` (its driver's thread stuck) fails."""
+        if timeout is not None:
+            motion.wait(timeout)
+            return
+        last, since = motion.progress, time.monotonic()
+        while not motion._done.wait(0.05):
+            if motion.progress > last:
+                last, since = motion.progress, time.monotonic()
+            elif time.monotonic() - since > STALL_S:
+                raise DriverError(f"motion made no progress for {STALL_S:g} s (progress {motion.progress:.0%})")
+        motion.wait(0.0)
+
+    def splice_point(self, lead: float) -> SplicePoint:
+        """The running motion's commanded state ``lead`` s ahead of now (on the motion's clock): where a continuation
+        for ``splice`` starts. DriverError if no arm motion is running or it ends before then."""
+        if not (np.isfinite(lead) and lead >= 0):
+            raise DriverError(f"splice lead must be finite and >= 0 s; found {lead}")
+        running = self._running()
+        if running is None:
+            raise DriverError(f"{self.platform.name}: no arm motion is running: nothing to splice into")
+        _, traj, now = running
+        at = now + float(lead)
+        if at >= traj.duration:
+            raise DriverError(
+                f"{self.platform.name}: the running motion ends at t={traj.duration:.4f} s, before the splice point "
+                f"t={at:.4f} s (now {now:.4f} s + lead {lead} s)"
+            )
+        q, dq = traj.sample(at)
+        return SplicePoint(at, q, dq, traj.acceleration(at))
+
+    def splice(self, point: SplicePoint, continuation: JointTrajectory) -> Motion:
+        """Replace everything the running motion streams after ``point.t`` with ``continuation`` (its t = 0 at
+        ``point.t``), without a stop; the same ``Motion`` handle goes on (its duration changes).
+
+        Refused with ``SpliceRefused`` (the running motion untouched) unless: a motion is running and ``point`` lies
+        on its curve (taken from it, not spliced away since); ``continuation`` starts at ``point.q`` / ``point.dq``
+        within ``splice_tolerance``; the spliced curve passes ``check_splice`` (``check_trajectory`` on the window
+        around the splice and the whole continuation, with its end hold); and, when the swap happens, ``point.t`` is
+        still at least one command period ahead (nothing already streamed changes)."""
+        names, limits, period = self.platform.arm_joints, self.platform.limits, self.command_period
+        refuse = f"{self.platform.name}: splice refused"
+        if not isinstance(continuation, JointTrajectory) or continuation.n != len(names):
+            raise SpliceRefused(f"{refuse}: the continuation must be a JointTrajectory of the {len(names)} arm joints")
+        if len(continuation.t) > MAX_WAYPOINTS:
+            raise SpliceRefused(f"{refuse}: continuation of {len(continuation.t)} waypoints; at most {MAX_WAYPOINTS}")
+        q_p, dq_p = np.asarray(point.q, float), np.asarray(point.dq, float)
+        if not (np.isfinite(point.t) and q_p.shape == dq_p.shape == (len(names),) and np.isfinite([q_p, dq_p]).all()):
+            raise SpliceRefused(f"{refuse}: splice point must be finite with {len(names)} joints; found {point}")
+        if continuation.dq is None:
+            raise SpliceRefused(f"{refuse}: the continuation has no dq (splicing needs Hermite trajectories)")
+        for what, have, want in (("position", continuation.q[0], q_p), ("velocity", continuation.dq[0], dq_p)):
+            gap = np.abs(have - want)
+            j = int(np.argmax(np.where(np.isfinite(gap), gap, np.inf)))
+            if not gap[j] <= self.splice_tolerance:
+                raise SpliceRefused(
+                    f"{refuse}: the continuation starts {gap[j]:.6f} from the splice point's {what} of joint "
+                    f"'{names[j]}' (tolerance {self.splice_tolerance})"
+                )
+        with self._lock:  # one splice at a time; the swap itself is atomic with the streaming (``_swap``)
+            running = self._running()
+            if running is None:
+                raise SpliceRefused(f"{refuse}: no arm motion is running")
+            motion, traj, now = running
+            if point.t < now + period:
+                raise SpliceRefused(
+                    f"{refuse}: the splice point t={point.t:.4f} s is less than a command period ({period} s) ahead of "
+                    f"now (t={now:.4f} s)"
+                )
+            if point.t >= traj.duration:
+                raise SpliceRefused(f"{refuse}: the motion ends at t={traj.duration:.4f} s, before {point.t:.4f} s")
+            q, dq = traj.sample(point.t)
+            if not (np.allclose(q, q_p, rtol=0, atol=1e-9) and np.allclose(dq, dq_p, rtol=0, atol=1e-9)):
+                raise SpliceRefused(
+                    f"{refuse}: the splice point is not on the running motion's curve at t={point.t:.4f} s "
+                    "(taken from another motion, or spliced away since)"
+                )
+            try:
+                combined = spliced(traj, point.t, continuation)
+                check_splice(combined, point.t, names, limits, period)
+            except TrajectoryError as exc:
+                raise SpliceRefused(f"{refuse}: {exc}") from exc
+            why = self._swap(motion, traj, combined, point.t)
+            if why:
+                raise SpliceRefused(f"{refuse}: {why}")
+        return motion
 
     def command_gripper(
         self, synergy: str, closing: float = 1.0, blocking: bool = True, duration: float = 1.0
@@ -206,7 +315,7 @@ class Driver(abc.ABC):
         actuated = {j: posture[j] for j in self.platform.gripper.actuated}
         motion = self._start_gripper(actuated, duration)
         if blocking:
-            motion.wait(duration + 5.0)
+            self._wait(motion, None)
         return motion
 
     @property
@@ -234,6 +343,16 @@ class Driver(abc.ABC):
 
     @abc.abstractmethod
     def _start_gripper(self, targets: dict[str, float], duration: float) -> Motion: ...
+
+    def _running(self) -> tuple[Motion, JointTrajectory, float] | None:
+        """The running arm motion, the trajectory being streamed (ramp included) and the time on its clock of the
+        next command; None when no arm trajectory is being streamed. Drivers that can splice implement it."""
+        return None
+
+    def _swap(self, motion: Motion, old: JointTrajectory, new: JointTrajectory, at: float) -> str:
+        """Atomically with the streaming: stream ``new`` instead of ``old`` if ``motion`` still streams ``old`` and
+        its next command is at least one command period before ``at``; else say why not (nothing changed)."""
+        return "this driver cannot splice"
 
     def _commanded(self) -> np.ndarray | None:
         """The position the robot is commanded to hold now (a new motion ramps from there); None: the measured one."""

@@ -240,6 +240,9 @@ def _check_against_description(p: Platform, lines: LineMap) -> None:
             raise lines.error(("arm", "limits", j), f"expected one of arm.joints {cfg.arm.joints}; found '{j}'")
     if cfg.arm.tcp.link not in links:
         raise lines.error(("arm", "tcp", "link"), f"expected a link of the URDF; found '{cfg.arm.tcp.link}'")
+    for name, cam in cfg.cameras.items():
+        if cam.link is not None and cam.link not in links:
+            raise lines.error(("cameras", name, "link"), f"expected a link of the URDF; found '{cam.link}'")
     for i, link in enumerate(cfg.robot.base_links):
         if link not in links:
             raise lines.error(("robot", "base_links", i), f"expected a link of the URDF; found '{link}'")

@@ -70,6 +70,20 @@ class JointTrajectory:
         dq = ((6 * u2 - 6 * u) * q0 + (3 * u2 - 4 * u + 1) * m0 + (-6 * u2 + 6 * u) * q1 + (3 * u2 - 2 * u) * m1) / h
         return q, dq
 
+    def acceleration(self, time: float) -> np.ndarray | None:
+        """The curve's acceleration at ``time`` (clamped to (0, duration]), from the segment that ends there at a
+        waypoint (what the arm had just before it); None for piecewise-linear trajectories (no acceleration inside a
+        segment, an impulse at the waypoints)."""
+        if self.dq is None:
+            return None
+        s = float(np.clip(time, 0.0, self.duration))
+        i = int(np.clip(np.searchsorted(self.t, s, side="left") - 1, 0, len(self.t) - 2))
+        h = self.t[i + 1] - self.t[i]
+        u = (s - self.t[i]) / h
+        q0, q1, m0, m1 = self.q[i], self.q[i + 1], self.dq[i] * h, self.dq[i + 1] * h
+        a3, b2 = 2 * (q0 - q1) + m0 + m1, 3 * (q1 - q0) - 2 * m0 - m1
+        return (6 * a3 * u + 2 * b2) / h**2
+
     def dense(self, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Samples every ``dt`` (and the end): times, positions, velocities."""
         times = np.append(np.arange(0.0, self.duration, dt), self.duration)
@@ -143,6 +157,52 @@ class JointTrajectory:
         return traj
 
 
+@dataclass(frozen=True)
+class SplicePoint:
+    """A running motion's commanded state at time ``t`` on the motion's clock (s from its start): where a
+    continuation must start. ``ddq`` is the curve's acceleration there (None on piecewise-linear curves)."""
+
+    t: float
+    q: np.ndarray
+    dq: np.ndarray
+    ddq: np.ndarray | None = None
+
+
+def spliced(traj: JointTrajectory, at: float, continuation: JointTrajectory) -> JointTrajectory:
+    """``traj`` up to time ``at``, then ``continuation`` (its t = 0 at ``at``): the curve a driver streams after a
+    splice. Exact: a Hermite segment cut at ``at`` is the Hermite segment of its values and derivatives there, so
+    the first part is ``traj``'s own curve; the continuation's first waypoint is replaced by ``traj``'s state at
+    ``at`` (the caller checks that they agree). Both must be Hermite (a polyline has a velocity jump at every
+    waypoint: no single ``dq`` there)."""
+    if traj.dq is None or continuation.dq is None:
+        raise TrajectoryError("splicing needs Hermite trajectories (with dq), the running one and the continuation")
+    if not 0.0 < at < traj.duration:
+        raise TrajectoryError(f"splice time {at:.4f} s is outside the running trajectory (0, {traj.duration:.4f}) s")
+    q, dq = traj.sample(at)
+    keep = int(np.searchsorted(traj.t, at - 1e-9, side="left"))  # waypoints strictly before the cut (1e-9 apart)
+    t = np.concatenate([traj.t[:keep], [at], at + continuation.t[1:]])
+    return JointTrajectory(
+        t,
+        np.concatenate([traj.q[:keep], q[None], continuation.q[1:]]),
+        np.concatenate([traj.dq[:keep], dq[None], continuation.dq[1:]]),
+    )
+
+
+def check_splice(combined: JointTrajectory, at: float, joint_names, limits, period: float = 0.004) -> None:
+    """``check_trajectory`` on what a splice at ``at`` changes in the stream: ``combined`` (see ``spliced``) from
+    2 (1 + JITTER) periods before ``at`` to its end and hold. Every command triple that can see the new part
+    lies in that window (its span is at most 2 (1 + JITTER) periods); everything before was checked when the
+    motion started. The window starts mid-stream (no hold before it) unless it reaches back to the start."""
+    start = at - 2 * (1 + JITTER) * period
+    i0 = max(int(np.searchsorted(combined.t, start, side="right")) - 1, 0)
+    if i0 == 0:
+        check_trajectory(combined, joint_names, limits, period=period)
+        return
+    c = combined
+    window = JointTrajectory(c.t[i0:] - c.t[i0], c.q[i0:], None if c.dq is None else c.dq[i0:])
+    check_trajectory(window, joint_names, limits, period=period, from_hold=False, t0=float(c.t[i0]))
+
+
 #: the limit check assumes consecutive command times at least (1 - JITTER) and at most (1 + JITTER) periods apart
 JITTER = 0.25
 #: longest trajectory (waypoints) a driver checks; longer ones are refused before any work (bounded check time)
@@ -186,6 +246,8 @@ def check_trajectory(
     q_measured=None,
     start_tolerance: float = 0.02,
     period: float = 0.004,
+    from_hold: bool = True,
+    t0: float = 0.0,
 ) -> None:
     """Refuse ``traj`` unless every command a driver can stream from it, at any phase and with JITTER, stays within
     the position, velocity and acceleration limits; refuse it too if it starts away from ``q_measured``.
@@ -206,6 +268,9 @@ def check_trajectory(
 
     The curve is the same whether ``dq`` is supplied or not: supplied velocities define the Hermite curve, so a
     lying ``dq`` shows up as the curve's own derivative, which is what is checked. Cost: O(N) vectorised.
+
+    ``from_hold`` False: ``traj`` is the tail of a stream already under way (see ``check_splice``), so no hold
+    precedes it; ``t0``: its start on the stream's clock, for the times in the messages.
     """
     names = list(joint_names)
     if traj.n != len(names):
@@ -222,7 +287,9 @@ def check_trajectory(
                 f"trajectory starts {gap[j]:.4f} rad from the measured position of joint '{names[j]}' "
                 f"(tolerance {start_tolerance}); plan from the current state"
             )
-    b = curve_bounds(traj, period)
+    b = curve_bounds(traj, period, from_hold)
+    if t0:
+        b = CurveBounds(*(x + t0 if i % 2 else x for i, x in enumerate(vars(b).values())))
     check_within(b.q_min, b.t_min, limits.lower, names, "position", "below the lower limit", lower=True)
     check_within(b.q_max, b.t_max, limits.upper, names, "position", "above the upper limit")
     check_within(b.v, b.t_v, limits.velocity, names, "velocity", "above the velocity limit")
@@ -243,8 +310,9 @@ class CurveBounds:
     t_a: np.ndarray
 
 
-def curve_bounds(traj: JointTrajectory, period: float = 0.004) -> CurveBounds:
-    """Exact sup-bounds of position, |velocity| and the acceleration seen at ``period`` (see ``check_trajectory``).
+def curve_bounds(traj: JointTrajectory, period: float = 0.004, from_hold: bool = True) -> CurveBounds:
+    """Exact sup-bounds of position, |velocity| and the acceleration seen at ``period`` (see ``check_trajectory``;
+    ``from_hold`` False: no hold before the start, so no velocity jump into it).
 
     Works joint-major ((n, N) arrays) so that every reduction runs over contiguous memory."""
     t, q = traj.t, np.ascontiguousarray(traj.q.T)
@@ -280,6 +348,9 @@ def curve_bounds(traj: JointTrajectory, period: float = 0.004) -> CurveBounds:
         # acceleration p''(u) / h^2 is linear in u: its ends
         acc = [(np.abs(2 * b2 / h**2), t0), (np.abs((6 * a3 + 2 * b2) / h**2), t1)]
         kinks = np.abs(dq[:, [0, -1]]), t[[0, -1]]  # from the hold into the start, from the end into the hold
+    if not from_hold:  # the stream is under way at the start: its first jump is not one (nor its velocity's)
+        jumps, at = kinks
+        kinks = jumps[:, 1:], at[1:]
     q_min, t_min = _peak([(-x, s) for x, s in pos])
     q_max, t_max = _peak(pos)
     v, t_v = _peak(vel)

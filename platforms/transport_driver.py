@@ -7,8 +7,16 @@ on any transport the running arm and gripper motions fail with a DriverError nam
 stops: the arm's own watchdog then stops it. Stopping, not holding, because the measured state may be false (a
 second publisher): a hold would command whatever it says. A second source is latched until reconnect.
 
+A splice (``Driver.splice``) swaps the trajectory being streamed under the streaming lock, only while its splice
+point is at least one command period ahead of the motion's clock: no command already sent changes.
+
 When a transport's robot side comes back after silence (its ``epoch`` changes: a restarted bridge), nothing old is
 replayed: the arm holds where it is measured and the hand gets no target until a new command.
+
+A command stream that paused (this process not scheduled) beyond ``COMMAND_TIMEOUT`` resumes the trajectory where
+it paused: the robot side has held the arm, and the sample for *now* would be a jump from where it stopped (a
+reflex, a latched fault). The motion's clock pauses with the stream (``pauses`` counts it); a shorter pause is a
+step the robot accepts.
 
 Scheduling: after a gap in this process's own scheduling (``starved``: a tick later than half the status timeout),
 statuses that arrived meanwhile are still queued for the receive threads, so ages say nothing about the robot yet:
@@ -25,7 +33,7 @@ import numpy as np
 from qdgrasp.errors import DriverError
 from qdgrasp.platforms.driver import Driver, Motion, RobotState
 from qdgrasp.platforms.trajectory import JointTrajectory
-from qdgrasp.platforms.transports.links import open_link
+from qdgrasp.platforms.transports.links import COMMAND_TIMEOUT, open_link
 
 SETTLE_S = 0.2  # keep streaming the final target this long after a trajectory's end
 HAND_PERIOD_S = 0.02
@@ -54,6 +62,8 @@ class TransportDriver(Driver):
         self._hand_target: np.ndarray | None = None
         self._hand_motion: tuple[Motion, float] | None = None
         self._last_check = time.monotonic()  # the streaming thread's last tick (see _starved)
+        self.pauses = 0  # trajectories resumed after the stream paused beyond the robot's watchdog
+        self._last_arm_send: float | None = None  # the running trajectory's last sample sent (COMMAND_TIMEOUT)
         self._stop_stream = threading.Event()
         self._stream_lock = threading.Lock()
         self._streamer = threading.Thread(target=self._stream, name=f"{self.platform.name}-stream", daemon=True)
@@ -89,7 +99,7 @@ class TransportDriver(Driver):
         if a is None:
             return None
         now = time.monotonic()
-        state = RobotState(a.q, a.dq, stamp=a.stamp)
+        state = RobotState(a.q, a.dq, stamp=now - self.arm.silence(now))  # a receive backlog is no silence
         why = self._trouble(now, self._starved(now), arm_age=False)
         if why:  # a fault judged now: stamped now, so that read_state reports it rather than the age
             state.healthy, state.message, state.stamp = False, why, now
@@ -156,8 +166,13 @@ class TransportDriver(Driver):
                 self._tick_hand(now, why)
 
     def _tick_arm(self, now: float, why: str) -> None:
+        gap = None if self._last_arm_send is None else now - self._last_arm_send
         if self._traj is not None:
             traj, t0, motion = self._traj
+            if not why and gap is not None and gap > COMMAND_TIMEOUT:  # the arm was held: go on from there
+                t0 += gap - self.command_period
+                self._traj = (traj, t0, motion)
+                self.pauses += 1
             if why:
                 self._traj, self._hold = None, None
                 motion._finish(DriverError(f"{self.platform.name}: motion aborted: {why}"))
@@ -165,6 +180,7 @@ class TransportDriver(Driver):
             t = now - t0
             q, dq = traj.sample(t)
             self.arm.send(q, dq if t < traj.duration else np.zeros_like(dq))
+            self._last_arm_send = now
             motion._set_progress(t / traj.duration)
             if t >= traj.duration + SETTLE_S:
                 self._traj, self._hold = None, traj.q[-1].copy()
@@ -205,7 +221,26 @@ class TransportDriver(Driver):
         with self._stream_lock:
             self._epochs["arm"] = self.arm.epoch  # planned from this robot's state: a later restart fails it
             self._traj = (traj, time.monotonic(), motion)
+            self._last_arm_send = None  # its first sample is where the arm is: a pause before it is no jump
         return motion
+
+    def _running(self) -> tuple[Motion, JointTrajectory, float] | None:
+        with self._stream_lock:
+            if self._traj is None or self._traj[2].done:
+                return None
+            traj, t0, motion = self._traj
+            return motion, traj, time.monotonic() - t0
+
+    def _swap(self, motion: Motion, old: JointTrajectory, new: JointTrajectory, at: float) -> str:
+        with self._stream_lock:  # the streaming thread samples under this lock: no tick sees half a swap
+            if self._traj is None or self._traj[0] is not old or self._traj[2] is not motion or motion.done:
+                return "the motion ended, was stopped or was spliced during the checks"
+            now = time.monotonic() - self._traj[1]
+            if at < now + self.command_period:
+                return f"the splice point t={at:.4f} s is less than a command period ahead now (t={now:.4f} s)"
+            self._traj = (new, self._traj[1], motion)
+            motion.duration = new.duration
+        return ""
 
     def _cancel_trajectory(self) -> None:
         with self._stream_lock:

@@ -14,9 +14,12 @@ a pose estimate 4.6 s against 0.7 s. So:
   instead of spinning on a core another process (or our own next thread) needs.
 
 Overrides, read once at import: ``QDGRASP_NUMBA_THREADS``, ``QDGRASP_TORCH_THREADS`` (each capped at the cores), and
-an ``OMP_WAIT_POLICY`` / ``KMP_BLOCKTIME`` already in the environment wins. The OpenMP settings are read when a
-library's OpenMP runtime loads, so this module must be imported before numba starts its pool and before torch is
-imported: ``platforms/kinematics/chain.py`` and ``perception/threads.py`` import it first.
+an ``OMP_WAIT_POLICY`` / ``KMP_BLOCKTIME`` already in the environment wins. Training's evaluation workers set one
+numba thread (skills/grasp/train/workers.py): there the workers are the parallelism. ``QDGRASP_THREADS_REPORT=FILE``:
+the process writes what its pools ran with (``settings()``) to FILE as JSON when it exits (bench/all.py's records).
+The OpenMP settings are read when a library's OpenMP runtime loads, so this module must be imported before numba
+starts its pool and before torch is imported: ``platforms/kinematics/chain.py`` and ``perception/threads.py`` import
+it first.
 """
 
 from __future__ import annotations
@@ -29,6 +32,8 @@ NUMBA_ENV = "QDGRASP_NUMBA_THREADS"
 TORCH_ENV = "QDGRASP_TORCH_THREADS"
 PASSIVE_WAITS = {"OMP_WAIT_POLICY": "PASSIVE", "KMP_BLOCKTIME": "0"}
 TORCH_DEFAULT = 1
+
+REPORT_ENV = "QDGRASP_THREADS_REPORT"
 
 for _key, _value in PASSIVE_WAITS.items():
     os.environ.setdefault(_key, _value)
@@ -106,3 +111,18 @@ def settings() -> dict:
         out["torch_threads"] = torch.get_num_threads()
         out["torch_interop_threads"] = torch.get_num_interop_threads()
     return out
+
+
+def _report(path: str) -> None:
+    import contextlib
+    import json
+
+    with contextlib.suppress(OSError), open(path, "w") as f:
+        json.dump(settings(), f)
+
+
+_report_to = os.environ.pop(REPORT_ENV, "")  # this process's alone: its children (pool workers) do not inherit it
+if _report_to:
+    import atexit
+
+    atexit.register(_report, _report_to)

@@ -46,8 +46,9 @@ def render(
     rng: np.random.Generator | None = None,
     stamp: float = 0.0,
 ) -> Frame:
-    """Render a frame from ``cam`` (at ``T_W_C``, default the calibrated pose) with the camera's noise model."""
-    T = cam.T_W_C.matrix() if T_W_C is None else np.asarray(T_W_C, float)
+    """Render a frame from ``cam`` at ``T_W_C`` (default: a world-fixed camera's configured pose; a wrist camera's
+    is its link's pose at capture, ``cam.pose(world.link_pose)``) with the camera's noise model."""
+    T = cam.pose() if T_W_C is None else np.asarray(T_W_C, float)
     _, _, rgba, zbuf, seg = pb.getCameraImage(
         cam.width,
         cam.height,
@@ -81,8 +82,13 @@ class SimCamera:
         self.world, self.name, self.noise = world, name, noise
         world.render(name, noise="none")  # fail now, naming the cameras, if there is no such camera
 
-    def read(self) -> Frame:
+    def read(self, timeout: float | None = None) -> Frame:
+        """A frame rendered now (never waits: ``timeout`` is for sources that do), stamped with the simulation time."""
         return self.world.render(self.name, noise=self.noise)
+
+    def now(self) -> float:
+        """The clock of this camera's stamps: the simulation's time."""
+        return self.world.time
 
     def close(self) -> None:
         pass

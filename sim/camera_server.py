@@ -7,6 +7,16 @@ the control port: small messages); it publishes on the image port. It renders in
 the physics loop of the sim-server never waits for a render (hundreds of milliseconds on a CPU), and a stalled or
 killed camera process is a camera fault, not a robot fault.
 
+It is as cheap as a camera process can be, so that its frames stay as fresh as a real camera's on a busy machine:
+it runs in the sim-server's session (its scheduler autogroup) at niceness ``NICE``, so the robot side's control loop
+comes first (a session of its own took a whole share of the CPU from the robot side: status gaps of 150 ms and world:
+robot missions failing ``driver_fault`` at load 3); it samples the
+arm's statuses (one per ``SAMPLE_PERIOD``, LCM drops the rest unread) instead of decoding a thousand a second; it
+draws only at the declared rate, skipping ticks rather than queueing them; an unchanged scene is not drawn again (the
+same picture, with the depth noise drawn anew); and a frame whose drawing took longer than ``MAX_LATENCY`` is dropped,
+never published: no consumer is handed a picture seconds old. A wrist camera's pose at the frame's stamp travels
+just before it (``pose_channel``), so the consumer places the frame where the camera was.
+
     python -m qdgrasp.sim.camera_server PARENT_PID --platform FOLDER --cameras front,top [--rate 5] [endpoints]
 """
 
@@ -21,16 +31,35 @@ import time
 
 import numpy as np
 
+from qdgrasp.platforms.depth_noise import add_depth_noise
 from qdgrasp.platforms.platform import Platform
-from qdgrasp.platforms.transports.images import SCENE_CHANNEL, channel, decode_poses, encode, image_url, scene_url
+from qdgrasp.platforms.transports.images import (
+    SCENE_CHANNEL,
+    channel,
+    decode_poses,
+    encode,
+    encode_poses,
+    image_url,
+    pose_channel,
+    scene_url,
+)
 from qdgrasp.platforms.transports.lcm_bus import LcmBus
 from qdgrasp.platforms.transports.lcmtypes.drake import lcmt_viewer_draw
 from qdgrasp.platforms.transports.links import open_link
 from qdgrasp.sim.camera import render
 from qdgrasp.sim.world import World
 
-NICE = 19  # the camera process's niceness: a render (0.1-0.5 s of CPU) must not delay the sim-server's statuses
-DEFAULT_RATE = 1.0  # frames/s per camera, at most: a CPU render of 640 x 480 takes 0.1-0.5 s of a 2-core budget
+#: the camera process's niceness in the sim-server's scheduler group: the robot side's statuses come first, yet a
+#: render (0.1-0.2 s of CPU) still gets a tenth of a core (19 left it 1.5 %)
+NICE = 10
+DEFAULT_RATE = 1.0  # frames/s per camera, at most: a CPU render of 640 x 480 takes 0.1-0.2 s of a 2-core budget
+SAMPLE_PERIOD = 0.01  # s between the arm statuses the camera process reads (the robot side sends one per ms)
+#: s: a frame that took longer to make is dropped, never published: the lcm frame source's default age limit (older
+#: is no use to any consumer; a real camera's frames are tens of ms old)
+MAX_LATENCY = 2.0
+#: rad or m: a smaller change of any joint or object is an unchanged scene, not drawn again (0.1 mm at 1 m, a tenth
+#: of these cameras' pixels; a resting object trembles by 0.02 mm in the physics)
+MOVED = 1e-4
 
 
 class CameraServer:
@@ -51,31 +80,42 @@ class CameraServer:
             self.hand = open_link(transports["hand"], len(g.actuated), lower, upper)
         allow = transports["arm"].allow_network if "arm" in transports else False
         self.bus = LcmBus(image_url(platform), allow)  # publishes only: nothing received on the image port
-        self._poses: dict[str, np.ndarray] | None = None  # None until the sim-server's first scene message
+        self._scene = None  # the newest lcmt_viewer_draw, decoded when drawn; None until the sim-server's first
+        self._decoded = None  # the scene message ``_poses`` was decoded from
+        self._poses: dict[str, np.ndarray] = {}
         self._lock = threading.Lock()
         self.scene = LcmBus(scene_url(platform), allow)
         self.scene.subscribe(SCENE_CHANNEL, lcmt_viewer_draw, self._on_scene)
         self.scene.start()
+        for link in (self.arm, self.hand):  # a recent state is all a picture needs: sampled, not every status
+            if isinstance(getattr(link, "bus", None), LcmBus):
+                link.bus.sample(SAMPLE_PERIOD)
         self.stop_event = threading.Event()
-        self.sent = 0
+        self.sent = self.dropped = self.redrawn = 0
         self._seq = 0
+        self._drawn: tuple | None = None  # the scene state the cached pictures show
+        self._pictures: dict[str, tuple[np.ndarray, np.ndarray]] = {}  # camera -> (rgb, depth without noise)
 
     def _on_scene(self, msg) -> bool:
         with self._lock:
-            self._poses = decode_poses(msg)
+            self._scene = msg
         return True
 
-    def _mirror(self) -> None:
-        """Put the mirror world where the statuses and the scene say the real one is."""
+    def _mirror(self) -> bool:
+        """Put the mirror world where the statuses and the scene say the real one is; False if it already is."""
         arm = self.arm.latest
-        gripper = None
-        if self.hand is not None and self.hand.latest is not None:
-            gripper = dict(zip(self.platform.gripper.actuated, self.hand.latest.q, strict=True))
-        if arm is not None:
-            self.world.reset_robot(arm.q, gripper)
+        hand = None if self.hand is None or self.hand.latest is None else self.hand.latest.q
         with self._lock:
-            poses = dict(self._poses or {})
-        for key, T in poses.items():
+            scene = self._scene
+        if scene is not self._decoded:
+            self._poses, self._decoded = decode_poses(scene), scene
+        state = (arm.q, hand, self._poses)
+        if self._drawn is not None and _same(state, self._drawn):
+            return False
+        self._drawn = state
+        gripper = None if hand is None else dict(zip(self.platform.gripper.actuated, hand, strict=True))
+        self.world.reset_robot(arm.q, gripper)
+        for key, T in self._poses.items():
             if key not in self.world.objects:
                 try:
                     self.world.add_object(key, T, key=key)
@@ -85,6 +125,7 @@ class CameraServer:
                     continue
             if self.world.objects[key] >= 0:
                 self.world.set_object_pose(key, T)
+        return True
 
     def run(self, on_ready=None) -> None:
         # a rendered image matches the configured intrinsics exactly: pybullet samples at pixel corners
@@ -98,18 +139,37 @@ class CameraServer:
             on_ready()
         next_tick = time.monotonic()
         while not self.stop_event.is_set():
-            if self.arm.latest is None or self._poses is None:  # never a picture of a scene not yet heard of
+            hand_unheard = self.hand is not None and self.hand.latest is None
+            if self.arm.latest is None or hand_unheard or self._scene is None:  # never a scene not yet heard of
                 self.stop_event.wait(0.01)
                 continue
-            self._mirror()
+            captured = time.time()  # the frame's stamp: when the scene was as drawn (the render follows)
+            if self._mirror():
+                self._pictures.clear()
             for name, cam in cams.items():
-                captured = time.time()  # the frame's stamp: when the scene was as drawn (the render follows)
-                frame = render(self.world.client, cam, rng=self.world.rng)
-                self._seq += 1
-                self.bus.publish(channel(name), encode(frame.rgb, frame.depth, captured, self._seq, name))
-                self.sent += 1
-            next_tick = max(next_tick + self.period, time.monotonic())
+                self._shoot(name, cam, captured)
+            next_tick = max(next_tick + self.period, time.monotonic())  # late: the missed ticks are skipped
             self.stop_event.wait(max(0.0, next_tick - time.monotonic()))
+
+    def _shoot(self, name: str, cam, captured: float) -> None:
+        """One frame of camera ``name`` of the scene as mirrored at ``captured``, published unless it is stale."""
+        T_W_C = cam.pose(self.world.link_pose)
+        if name not in self._pictures:
+            frame = render(self.world.client, cam, T_W_C, noise="none")
+            self._pictures[name] = (frame.rgb, frame.depth)
+            self.redrawn += 1
+        rgb, depth = self._pictures[name]
+        if cam.depth_noise != "none":
+            depth = add_depth_noise(depth, cam.fx, cam.fy, cam.depth_noise, self.world.rng)
+        self._seq += 1
+        msg = encode(rgb, depth, captured, self._seq, name)
+        if time.time() - captured > MAX_LATENCY:  # starved while drawing: a picture this old is no camera's
+            self.dropped += 1
+            return
+        if cam.on_link:  # first: the consumer places each frame where the camera was at its stamp
+            self.bus.publish(pose_channel(name), encode_poses({name: T_W_C}, captured))
+        self.bus.publish(channel(name), msg)
+        self.sent += 1
 
     def close(self) -> None:
         self.scene.close()
@@ -118,6 +178,17 @@ class CameraServer:
         if self.hand is not None:
             self.hand.close()
         self.world.close()
+
+
+def _same(state: tuple, drawn: tuple) -> bool:
+    """Two scene states (arm joints, hand joints or None, object poses) that no joint or object tells apart by more
+    than ``MOVED``: the same picture."""
+    (q, hand, poses), (q0, hand0, poses0) = state, drawn
+    if np.abs(q - q0).max() > MOVED or (hand is None) != (hand0 is None):
+        return False
+    if hand is not None and np.abs(hand - hand0).max() > MOVED:
+        return False
+    return poses.keys() == poses0.keys() and all(np.abs(poses[k] - poses0[k]).max() <= MOVED for k in poses)
 
 
 def main(argv: list[str]) -> int:
@@ -143,7 +214,11 @@ def main(argv: list[str]) -> int:
         server.run(on_ready=lambda: print(f"camera server ready: {args.cameras} at {args.rate:g} Hz", flush=True))
     finally:
         server.close()
-        print(f"camera server stopped: {server.sent} image arrays sent (pid {os.getpid()})", flush=True)
+        print(
+            f"camera server stopped: {server.sent} image arrays sent, {server.dropped} dropped as stale, "
+            f"{server.redrawn} drawings (pid {os.getpid()})",
+            flush=True,
+        )
     return 0
 
 

@@ -61,11 +61,32 @@ class GraspEpisode:
         self.kin = p.kinematics()
         self.start_state = world.save()
 
+    def rebase(self) -> None:
+        """The world as it is now becomes the start state (the object moved elsewhere: a new scene to check)."""
+        pb.removeState(self.start_state, physicsClientId=self.world.client)
+        self.start_state = self.world.save()
+        self.rest_z = self.world.object_pose(self.key)[2, 3]
+
     def reset(self, state: int | None = None) -> None:
         """Back to ``state`` (default: the start state). Not history-free: restoreState leaves the object's contact
-        pairs with the history of the episodes since, so an outcome can depend on the episode before it (reloading
-        the object would remove that, but changes some shipped trajectories' replays: docs/training.md)."""
+        pairs with the history of the episodes since, so an outcome can depend on the episode before it (``fresh``
+        removes that; every episode fresh would change some shipped trajectories' replays: docs/training.md)."""
         self.world.restore(self.start_state if state is None else state)
+
+    def fresh(self) -> None:
+        """The start state with no contact history: the object (``object_key`` must be its catalogue name) removed
+        and loaded again under the same body id, then the start state restored. What follows depends on nothing
+        that ran in this world before (about 20 ms: training pays it once per chunk of genomes, not per episode)."""
+        from qdgrasp.objects import load_object, object_urdf
+
+        c = self.world.client
+        pos, orn = pb.getBasePositionAndOrientation(self.body, physicsClientId=c)
+        pb.removeBody(self.body, physicsClientId=c)
+        flags = pb.URDF_USE_INERTIA_FROM_FILE
+        again = pb.loadURDF(str(object_urdf(load_object(self.key))), pos, orn, flags=flags, physicsClientId=c)
+        if again != self.body:
+            raise RuntimeError(f"object '{self.key}' came back as body {again}, not {self.body}: saved states lost")
+        self.reset()
 
     def run(self, q_path: np.ndarray, synergy: str, closing_index: int = 1, start_state: int | None = None) -> Episode:
         """Follow the joint-space path ``q_path`` and grasp.

@@ -1,6 +1,6 @@
-"""A flat textured plate carried by a robot link: what a calibration board screwed to the flange looks like to the
-simulated cameras. Visual only (a static body with no collision shape, moved onto the link before each frame): it
-changes neither the planning scene nor the arm's dynamics.
+"""A flat textured plate carried by a robot link or lying in the world: what a calibration board screwed to the
+flange, or one lying on the table, looks like to the simulated cameras. Visual only (a static body with no collision
+shape, moved onto the link before each frame): it changes neither the planning scene nor the arm's dynamics.
 """
 
 from __future__ import annotations
@@ -26,13 +26,14 @@ def _quad_obj(width: float, height: float) -> str:
 
 
 class Plate:
-    """A plate showing ``image`` (H,W[,3] uint8), ``size`` (width, height) metres, at ``T_link_plate`` on ``link``.
+    """A plate showing ``image`` (H,W[,3] uint8), ``size`` (width, height) metres, at ``T_link_plate`` on ``link``
+    (``link`` None: fixed in the world at ``T_link_plate``).
 
     Seen from the plate's +z side with its +y up, the image reads upright (never mirrored). Call ``follow()``
     before rendering: it puts the plate where the link is now.
     """
 
-    def __init__(self, world: World, image: np.ndarray, size: tuple[float, float], link: str, T_link_plate):
+    def __init__(self, world: World, image: np.ndarray, size: tuple[float, float], link: str | None, T_link_plate):
         self.world, self.link = world, link
         self.T_link_plate = np.asarray(T_link_plate, float)
         folder = Path(tempfile.mkdtemp(prefix="qdgrasp_plate_"))
@@ -48,7 +49,7 @@ class Plate:
 
     def follow(self) -> np.ndarray:
         """Move the plate onto the link's current pose; returns the plate's pose in the world."""
-        T = self.world.link_pose(self.link) @ self.T_link_plate
+        T = self.T_link_plate if self.link is None else self.world.link_pose(self.link) @ self.T_link_plate
         pb.resetBasePositionAndOrientation(self.body, *pose_to_pb(T), physicsClientId=self.world.client)
         return T
 

@@ -23,6 +23,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable
+from contextlib import contextmanager
 from typing import TYPE_CHECKING
 
 from qdgrasp.errors import QDGraspError
@@ -32,12 +33,15 @@ if TYPE_CHECKING:  # a type only: the CLI imports this module to build its parse
 
 PR_SET_PDEATHSIG = 1  # linux/prctl.h
 STOP_TIMEOUT = 10.0  # s a graceful stop may take before the child is killed
+RT_PRIORITY = 10  # the SCHED_RR priority to ask for (``realtime``): opt-in, see SimServerProcess
 
 
 def private_endpoints(platform: Platform) -> Platform:
     """The platform on a random LCM port and CAN multicast group (loopback only, ttl=0)."""
+    from qdgrasp.platforms.transports.network import free_udp_port
+
     rng = random.Random(os.getpid() * 7919 + time.monotonic_ns())
-    port = rng.randrange(20000, 60000)
+    port = free_udp_port(rng, span=2)  # the status/command port and the cameras' next one
     group = f"239.74.{rng.randrange(1, 254)}.{rng.randrange(1, 254)}"
     return platform.with_endpoints(lcm_url=f"udpm://239.255.76.67:{port}?ttl=0", can_channel=group)
 
@@ -61,11 +65,50 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
         "lcmt_image_array on QDGRASP_RGBD_<NAME>",
     )
     parser.add_argument("--camera-rate", type=float, help="frames/s per camera, at most (default 1)")
+    parser.add_argument(
+        "--rt-priority",
+        type=int,
+        default=0,
+        metavar="N",
+        help="run the robot side at SCHED_RR priority N (1-99; needs root or CAP_SYS_NICE; default 0: off), as a "
+        "robot's controller runs on its own real-time computer",
+    )
     return parser
+
+
+def realtime(priority: int) -> bool:
+    """Run this thread, and the threads it starts from now on, at SCHED_RR ``priority``. A real robot's controller
+    is not slowed by the load of the computer that runs the mission; a simulated one at real-time priority is not
+    either, so a fault the driver reports is the driver's own view, not a starved robot side. False where not
+    allowed: it then shares the CPU as any process. Start child processes under ``normal_priority()``."""
+    if priority <= 0 or not hasattr(os, "SCHED_RR"):
+        return False
+    try:
+        os.sched_setscheduler(0, os.SCHED_RR, os.sched_param(min(priority, 99)))
+    except OSError:
+        return False
+    return True
+
+
+@contextmanager
+def normal_priority():
+    """This thread at normal priority meanwhile: a process it starts (the camera process) inherits that."""
+    policy, param = os.sched_getscheduler(0), os.sched_getparam(0)
+    if policy == os.SCHED_OTHER:
+        yield
+        return
+    os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    try:
+        yield
+    finally:
+        os.sched_setscheduler(0, policy, param)
 
 
 def run(args: argparse.Namespace) -> int:
     """Serve the platform named by ``args`` (from ``add_arguments``) until stopped; the exit status."""
+    rt = realtime(args.rt_priority)  # first: before any import starts a thread
+    if args.rt_priority > 0 and not rt:
+        print(f"sim-server: real-time priority {args.rt_priority} not allowed; normal priority", flush=True)
     from qdgrasp.platforms import load_platform
     from qdgrasp.sim.server import serve
     from qdgrasp.sim.world import pb_to_pose
@@ -116,8 +159,12 @@ class SimServerProcess:
         objects: dict | None = None,
         cameras: list[str] | None = None,
         camera_rate: float | None = None,
+        rt_priority: int = 0,
     ):
+        """``rt_priority``: the robot side's SCHED_RR priority where allowed (``realtime``; 0: normal, the default until
+        a restarted real-time robot side is understood: its first status was once 0.08 rad off its start)."""
         self.platform = platform
+        self.rt_priority = rt_priority
         self.objects = objects or {}  # catalogue name -> T_W_O in the server's world
         self.cameras, self.camera_rate = cameras or [], camera_rate  # rendered live, published as image arrays
         self.proc: subprocess.Popen | None = None
@@ -128,7 +175,7 @@ class SimServerProcess:
         from qdgrasp.sim.world import pose_to_pb
 
         args = [sys.executable, "-m", "qdgrasp.sim.process", str(os.getpid())]
-        args += ["--platform", str(self.platform.folder)]
+        args += ["--platform", str(self.platform.folder), "--rt-priority", str(self.rt_priority)]
         for t in self.platform.config.driver.transports.values():
             if t.kind == "lcm":
                 args += ["--lcm-url", t.url]

@@ -27,7 +27,7 @@ from qdgrasp.errors import DriverError
 from qdgrasp.platforms.platform import Platform
 from qdgrasp.platforms.trajectory import TrajectoryError, check_command
 from qdgrasp.platforms.transports import sih_can
-from qdgrasp.platforms.transports.links import open_link, someone_publishing
+from qdgrasp.platforms.transports.links import COMMAND_TIMEOUT, open_link, someone_publishing
 from qdgrasp.sim.world import TIME_STEP, World
 
 
@@ -40,7 +40,7 @@ class SimServer:
         seed: int = 0,
         status_rate: float = 1000.0,
         hand_rate: float = 100.0,
-        watchdog: float = 0.1,
+        watchdog: float = COMMAND_TIMEOUT,
         scene_rate: float = 0.0,
     ):
         self.platform = platform
@@ -93,7 +93,7 @@ class SimServer:
 
     def _apply_commands(self, now: float) -> None:
         cmd = self.arm.latest
-        current = cmd is not None and now - cmd.stamp <= self.watchdog
+        current = cmd is not None and self.arm.silence(now) <= self.watchdog  # a receive backlog is no silence
         if current and self.fault is None and not self._command_safe(cmd):
             self.moving = False  # refused: hold where the arm is; the status reports the fault until a restart
             self.stats["command_faults"] = self.stats.get("command_faults", 0) + 1
@@ -105,6 +105,7 @@ class SimServer:
         elif self.fault is None and self.moving:  # commands stopped: hold here
             self.moving = False
             self.stats["watchdog_stops"] += 1
+            print(f"sim-server: watchdog stop: no arm command for {self.arm.silence(now) * 1e3:.0f} ms", flush=True)
             self.hold, _ = self.world.arm_state()
             self.q_des, self.dq_des = self.hold, np.zeros(self.platform.n_arm)
         self.world.command_arm(self.q_des, self.dq_des)
@@ -127,6 +128,7 @@ class SimServer:
             )
         except TrajectoryError as exc:
             self.fault = str(exc)
+            print(f"sim-server: arm fault: {self.fault}", flush=True)
             return False
         self._accepted = cmd
         return True
@@ -240,6 +242,7 @@ def serve(
                 camera_process.wait(timeout=5)
             except subprocess.TimeoutExpired:
                 camera_process.kill()
+            camera_process.forwarder.join(timeout=2)  # its last line (what it sent) before ours
         print(f"qdgrasp sim-server stopped: {json.dumps(server.summary())}", flush=True)
 
 
@@ -259,12 +262,16 @@ def start_cameras(platform: Platform, cameras: list[str], rate: float | None, se
             args += ["--lcm-url", t.url]
         else:
             args += ["--can-channel", t.channel, "--can-interface", t.interface]
-    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    from qdgrasp.sim.process import normal_priority
+
+    with normal_priority():  # rendering must never preempt the robot side
+        proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     lines = []
     for line in proc.stdout:  # the child exits (EOF) if it fails; its ready line comes within seconds
         lines.append(line)
         if "camera server ready" in line:
-            threading.Thread(target=_forward, args=(proc,), daemon=True).start()
+            proc.forwarder = threading.Thread(target=_forward, args=(proc,), daemon=True)
+            proc.forwarder.start()
             return proc
     proc.wait()
     raise DriverError("the sim-server's camera process did not start:\n" + "".join(lines))

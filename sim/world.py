@@ -6,6 +6,9 @@ between evaluations. Everything in SI units and the world frame of the platform 
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from dataclasses import dataclass
+
 import numpy as np
 import pybullet as pb
 from scipy.spatial.transform import Rotation
@@ -16,6 +19,57 @@ from qdgrasp.sim.camera import Frame, render
 from qdgrasp.sim.display import require_display
 
 TIME_STEP = 1.0 / 240.0
+DRIVE_FORCE = 60.0  # N: what the scripted motion may exert on an object (more than friction, less than the arm)
+GRASP_CHECK_STEPS = 8  # physics steps between the checks of whether the hand holds a driven object
+
+#: a scripted object motion: seconds since it started -> (dx, dy) m and dyaw rad, from the starting pose
+ObjectPath = Callable[[float], tuple[np.ndarray, float]]
+
+
+def conveyor(speed: float, direction: float, lead: float = 0.0) -> ObjectPath:
+    """Constant velocity ``speed`` (m/s) along ``direction`` (rad about z); ``lead`` s upstream at the start."""
+    v = speed * np.array([np.cos(direction), np.sin(direction)])
+    return lambda t: (v * (t - lead), 0.0)
+
+
+def circle(radius: float, speed: float, direction: float) -> ObjectPath:
+    """Along a circle of ``radius`` through the start, its centre towards ``direction`` (rad), counter-clockwise
+    at ``speed`` m/s; the orientation is kept."""
+    u = np.array([np.cos(direction), np.sin(direction)])
+    w = speed / radius
+
+    def path(t: float) -> tuple[np.ndarray, float]:
+        a = w * t  # angle travelled; the start is at -u from the centre
+        rot = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+        return radius * (u - rot @ u), 0.0
+
+    return path
+
+
+def push(distance: float, turn: float, direction: float, at: float, duration: float = 0.3) -> ObjectPath:
+    """Once, at ``at`` s: displaced ``distance`` m along ``direction`` (rad) and turned ``turn`` rad, smoothly over
+    ``duration`` s (a minimum-jerk profile: a quick shove the tracker sees as motion, not a teleport)."""
+    d = distance * np.array([np.cos(direction), np.sin(direction)])
+
+    def path(t: float) -> tuple[np.ndarray, float]:
+        u = float(np.clip((t - at) / duration, 0.0, 1.0))
+        s = 10 * u**3 - 15 * u**4 + 6 * u**5
+        return s * d, s * turn
+
+    return path
+
+
+@dataclass
+class Driven:
+    """An object the world moves along a path (a constraint of bounded force: contacts still act on it) until the
+    hand holds it."""
+
+    body: int
+    start: np.ndarray  # T_W_O when the motion started
+    path: ObjectPath
+    t0: float
+    constraint: int
+    released: bool = False
 
 
 def pose_to_pb(T: np.ndarray) -> tuple[list[float], list[float]]:
@@ -80,6 +134,10 @@ class World:
                 self.robot, self.joint_index[j], lateralFriction=1.0, spinningFriction=0.01, physicsClientId=self.client
             )
         self.objects: dict[str, int] = {}
+        self.driven: dict[str, Driven] = {}
+        self.finger_links = {self.joint_index[j] for j in self.gripper_joints}  # a joint's child link shares its index
+        self.hand_closing = False
+        self._steps = 0
         self.reset_robot(platform.home, platform.gripper.posture(platform.gripper.default_synergy, 0.0))
 
     def close(self) -> None:
@@ -132,6 +190,11 @@ class World:
 
     def command_gripper(self, actuated: dict[str, float], force: float | None = None) -> None:
         """Position targets for the actuated gripper joints; mimic joints get their coupled targets."""
+        g = self.platform.gripper
+        self.hand_closing = not any(  # a target that is no synergy's pre-shape: the hand is closing (on something)
+            all(abs(actuated[j] - open_[j]) < 1e-6 for j in g.actuated)
+            for open_ in (g.posture(s, 0.0) for s in g.synergy_names)
+        )
         full = self.platform.gripper.expand({j: actuated[j] for j in self.platform.gripper.actuated})
         idx = [self.joint_index[j] for j in full]
         forces = [force or min(self.max_force[j], 40.0) for j in full]
@@ -194,7 +257,65 @@ class World:
         pb.resetBasePositionAndOrientation(body, pos, orn, physicsClientId=self.client)
         pb.resetBaseVelocity(body, [0, 0, 0], [0, 0, 0], physicsClientId=self.client)
 
+    def drive_object(self, key: str, path: ObjectPath) -> None:
+        """Move object ``key`` along ``path`` from now (from its current pose) until the hand closes on it: touched
+        by the robot while the hand closes (or by two finger links at once), it is let go (grasped). Contacts act on
+        it throughout, with bounded force."""
+        if key in self.driven:
+            raise ValueError(f"object '{key}' is already driven")
+        body, start = self.object_body(key), self.object_pose(key)
+        self.set_object_pose(key, self._driven_pose(start, path, 0.0))
+        pos, orn = pb.getBasePositionAndOrientation(body, physicsClientId=self.client)
+        cid = pb.createConstraint(
+            body, -1, -1, -1, pb.JOINT_FIXED, [0, 0, 0], [0, 0, 0], pos, childFrameOrientation=orn,
+            physicsClientId=self.client,
+        )  # fmt: skip
+        pb.changeConstraint(cid, pos, orn, maxForce=DRIVE_FORCE, physicsClientId=self.client)
+        self.driven[key] = Driven(body, start, path, self.time, cid)
+
+    def driven_target(self, key: str) -> np.ndarray:
+        """Where the scripted motion puts object ``key`` now (T_W_O): the truth the tracker is measured against."""
+        d = self.driven[key]
+        return self._driven_pose(d.start, d.path, self.time - d.t0)
+
+    def release_object(self, key: str) -> None:
+        """Stop driving ``key``: from now on only contacts and gravity move it."""
+        d = self.driven[key]
+        if not d.released:
+            pb.removeConstraint(d.constraint, physicsClientId=self.client)
+            d.released = True
+
+    @staticmethod
+    def _driven_pose(start: np.ndarray, path: ObjectPath, t: float) -> np.ndarray:
+        dxy, dyaw = path(t)
+        T = np.array(start, float)
+        c, s = np.cos(dyaw), np.sin(dyaw)
+        T[:3, :3] = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]]) @ T[:3, :3]
+        T[:2, 3] += dxy
+        return T
+
+    def _holds(self, body: int) -> bool:
+        """The hand closes on ``body``: it touches the robot while the hand is closing, or two finger links at once."""
+        links = {c[3] for c in self.contacts(self.robot, body)}
+        return (bool(links) and self.hand_closing) or len(links & self.finger_links) >= 2
+
+    def _drive(self) -> None:
+        """Before a physics step: each driven object's constraint to where its path is now, or let go when held."""
+        check = self._steps % GRASP_CHECK_STEPS == 0
+        for key, d in self.driven.items():
+            if d.released:
+                continue
+            if check and self._holds(d.body):
+                self.release_object(key)
+                continue
+            info = pb.getDynamicsInfo(d.body, -1, physicsClientId=self.client)
+            pos, orn = pose_to_pb(self.driven_target(key) @ pb_to_pose(info[3], info[4]))
+            pb.changeConstraint(d.constraint, pos, orn, maxForce=DRIVE_FORCE, physicsClientId=self.client)
+
     def remove_object(self, key: str) -> None:
+        if key in self.driven:
+            self.release_object(key)
+            del self.driven[key]
         pb.removeBody(self.object_body(key), physicsClientId=self.client)
         del self.objects[key]
 
@@ -205,8 +326,11 @@ class World:
     # -- time and state -----------------------------------------------------------------------------------------
     def step(self, n: int = 1) -> None:
         for _ in range(n):
+            if self.driven:
+                self._drive()
             pb.stepSimulation(physicsClientId=self.client)
-        self.time += n * TIME_STEP
+            self._steps += 1
+            self.time += TIME_STEP
 
     def save(self) -> int:
         return pb.saveState(physicsClientId=self.client)
@@ -222,4 +346,5 @@ class World:
         cams = self.platform.config.cameras
         if camera not in cams:
             raise NotFoundError(f"platform '{self.platform.name}' has no camera '{camera}'; cameras: {sorted(cams)}")
-        return render(self.client, cams[camera], noise=noise, rng=self.rng, stamp=self.time)
+        cam = cams[camera]  # a wrist camera renders from its link's pose now
+        return render(self.client, cam, cam.pose(self.link_pose), noise=noise, rng=self.rng, stamp=self.time)

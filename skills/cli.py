@@ -62,7 +62,8 @@ def _platform_show(args) -> int:
     for name, t in c.driver.transports.items():
         print(f"    {name}: {t.model_dump(exclude_none=True)}")
     for name, cam in c.cameras.items():
-        print(f"  camera {name}: {cam.width}x{cam.height} fx={cam.fx} fy={cam.fy}, at {cam.T_W_C.xyz}")
+        at = cam.T_W_C.xyz if cam.T_W_C else f"{cam.T_L_C.xyz} on link {cam.link}"
+        print(f"  camera {name}: {cam.width}x{cam.height} fx={cam.fx} fy={cam.fy}, at {at}")
     print(f"  training: object at {c.training.object_xy}, yaw {c.training.object_yaw}")
     return 0
 
@@ -140,7 +141,8 @@ def _train(args) -> int:
     from qdgrasp.skills.grasp.train.search import TrainConfig, print_progress, train
 
     platform = load_platform(args.platform)
-    out = Path(args.out) if args.out else Path("runs") / "repertoires" / platform.name / f"{args.object}.npz"
+    stem = args.object if args.face is None else f"{args.object}@{args.face}"
+    out = Path(args.out) if args.out else Path("runs") / "repertoires" / platform.name / f"{stem}.npz"
     _writable(out, args.force)  # before hours of search, not after
     out.parent.mkdir(parents=True, exist_ok=True)
     cfg = TrainConfig(
@@ -152,6 +154,7 @@ def _train(args) -> int:
         workers=args.workers,
         cluster=args.cluster,
         checkpoint=args.checkpoint or str(out.with_suffix(".ckpt")),
+        checkpoint_every=args.checkpoint_every,
         cell_size=args.cell_size,
         target_cells=args.target_cells,
         stance=args.stance,
@@ -159,18 +162,25 @@ def _train(args) -> int:
         encoding=args.encoding,
         object_xy=args.object_xy,
         object_yaw=args.object_yaw,
+        face=args.face,
+        seed_from=args.seed_from,
     )
     result = train(cfg, resume=args.resume, progress=print_progress)
     print(file=sys.stderr)
-    rep, stats = build_repertoire(result, args.robustness, progress=print_progress)
+    rep, stats = build_repertoire(result, args.robustness, progress=print_progress, workers=args.workers)
     print(file=sys.stderr)
+    if not len(rep):
+        raise QDGraspError(
+            f"{platform.name}/{args.object}: no grasp succeeded (and replayed) in {result.evaluations} evaluations; "
+            "nothing written: raise --budget, try --init topdown, or --seed-from another face's repertoire"
+        )
     rep.save(_writable(out, args.force))
     Path(cfg.checkpoint).unlink(missing_ok=True)
     print(
         f"{out}: {stats['kept']} verified trajectories ({stats['dropped']} dropped on replay) from "
         f"{result.evaluations} evaluations in {result.history[-1][3]:.0f} s"
     )
-    shipped = platform.folder / "repertoires" / f"{args.object}.npz"
+    shipped = platform.folder / "repertoires" / f"{stem}.npz"
     if out.resolve() != shipped.resolve():
         print(f"missions use {shipped}: copy it there, or train with --out {shipped} (--force replaces one)")
     return 0
@@ -179,6 +189,7 @@ def _train(args) -> int:
 def _repertoire_show(args) -> int:
     import numpy as np
 
+    from qdgrasp.objects.faces import stable_faces
     from qdgrasp.skills.grasp.repertoire import Repertoire
 
     rep = Repertoire.load(args.file)
@@ -191,14 +202,55 @@ def _repertoire_show(args) -> int:
         f"({rep.meta.get('encoding', 'compact')} genome, seed {rep.meta.get('seed')}), {rep.meta.get('created')}"
     )
     print(f"  quality: min {q.min():.3f}, median {np.median(q):.3f}, max {q.max():.3f}")
+    faces = stable_faces(rep.object)
+    f = faces[rep.face]
+    print(
+        f"  face {rep.face} of {len(faces)} (support normal {np.round(f.normal, 2).tolist()} in the object frame, "
+        f"probability {f.probability:.2f}); the object's faces: qdgrasp repertoire faces {rep.object}"
+    )
     if np.isfinite(rob).any():
-        print(f"  robustness ({rep.meta.get('robustness_trials')} noisy replays): median {np.nanmedian(rob):.2f}")
+        lo, _ = rep.robustness_interval()
+        hist = np.histogram(rob[np.isfinite(rob)], bins=[0, 0.5, 0.8, 0.9, 1.0 - 1e-9, 1.0])[0]
+        print(
+            f"  robustness ({rep.meta.get('robustness_trials')} randomised replays each): min {np.nanmin(rob):.2f}, "
+            f"median {np.nanmedian(rob):.2f}, mean {np.nanmean(rob):.2f}; Wilson 95 % lower bound median "
+            f"{np.nanmedian(lo):.2f}"
+        )
+        print(
+            f"  robustness distribution: <0.5: {hist[0]}, 0.5-0.8: {hist[1]}, 0.8-0.9: {hist[2]}, "
+            f"0.9-<1: {hist[3]}, 1.0: {hist[4]}"
+        )
+    else:
+        print(f"  robustness: not measured (qdgrasp repertoire score {args.file})")
     for syn in rep.synergies:
         print(f"  synergy {syn}: {sum(t.synergy == syn for t in rep)}")
     lengths = [len(t.tcp_poses) for t in rep]
     if lengths:
         print(f"  poses per trajectory: {min(lengths)}..{max(lengths)}")
     print(f"  T_W_Osim translation: {np.round(rep.T_W_Osim[:3, 3], 4).tolist()}")
+    return 0
+
+
+def _repertoire_faces(args) -> int:
+    import numpy as np
+
+    from qdgrasp.objects import load_object
+    from qdgrasp.objects.faces import stable_faces
+    from qdgrasp.platforms import discover, load_platform
+    from qdgrasp.skills.grasp.repertoire import Repertoire, repertoire_files
+
+    obj = load_object(args.object)
+    names = [args.platform] if args.platform else sorted(discover())
+    covered: dict[int, list[str]] = {}
+    for name in names:
+        for path in repertoire_files(load_platform(name), obj.name):
+            covered.setdefault(Repertoire.load(path).face, []).append(f"{name}:{path.name}")
+    print(f"{obj.name}: stable faces (probability >= 5 %, up to its symmetry), support normal in the object frame")
+    for f in stable_faces(obj):
+        print(
+            f"  face {f.index}: normal {np.round(f.normal, 2).tolist()}, probability {f.probability:.2f}; "
+            f"repertoires: {', '.join(covered.get(f.index, [])) or 'none'}"
+        )
     return 0
 
 
@@ -217,6 +269,21 @@ def _repertoire_verify(args) -> int:
     return 0 if not failed or args.write else 1
 
 
+def _repertoire_score(args) -> int:
+    from qdgrasp.skills.grasp.repertoire import Repertoire
+    from qdgrasp.skills.grasp.train.robustness import score_repertoire
+    from qdgrasp.skills.grasp.train.search import print_progress
+
+    rep = Repertoire.load(args.file)
+    out = Path(args.out or args.file)
+    _writable(out, args.force or out.resolve() == Path(args.file).resolve())  # rescoring in place is the point
+    scored = score_repertoire(rep, args.trials, args.workers, args.seed, progress=print_progress)
+    print(file=sys.stderr)
+    scored.save(out)
+    print(f"wrote {out}: robustness of {len(scored)} trajectories over {args.trials} randomised replays each")
+    return 0
+
+
 def _repertoire_plot(args) -> int:
     from qdgrasp.skills.grasp.plot import plot_repertoire
     from qdgrasp.skills.grasp.repertoire import Repertoire
@@ -229,22 +296,27 @@ def _repertoire_plot(args) -> int:
 
 
 def _bench_adapt(args) -> int:
-    from qdgrasp.platforms import first_platform, with_repertoires
+    from qdgrasp.platforms import available, first_platform, load_platform, with_repertoires
     from qdgrasp.skills.grasp.experiment import run_experiment
 
     heights = tuple(float(h) for h in args.heights.split(","))
-    objects = args.objects.split(",")
-    run_experiment(
-        args.platform or first_platform(f"ships repertoires of {objects}", with_repertoires(*objects)),
-        objects,
-        Path(args.out),
-        args.grid,
-        args.trajectories,
-        heights,
-        args.execute,
-        args.seed,
-    )
-    print(f"wrote {args.out}/adaptation.csv, adaptation.json and the heatmaps")
+    if args.platform == "all":
+        platforms = [p for p in available() if any((load_platform(p).folder / "repertoires").glob("*.npz"))]
+    else:
+        need = [] if args.objects == "shipped" else args.objects.split(",")
+        platforms = [args.platform or first_platform(f"ships repertoires of {need}", with_repertoires(*need))]
+    for name in platforms:
+        folder = load_platform(name).folder / "repertoires"
+        objects = (
+            sorted(p.stem for p in folder.glob("*.npz") if "@" not in p.stem)
+            if args.objects == "shipped"
+            else args.objects.split(",")
+        )
+        out = Path(args.out) / name if len(platforms) > 1 else Path(args.out)
+        run_experiment(
+            name, objects, out, args.grid, args.trajectories, heights, args.execute, args.seed, strategy=args.strategy
+        )
+        print(f"wrote {out}/adaptation.csv, adaptation.json and the heatmaps")
     return 0
 
 
@@ -354,6 +426,12 @@ def _xy(text: str) -> tuple[float, float]:
     return x, y
 
 
+def _bridge_ur_rtde(args) -> int:
+    from qdgrasp.platforms.bridges import ur_rtde
+
+    return ur_rtde.main(args.bridge_args, prog="qdgrasp bridge ur-rtde")
+
+
 def build_parser() -> argparse.ArgumentParser:
     from qdgrasp.sim import process as sim_process  # light: the robot side's options; it serves on run
 
@@ -380,6 +458,18 @@ def build_parser() -> argparse.ArgumentParser:
     schema.set_defaults(func=_platform_schema)
     srv = sub.add_parser("sim-server", help="a simulated robot speaking the platform's real wire protocols")
     sim_process.add_arguments(srv).set_defaults(func=sim_process.run)
+    bridge = sub.add_parser("bridge", help="a real controller behind the platform's wire protocol (robot side)")
+    kinds = bridge.add_subparsers(dest="bridge", required=True)
+    # its options are parsed by the bridge itself (prefix '+': every '-' argument is passed on), so that building
+    # this parser does not import the platforms package
+    ur = kinds.add_parser(
+        "ur-rtde",
+        help="the 'joint' LCM protocol to a Universal Robots controller (RTDE servoJ)",
+        add_help=False,
+        prefix_chars="+",
+    )
+    ur.add_argument("bridge_args", nargs="*")
+    ur.set_defaults(func=_bridge_ur_rtde)
 
     tr = sub.add_parser("train", help="generate a grasp repertoire by Quality-Diversity search in simulation")
     tr.add_argument("--platform", required=True)
@@ -414,11 +504,27 @@ def build_parser() -> argparse.ArgumentParser:
         help="X,Y (m): where the object rests while training (default: the platform's training.object_xy)",
     )
     tr.add_argument("--object-yaw", type=float, help="rad: its yaw (default: the platform's training.object_yaw)")
+    tr.add_argument(
+        "--face",
+        type=int,
+        help="the stable face the object rests on (qdgrasp repertoire faces OBJECT); overrides --stance",
+    )
+    tr.add_argument(
+        "--seed-from",
+        metavar="FILE",
+        help="a repertoire of the same object (another face's) whose genomes are the first population",
+    )
     tr.add_argument("--target-cells", type=int, help="stop early once this many successful cells are filled")
-    tr.add_argument("--robustness", type=int, default=0, help="noisy replays per kept trajectory (0: skip)")
+    tr.add_argument(
+        "--robustness",
+        type=int,
+        default=0,
+        help="randomised replays per kept trajectory, as repertoire score (0: skip)",
+    )
     tr.add_argument("--out", help="repertoire file (default: runs/repertoires/PLATFORM/OBJECT.npz)")
     tr.add_argument("--force", action="store_true", help="overwrite a repertoire a platform ships")
     tr.add_argument("--checkpoint", help="checkpoint file (default: next to --out)")
+    tr.add_argument("--checkpoint-every", type=int, default=1000, help="evaluations between checkpoints")
     tr.add_argument("--resume", action="store_true", help="continue from the checkpoint")
     tr.set_defaults(func=_train)
 
@@ -427,10 +533,22 @@ def build_parser() -> argparse.ArgumentParser:
     show = rsub.add_parser("show", help="counts, quality spread, coverage")
     show.add_argument("file")
     show.set_defaults(func=_repertoire_show)
+    faces = rsub.add_parser("faces", help="an object's stable resting faces and the repertoires that cover them")
+    faces.add_argument("object")
+    faces.add_argument("--platform", help="only this platform's repertoires (default: every platform's)")
+    faces.set_defaults(func=_repertoire_faces)
     verify = rsub.add_parser("verify", help="replay every trajectory in a fresh simulation at O_sim")
     verify.add_argument("file")
     verify.add_argument("--write", action="store_true", help="drop the trajectories that fail, in place")
     verify.set_defaults(func=_repertoire_verify)
+    score = rsub.add_parser("score", help="robustness: each trajectory replayed under domain randomisation")
+    score.add_argument("file")
+    score.add_argument("--trials", type=int, default=10, help="randomised replays per trajectory")
+    score.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    score.add_argument("--seed", type=int, default=0)
+    score.add_argument("--out", help="write here instead of in place")
+    score.add_argument("--force", action="store_true", help="overwrite a repertoire a platform ships (--out)")
+    score.set_defaults(func=_repertoire_score)
     plot = rsub.add_parser("plot", help="archive heatmaps and a 3-D view of the grasps (PNG)")
     plot.add_argument("file")
     plot.add_argument("--out", help="PNG file (default: runs/repertoires/PLATFORM_OBJECT.png)")
@@ -440,13 +558,18 @@ def build_parser() -> argparse.ArgumentParser:
     bench = sub.add_parser("bench", help="the paper's experiments")
     bsub = bench.add_subparsers(dest="experiment", required=True)
     ad = bsub.add_parser("adapt", help="the paper's adaptation heatmaps and an execution check")
-    ad.add_argument("--platform", help="default: the first discovered platform with repertoires of the objects")
-    ad.add_argument("--objects", default="mug,power_drill,pudding_box")
+    ad.add_argument(
+        "--platform", help="'all': every platform that ships repertoires; default: the first with the objects'"
+    )
+    ad.add_argument("--objects", default="mug,power_drill,pudding_box", help="names, or 'shipped': every one shipped")
     ad.add_argument("--out", default="runs/bench_adapt")
     ad.add_argument("--grid", type=int, default=50, help="positions per axis (the rotation grid uses half)")
     ad.add_argument("--trajectories", type=int, default=5)
     ad.add_argument("--heights", default="0,0.2,0.4")
     ad.add_argument("--execute", type=int, default=20, help="feasible adapted grasps executed in simulation")
+    ad.add_argument(
+        "--strategy", default="quality", choices=["quality", "robust", "diverse"], help="which feasible one to execute"
+    )
     ad.add_argument("--seed", type=int, default=0)
     ad.set_defaults(func=_bench_adapt)
     pe = bsub.add_parser("perception", help="pose estimation and tracking on synthetic RGB-D scenes")

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import importlib.util
+import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -10,6 +12,7 @@ import pytest
 _spec = importlib.util.spec_from_file_location("bench_all", Path(__file__).resolve().parents[1] / "bench" / "all.py")
 harness = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(harness)
+registry = sys.modules["_registry"]  # imported by bench/all.py from bench/
 
 
 def test_a_marked_block_is_replaced_and_the_prose_around_it_kept():
@@ -39,11 +42,45 @@ def test_every_benchmark_names_an_existing_script_and_its_output():
     root = Path(harness.ROOT)
     for b in harness.BENCHES:
         assert any("{out" in a for a in b.command), b.name
-        script = next((a for a in b.command if a.endswith(".py")), None)
-        assert script is None or (root / script).exists(), b.name
+        assert b.script is None or (root / b.script).exists(), b.name
+
+
+def test_every_bench_script_is_registered_once_and_records_do_not_collide():
+    """A script in bench/ that bench/all.py does not run publishes numbers no single command reproduces."""
+    scripts = {p.name for p in (Path(harness.ROOT) / "bench").glob("*.py") if not p.name.startswith("_")}
+    registered = [Path(b.script).name for b in harness.BENCHES if b.script]
+    assert sorted(scripts - registry.NOT_BENCHMARKS - set(registered)) == []
+    assert len(registered) == len(set(registered))
+    assert scripts >= registry.NOT_BENCHMARKS  # no stale exemption
+    records = [b.record_file for b in harness.BENCHES]
+    assert len(records) == len(set(records))
 
 
 def test_the_shown_command_leaves_out_the_runs_own_paths_and_their_flags():
     argv = ["bench/qd.py", "--out", "{outdir}", "--checkpoints", "{outdir}/checkpoints", "--budget", "5"]
     assert harness.without(argv, "{out") == ["bench/qd.py", "--budget", "5"]
     assert harness.shown(["-m", "qdgrasp.skills.cli", "bench", "adapt"]) == "qdgrasp bench adapt"
+
+
+def _gone(pid: int) -> bool:
+    """Dead or a zombie (killed, not yet reaped by its new parent)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split(")")[-1].split()[0] in ("Z", "X")
+    except FileNotFoundError:
+        return True
+
+
+def test_a_benchmarks_leftover_children_are_stopped_and_a_timeout_stops_the_script(tmp_path):
+    # a benchmark's pool workers outlived it when only the script was killed; now its whole process group stops
+    spawn = "import subprocess, sys; p = subprocess.Popen([sys.executable, '-c', 'import time; time.sleep(600)'])"
+    with (tmp_path / "log").open("w") as log:
+        rc = harness.run_bounded([sys.executable, "-c", spawn + "; print(p.pid, flush=True)"], {}, log, 600)
+    assert rc == 0
+    grandchild = int((tmp_path / "log").read_text().split()[-1])
+    for _ in range(100):  # SIGTERM delivered before run_bounded returned; the reaping is the new parent's
+        if _gone(grandchild):
+            break
+        time.sleep(0.1)
+    assert _gone(grandchild)
+    with (tmp_path / "log2").open("w") as log:
+        assert harness.run_bounded([sys.executable, "-c", "import time; time.sleep(600)"], {}, log, 1) == "timeout"

@@ -16,12 +16,11 @@ import pytest
 from qdgrasp.errors import CameraLostError, DriverError
 from qdgrasp.objects import load_object
 from qdgrasp.perception.lcm_camera import LcmCamera
-from qdgrasp.platforms.trajectory import JointTrajectory
 from qdgrasp.platforms.transports.images import channel, decode, encode, image_url
 from qdgrasp.platforms.transports.lcmtypes.drake import lcmt_image_array
-from qdgrasp.sim.process import SimServerProcess, private_endpoints
+from qdgrasp.sim.process import RT_PRIORITY, SimServerProcess, private_endpoints
 
-from robot_side import robot_side_stalled
+from robot_side import move_through_stalls
 
 
 def _images(h=24, w=32, seed=0):
@@ -86,13 +85,20 @@ def streaming(platform):
 
 
 def _fresh(camera: LcmCamera, after: float):
+    """A frame stamped after ``after``; the camera process may starve on a loaded machine (``camera_lost`` then is
+    the source's right answer, tested on its own below), so this waits up to 60 s through it."""
     deadline = time.monotonic() + 60
+    lost = None
     while time.monotonic() < deadline:
-        frame = camera.read()
+        try:
+            frame = camera.read()
+        except CameraLostError as exc:
+            lost = exc
+            continue
         if frame.stamp > after:
             return frame
         time.sleep(0.05)
-    raise AssertionError("no fresh frame in 60 s")
+    raise AssertionError(f"no fresh frame in 60 s (last: {lost})")
 
 
 def _world_points(frame):
@@ -121,21 +127,42 @@ def test_the_sim_servers_camera_sees_the_live_scene_through_the_lcm_source(strea
         q = driver.read_state().q
         goal = q + np.r_[0.5, -0.3, np.zeros(platform.n_arm - 2)]
         goal = np.clip(goal, platform.limits.lower + 0.05, platform.limits.upper - 0.05)
-        lim = platform.limits
-        for attempt in range(3):
-            try:
-                q = driver.read_state().q
-                driver.execute(JointTrajectory.linear(q, goal, lim.velocity, lim.acceleration, scale=0.5))
-                break
-            except DriverError as exc:  # the simulated robot, another process here, stalled: the abort was right
-                if attempt == 2 or not robot_side_stalled(exc):
-                    raise
-                time.sleep(0.5)
+        move_through_stalls(driver, goal)
         moved = _fresh(camera, time.time())
     finally:
         driver.close()
     changed = np.abs(np.nan_to_num(moved.depth, nan=9.0) - np.nan_to_num(frame.depth, nan=9.0)) > 0.03
     assert changed.mean() > 0.002, "the arm moved but the image did not change"
+
+
+def _real_time_allowed() -> bool:
+    try:
+        os.sched_param(1)
+        return os.sched_get_priority_max(os.SCHED_RR) > 0 and os.geteuid() == 0
+    except (AttributeError, OSError):
+        return False
+
+
+def test_the_robot_side_runs_at_real_time_priority_and_its_camera_process_does_not(platform):
+    cameras = list(platform.config.cameras)
+    if not cameras:
+        pytest.skip(f"platform {platform.name} has no camera")
+    endpoints = private_endpoints(platform)
+    server = SimServerProcess(endpoints, cameras=cameras[:1], camera_rate=5, rt_priority=RT_PRIORITY).start()
+    try:
+        _check_priorities(server)
+    finally:
+        server.kill()
+
+
+def _check_priorities(server) -> None:
+    pid = server.proc.pid
+    threads = [int(t) for t in os.listdir(f"/proc/{pid}/task")]
+    children = [int(c) for c in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
+    assert children, "the sim-server runs its camera process as a child"
+    expected = os.SCHED_RR if _real_time_allowed() else os.SCHED_OTHER  # where allowed
+    assert {os.sched_getscheduler(t) for t in threads} == {expected}, "every thread of the robot side, LCM's too"
+    assert {os.sched_getscheduler(c) for c in children} == {os.SCHED_OTHER}, "the camera process is a normal one"
 
 
 def test_a_dead_camera_is_a_camera_lost_failure_within_its_staleness_limit(streaming):

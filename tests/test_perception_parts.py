@@ -7,13 +7,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from qdgrasp.errors import PerceptionError
-from qdgrasp.objects import load_object, rest_pose
+from qdgrasp.errors import ConfigError, PerceptionError
+from qdgrasp.objects import catalogue, load_object, rest_pose
+from qdgrasp.objects.catalogue import load_config
 from qdgrasp.perception.detect import Detection
 from qdgrasp.perception.geometry import model_geometry
 from qdgrasp.perception.locate import estimate, locate
 from qdgrasp.perception.metrics import pose_errors
-from qdgrasp.perception.parts import PARTS, part_of
+from qdgrasp.perception.parts import declared_part, part_of
 from qdgrasp.perception.segment import Segment, fit_table, segment_regions, size_fit
 from qdgrasp.platforms import load_platform
 from qdgrasp.sim.camera import render
@@ -56,10 +57,23 @@ def _handle_world(T_W_O: np.ndarray) -> np.ndarray:
 
 
 def test_the_declared_parts_are_parts_of_their_meshes():
-    for name in PARTS:
+    declared = [n for n in catalogue() if declared_part(load_object(n)) is not None]
+    assert {"mug", "bleach_cleanser"} <= set(declared), declared  # read from their object.yaml
+    for name in declared:
         part, idx = part_of(model_geometry(name))
         share = len(idx) / len(model_geometry(name).points)
         assert 0.03 < share < 0.5, f"{name}: {share:.0%} of the surface on its {part.name}"
+
+
+@pytest.mark.parametrize(
+    "part, needle",
+    [("{name: handle, centre: [0, 0, 0]}", "radius or above"), ("{name: h, centre: [0, 0], radius: 0.05}", "centre")],
+)
+def test_a_part_without_its_place_is_refused_naming_file_and_line(tmp_path, part, needle):
+    (tmp_path / "object.yaml").write_text(f"name: thing\nmesh: thing.obj\nmass_kg: 0.1\nparts:\n  - {part}\n")
+    with pytest.raises(ConfigError, match=needle) as err:
+        load_config(tmp_path)
+    assert err.value.line == 5 and "object.yaml" in str(err.value), str(err.value)
 
 
 # the handle to the camera's left, right, towards it and (from above) in any direction: each must win
@@ -74,6 +88,7 @@ def test_a_visible_handle_wins(maker, yaw_deg, azimuth_deg, elevation_deg):
     turn = np.degrees(np.arccos(np.clip(_handle_world(est.best.T_W_O) @ _handle_world(truth), -1, 1)))
     assert errors["success"] and turn < 30, f"handle {turn:.0f} deg off, ADD {errors['error'] * 1e3:.1f} mm"
     assert est.best.part > 0, "the winning pose's handle is not where the handle is seen"
+    assert est.best.part_share > 0.2, f"only {est.best.part_share:.0%} of a visible handle confirmed"
     assert est.gap > 0.02, f"a visible handle is not a tie (gap {est.gap:.3f})"
 
 
@@ -86,6 +101,7 @@ def test_a_hidden_handle_is_a_near_tie_with_the_true_side_among_the_hypotheses(m
     assert any(found), "the hidden handle's true side is not among the hypotheses"
     assert est.gap < 0.02, f"a hidden handle reported as a clear winner (gap {est.gap:.3f})"
     assert abs(est.best.part) < 0.01, "evidence for a handle that cannot be seen"
+    assert est.best.part_share < 0.15, f"{est.best.part_share:.0%} of a hidden handle confirmed"
 
 
 def test_a_cube_is_not_taken_for_the_orange(maker):

@@ -5,6 +5,7 @@ training pose, and a repository without fr3."""
 from __future__ import annotations
 
 import os
+import random
 import shutil
 import subprocess
 import sys
@@ -25,6 +26,7 @@ from qdgrasp.platforms.loader import TEMPLATE_DIR
 from qdgrasp.platforms.registry import GRIPPER_KINDS, IK_BACKENDS, PROTOCOLS, IkBackend, Protocol
 from qdgrasp.platforms.report import findings, inertia_findings
 from qdgrasp.platforms.transports.links import JointLcmClient, JointLcmServer, open_link
+from qdgrasp.platforms.transports.network import free_udp_port
 from qdgrasp.skills.cli import build_parser, main
 from qdgrasp.yamlio import load_yaml
 
@@ -119,7 +121,7 @@ def _tagged(url: str, robot_id=7):
 
 
 def test_a_registered_protocol_is_validated_by_its_model_and_carries_real_bytes(tmp_path, tagged):
-    port = 20000 + os.getpid() % 30000
+    port = free_udp_port(random.Random(os.getpid()))
     url = f"udpm://239.255.76.67:{port}?ttl=0"
     p = load_platform(make_platform(tmp_path, "tagged", _tagged(url)))
     cfg = p.config.driver.transports["arm"]

@@ -4,6 +4,7 @@ perception/presence.json), while a present one is still found; torch's threads a
 
 from __future__ import annotations
 
+import json
 import time
 
 import numpy as np
@@ -15,6 +16,7 @@ from py_trees.common import Status
 from qdgrasp.errors import ConfigError, PerceptionError
 from qdgrasp.objects import load_object, rest_pose
 from qdgrasp.perception.locate import locate
+from qdgrasp.perception.presence import FEATURES, calibration, presence_score, vector
 from qdgrasp.platforms import load_platform
 from qdgrasp.sim.camera import render
 from qdgrasp.skills.bench.scenes import SceneMaker, look_at
@@ -117,6 +119,42 @@ def test_a_target_out_of_view_is_not_found_and_a_present_one_is(maker):
         locate(frame, "mug")
     est = locate(frame, "pudding_box")
     assert np.linalg.norm(est.best.T_W_O[:2, 3] - [0.55, -0.1]) < 0.05
+
+
+ABOVE, SIDE = dict(eye=(0.6, 0.02, 0.75), at=(0.55, 0.0, 0.0)), dict(eye=(1.05, 0.1, 0.2), at=(0.55, 0.0, 0.05))
+
+
+# seen from above, a mug's or a bowl's inside is too low above the table to be segmented: scored against the bare
+# region, the model's own inside counted against it and a present mug was lost (its agreement 0.45-0.56)
+@pytest.mark.parametrize("name, view", [("mug", ABOVE), ("bowl", ABOVE), ("mug", SIDE), ("bowl", SIDE)])
+def test_a_present_target_is_found_from_above_and_from_the_side(maker, name, view):
+    frame = _frame(maker, {name: (0.55, 0.0, 0.5), "cracker_box": (0.5, 0.25, 0.2)}, **view)
+    est = locate(frame, name)
+    assert np.linalg.norm(est.best.T_W_O[:2, 3] - [0.55, 0.0]) < 0.05
+    assert est.stats["presence"] >= calibration()["threshold"]
+
+
+@pytest.mark.parametrize("view", [ABOVE, SIDE])
+@pytest.mark.parametrize("asked, there", [("mug", "bowl"), ("bowl", "mug"), ("mug", "tomato_soup_can")])
+def test_an_absent_target_is_not_found_from_above_and_from_the_side(maker, asked, there, view):
+    frame = _frame(maker, {there: (0.55, 0.0, 0.5), "cracker_box": (0.5, 0.25, 0.2)}, **view)
+    with pytest.raises(PerceptionError, match="not in view"):
+        locate(frame, asked)
+
+
+def test_a_declared_part_not_seen_counts_against_presence_and_an_object_without_one_is_not_penalised():
+    f = dict.fromkeys(FEATURES, 1.0)
+    missing = {share: vector({**f, "part_share": share})["part_missing"] for share in (None, 1.2, 0.7, 0.0, -0.3)}
+    assert missing == pytest.approx({None: 0.0, 1.2: 0.0, 0.7: 0.3, 0.0: 1.0, -0.3: 1.0})
+    model = {"weights": {"part_missing": -1.0}, "bias": 0.0}  # a model that reads it: a handle nowhere lowers it
+    assert presence_score({**f, "part_share": 0.0}, model) < presence_score({**f, "part_share": 0.8}, model)
+
+
+def test_a_malformed_calibration_names_the_file(tmp_path):
+    bad = tmp_path / "presence.json"
+    bad.write_text(json.dumps({"weights": {"log_size": 1.0}, "bias": 0.0, "threshold": 0.5}))
+    with pytest.raises(ConfigError, match=r"presence\.json.*log_size"):
+        calibration(bad)
 
 
 # -- threads -----------------------------------------------------------------------------------------------------

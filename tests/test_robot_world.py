@@ -18,7 +18,7 @@ from qdgrasp.platforms import available, load_platform
 from qdgrasp.platforms.transports.images import SceneListener, scene_url
 from qdgrasp.sim.process import SimServerProcess, private_endpoints
 from qdgrasp.skills.mission import Executive, Mission, check_mission, load_mission
-from qdgrasp.skills.mission.session import reachable_pose
+from qdgrasp.skills.mission.session import reachable_pose, robot_world
 
 
 def _with_mug_and_camera() -> list[str]:
@@ -30,14 +30,12 @@ def _with_mug_and_camera() -> list[str]:
 
 
 def _robot_mission(platform, camera: str) -> Mission:
-    world = {"kind": "robot", "camera": camera, "camera_source": {"kind": "lcm"}}
-    for t in platform.config.driver.transports.values():  # the endpoints the robot side (here: a sim-server) uses
-        if t.kind == "lcm":
-            world["lcm_url"] = t.url
-        else:
-            world["can_channel"], world["can_interface"] = t.channel, t.interface
     return Mission.model_validate(
-        {"platform": platform.name, "world": world, "tasks": [{"tree": "grasp", "params": {"object": "mug"}}]}
+        {
+            "platform": platform.name,
+            "world": robot_world(platform, camera),
+            "tasks": [{"tree": "grasp", "params": {"object": "mug"}}],
+        }
     )
 
 

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
 from qdgrasp.skills.grasp.repertoire import Repertoire, Trajectory
-from qdgrasp.skills.grasp.select import SelectionError, rank
+from qdgrasp.skills.grasp.select import SelectionError, rank, wilson
 
 
 def _rep():
@@ -63,3 +65,22 @@ def test_errors():
         rank(rep, np.ones(5, bool), "vibes")
     with pytest.raises(SelectionError, match="4 verdicts"):
         rank(rep, np.ones(4, bool))
+
+
+def test_robust_ranks_by_score_and_unscored_trajectories_go_last():
+    rep = _rep()
+    assert rank(rep, np.ones(5, bool), "robust") == [2, 3, 0, 4, 1]
+    assert rank(rep, np.ones(5, bool)) == rank(rep, np.ones(5, bool), "quality")  # quality is the default
+    unscored = Repertoire(
+        rep.platform, rep.object, rep.T_W_Osim, [replace(t, robustness=float("nan")) for t in rep.trajectories]
+    )
+    assert rank(unscored, np.ones(5, bool), "robust") == rank(unscored, np.ones(5, bool), "quality")  # no scores
+
+
+def test_wilson_interval():
+    lo, hi = wilson([0.0, 0.5, 1.0, float("nan")], 10)
+    np.testing.assert_allclose(lo[:3], [0.0, 0.2366, 0.7225], atol=1e-4)
+    np.testing.assert_allclose(hi[:3], [0.2775, 0.7634, 1.0], atol=1e-4)
+    assert np.isnan(lo[3]) and np.all(np.isnan(wilson([0.5], 0)[0]))
+    lo20, hi20 = wilson([0.5], 40)
+    assert lo20[0] > lo[1] and hi20[0] < hi[1]  # more trials, a tighter interval

@@ -23,7 +23,8 @@ import qdgrasp.platforms.kinematics.chain  # noqa: F401  (sets numba's threads)
 from qdgrasp.perception.threads import torch
 print(json.dumps({"numba": numba.get_num_threads(), "torch": torch.get_num_threads(),
                   "interop": torch.get_num_interop_threads(), "wait": os.environ.get("OMP_WAIT_POLICY"),
-                  "blocktime": os.environ.get("KMP_BLOCKTIME"), "cores": len(os.sched_getaffinity(0))}))
+                  "blocktime": os.environ.get("KMP_BLOCKTIME"), "cores": len(os.sched_getaffinity(0)),
+                  "report_env": os.environ.get("QDGRASP_THREADS_REPORT")}))
 """
 POLICY_ENV = ("OMP_WAIT_POLICY", "KMP_BLOCKTIME", "NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "QDGRASP_")
 
@@ -66,3 +67,13 @@ def test_a_bad_override_names_the_variable(monkeypatch, env, value):
     monkeypatch.setenv(env, value)
     with pytest.raises(ConfigError, match=env):
         threads.numba_threads() if env == threads.NUMBA_ENV else threads.torch_threads()
+
+
+def test_a_process_reports_the_counts_its_pools_ran_with_and_its_children_do_not(tmp_path):
+    # bench/all.py records what each benchmark process ran with, not what the harness expects it to
+    report = tmp_path / "threads.json"
+    got = probe(QDGRASP_THREADS_REPORT=str(report), QDGRASP_NUMBA_THREADS="1")
+    ran = json.loads(report.read_text())
+    assert (ran["numba_threads"], ran["torch_threads"], ran["torch_interop_threads"]) == (1, 1, 1)
+    assert ran["OMP_WAIT_POLICY"] == "PASSIVE" and ran["cores"] == got["cores"]
+    assert got["report_env"] is None  # taken out of the environment: a pool worker would overwrite the report

@@ -157,8 +157,6 @@ def test_replay_of_the_recorded_poses_succeeds(can_evaluator):
     ev = can_evaluator.evaluate(_top_down_genome(can_evaluator))
     again = can_evaluator.replay(ev.tcp_poses, ev.closing_index, ev.synergy)
     assert again.success, again.reason
-    rob = can_evaluator.robustness(ev.tcp_poses, ev.closing_index, ev.synergy, 4, np.random.default_rng(0))
-    assert 0.0 <= rob <= 1.0
 
 
 # -- the ME-scs rules -------------------------------------------------------------------------------------------------
@@ -332,7 +330,7 @@ SHIPPED = sorted(f for folder in discover().values() for f in (folder / "reperto
 @pytest.mark.parametrize("path", SHIPPED, ids=[f"{p.parent.parent.name}-{p.stem}" for p in SHIPPED])
 def test_shipped_repertoire_replays(path):
     platform = path.parent.parent.name
-    rep = Repertoire.load(path, platform=platform, obj=path.stem)
+    rep = Repertoire.load(path, platform=platform, obj=path.stem.split("@")[0])  # <obj>@<face>.npz: a resting face
     assert len(rep) >= 100, "a shipped repertoire keeps at least 100 verified trajectories"
     assert len(rep.cells()) >= 100, "in distinct descriptor cells"
     ev = Evaluator.at_repertoire(rep)
@@ -348,3 +346,26 @@ def test_shipped_repertoire_replays(path):
     finally:
         ev.close()
     assert wins / len(sample) >= 0.9
+
+
+def test_a_chunk_gives_the_same_results_after_other_chunks_as_in_a_new_world():
+    # restoreState leaves the object's contact pairs with the history of the episodes since, so a genome's result
+    # depended on the genomes before it in its world (mug, 30 mutated successes in reverse order: another descriptor
+    # for 16, another quality for 10), and a seed's archive on how genomes were dealt to workers. Training's tasks
+    # (workers.chunks) start from a fresh world, so a task's results are the same whoever runs it after whatever.
+    from qdgrasp.skills.grasp.train.workers import CHUNK, evaluate_chunk
+
+    rep = Repertoire.load(ROOT / "platforms" / arm_name() / "repertoires" / "mug.npz")
+    parents = np.array([t.genome for t in rep.trajectories if t.genome is not None][:CHUNK])
+    genomes = mutate(np.vstack([parents, parents]), np.random.default_rng(0), 0.5, 0.3)  # near grasps: contacts
+    key = lambda e: (e.success, e.reason, e.quality, None if e.descriptor is None else tuple(e.descriptor))  # noqa: E731
+    used, new = Evaluator(arm_name(), "mug"), Evaluator(arm_name(), "mug")
+    try:
+        evaluate_chunk(used, genomes[:CHUNK])
+        after = [key(e) for e in evaluate_chunk(used, genomes[CHUNK:])]
+        alone = [key(e) for e in evaluate_chunk(new, genomes[CHUNK:])]
+    finally:
+        used.close()
+        new.close()
+    assert any(k[0] for k in after) or any(k[3] is not None for k in after)  # episodes that touched the mug
+    assert after == alone

@@ -8,7 +8,8 @@ params:
   attempts: {type: int, default: 4, doc: trajectories planned per look at the scene}
   looks: {type: int, default: 3, doc: detections tried before giving up}
   regrasps: {type: int, default: 3, doc: grasps tried (each after a fresh look)}
-  strategy: {type: str, default: quality, doc: "quality | robust | diverse"}
+  sim_check: {type: str, default: auto, doc: "auto (on in simulation worlds) | on | off: the top candidates replayed in a physics copy of the perceived scene first"}
+  strategy: {type: str, default: quality, doc: "quality | robust (robustness score, then quality) | diverse"}
 
 subtrees:
   perceive:
@@ -61,11 +62,14 @@ tree:
                             params: {object: "${object}", pose: "{pose}", hypotheses: "{hypotheses}"}
                           - behaviour: Adapt
                             inputs: {repertoire: "{repertoire}", pose: "{pose}", hypotheses: "{hypotheses}"}
-                            outputs: {adapted: "{adapted}"}
+                            outputs: {adapted: "{adapted}", face_repertoire: "{repertoire}"}  # the resting face's
                 - behaviour: Filter
                   inputs: {repertoire: "{repertoire}", adapted: "{adapted}", strategy: "${strategy}",
                            previous: "{tried}"}
                   outputs: {candidates: "{candidates}"}
+                - behaviour: SimCheck
+                  inputs: {repertoire: "{repertoire}", candidates: "{candidates}", mode: "${sim_check}"}
+                  outputs: {checked: "{candidates}"}
                 - retry:
                     name: next_trajectory
                     attempts: "${attempts}"

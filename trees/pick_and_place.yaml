@@ -4,6 +4,7 @@ params:
   object: {type: str, required: true}
   place: {type: list, required: true, doc: "[x, y] or [x, y, yaw] of the object on the table, world frame"}
   attempts: {type: int, default: 4}
+  strategy: {type: str, default: robust, doc: "robust (a grasp that survives disturbance, for the carry) | quality | diverse"}
 
 tree:
   sequence:
@@ -12,7 +13,7 @@ tree:
     children:
       - subtree: grasp
         name: grasp
-        params: {object: "${object}", attempts: "${attempts}"}
+        params: {object: "${object}", attempts: "${attempts}", strategy: "${strategy}"}
       - behaviour: MoveObject
         inputs: {plan: "{/grasp/plan}", pose: "{/grasp/pose}", place: "${place}"}
       - behaviour: ReturnHome

@@ -63,26 +63,28 @@ class Kinematics(abc.ABC):
         local: bool = True,
         checked: bool = False,
         iterations: int | None = None,
+        first_restart: int = 0,
     ) -> IKResult:
         """Many targets (B,4,4); ``q0`` is one seed (n,) for all or one per target (B,n); ``restarts`` as in ``ik``;
         ``local=False``: no perturbed restarts around the seed either (one descent from exactly ``q0``);
         ``checked=True``: the caller has validated targets and seeds (finite, rigid, the right shapes), which are not
         checked again (the filter's search makes thousands of small calls: the check cost more than the solve);
-        ``iterations``: per attempt, instead of ``ik.params.max_iterations`` (a descent that stalls near a limit)."""
+        ``iterations``: per attempt, instead of ``ik.params.max_iterations`` (a descent that stalls near a limit);
+        ``first_restart``: the restarts are the fixed restart seeds from this one on."""
         offsets = self.local if local else self.local[:0]
         params = None if iterations is None else self.params.model_copy(update={"max_iterations": int(iterations)})
         if checked:
             q0 = np.broadcast_to(q0, (len(T_targets), self.n)).copy()
-            return self._ik(T_targets, q0, self._restarts(restarts), offsets, params)
+            return self._ik(T_targets, q0, self._restarts(restarts, first_restart), offsets, params)
         T = self._check_targets(T_targets, single=False)
-        return self._ik(T, self._seed(q0, T.shape[0]), self._restarts(restarts), offsets, params)
+        return self._ik(T, self._seed(q0, T.shape[0]), self._restarts(restarts, first_restart), offsets, params)
 
-    def _restarts(self, count: int | None) -> np.ndarray:
+    def _restarts(self, count: int | None, first: int = 0) -> np.ndarray:
         if count is None:
-            return self.seeds
+            return self.seeds[first:]
         if count < 0:
             raise KinematicsError(f"{self.platform.name}: restarts must be >= 0; found {count}")
-        return self.seeds[:count]
+        return self.seeds[first : first + count]
 
     def beyond_reach(self, T_targets: np.ndarray) -> np.ndarray:
         """(B,) True where a target is certainly unreachable (a sound bound, no IK needed); backends without a

@@ -65,11 +65,11 @@ class Chain:
 
 @nb.njit(cache=True, fastmath=False)
 def fk_jac(placements, axes, revolute, tcp, T_W_B, q, T, J, scratch):
-    """TCP pose T (4,4) and Jacobian J (6,n) of one configuration, written in place; ``scratch`` (2n+3, 3)."""
+    """TCP pose T (4,4) and Jacobian J (6,n) of one configuration, written in place; ``scratch`` (2n+7, 3) (no
+    allocation here: this runs once per IK iteration)."""
     n = q.shape[0]
-    origins, zs, Rn = scratch[:n], scratch[n : 2 * n], scratch[2 * n :]
-    R = np.empty((3, 3))
-    p = np.empty(3)
+    origins, zs, Rn = scratch[:n], scratch[n : 2 * n], scratch[2 * n : 2 * n + 3]
+    R, p = scratch[2 * n + 3 : 2 * n + 6], scratch[2 * n + 6]
     for r in range(3):
         p[r] = T_W_B[r, 3]
         for c in range(3):
@@ -137,7 +137,7 @@ def fk_jac(placements, axes, revolute, tcp, T_W_B, q, T, J, scratch):
 
 def _fk_jac(placements, axes, revolute, tcp, T_W_B, q, T, J):
     for b in nb.prange(q.shape[0]):
-        fk_jac(placements, axes, revolute, tcp, T_W_B, q[b], T[b], J[b], np.empty((2 * q.shape[1] + 3, 3)))
+        fk_jac(placements, axes, revolute, tcp, T_W_B, q[b], T[b], J[b], np.empty((2 * q.shape[1] + 7, 3)))
 
 
 _fk_jac_batch = nb.njit(cache=True, parallel=True)(_fk_jac)

@@ -200,7 +200,7 @@ def _solve_one(
     q = np.empty(n)
     free = np.ones(n, np.bool_)
     A, L, y, Rd, w = np.empty((6, 6)), np.empty((6, 6)), np.empty(6), np.empty((3, 3)), np.empty(3)
-    scratch = np.empty((2 * n + 3, 3))
+    scratch = np.empty((2 * n + 7, 3))
     best = 1e300
     best_p, best_r = np.inf, np.inf
     total = 0

@@ -33,6 +33,12 @@ def channel(camera: str) -> str:
     return f"QDGRASP_RGBD_{camera.upper()}"
 
 
+def pose_channel(camera: str) -> str:
+    """The LCM channel of a wrist camera's pose at each frame: a ``lcmt_viewer_draw`` of one link named after the
+    camera, ``T_W_C`` of its optical frame, stamped with its frame's ``utime`` and sent just before it."""
+    return f"{channel(camera)}_POSE"
+
+
 SCENE_CHANNEL = "QDGRASP_SIM_SCENE"  # lcmt_viewer_draw of the simulated objects (the sim-server publishes it)
 
 

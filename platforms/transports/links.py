@@ -30,11 +30,16 @@ from qdgrasp.platforms.registry import PROTOCOLS, load_ref
 from qdgrasp.platforms.transports import sih_can
 from qdgrasp.platforms.transports.lcm_bus import LcmBus
 from qdgrasp.platforms.transports.lcmtypes.drake import lcmt_panda_command, lcmt_panda_status
-from qdgrasp.platforms.transports.lcmtypes.qdgrasp_lcm import lcmt_joint_command, lcmt_joint_status
+from qdgrasp.platforms.transports.lcmtypes.qdgrasp_lcm import lcmt_joint_command, lcmt_joint_fault, lcmt_joint_status
 from qdgrasp.platforms.transports.network import can_bus_kwargs, seal_can_socket
 from qdgrasp.platforms.transports.source import StatusGuard
 
 MODE_IDLE, MODE_MOVE, MODE_FAULT = 1, 2, 4
+#: a receive thread this far behind (s) counts as stuck: ages are judged on what it handled (see ``Link.silence``)
+RECEIVER_LAG_LIMIT = 1.0
+#: the robot side holds the arm when no command came for this long (s): the sim-server's watchdog; a driver whose
+#: own command stream paused this long has let the arm stop, and must not resume the trajectory further on
+COMMAND_TIMEOUT = 0.1
 _DRAKE_FAULT_MODES = {0: "other", 3: "guiding", 4: "reflex", 5: "user stopped", 6: "automatic error recovery"}
 
 
@@ -60,6 +65,8 @@ class Link:
 
     #: statuses per second a robot of this protocol sends at most (clients: a second publisher doubles it)
     STATUS_RATE = 1000.0
+    #: kept by the receive thread: the last moment every message that had arrived was handled
+    caught_up: float
 
     def __init__(self, n: int):
         self.n = n
@@ -93,14 +100,23 @@ class Link:
         self.latest = sample
         return True
 
+    def silence(self, now: float) -> float:
+        """How long the robot is known to have been silent: the newest status's age at the last moment the receive
+        thread had handled everything that had arrived. A receive thread kept from running (the GIL, the OS) knows
+        nothing newer, so its backlog is no silence of the robot; one stuck beyond ``RECEIVER_LAG_LIMIT`` is judged
+        on what it handled (then the process itself cannot see the robot)."""
+        stamp = self.latest.stamp
+        upto = now if now - self.caught_up > RECEIVER_LAG_LIMIT else min(now, self.caught_up)
+        return max(0.0, upto - stamp)
+
     def trouble(self, now: float, timeout: float, starved: bool = False) -> str:
         """'' while the status is fresh, from one robot and healthy; else why not. ``starved``: this process was
         not scheduled for a while, so an old status says nothing about the robot yet (ages are not judged)."""
         if self.fault is not None:
             return self.fault
         a = self.latest
-        if a is None or (not starved and now - a.stamp > timeout):
-            age = "none" if a is None else f"{(now - a.stamp) * 1e3:.0f} ms old"
+        if a is None or (not starved and self.silence(now) > timeout):
+            age = "none" if a is None else f"{self.silence(now) * 1e3:.0f} ms old"
             return f"status lost ({age}, limit {timeout * 1e3:.0f} ms)"
         if not a.healthy:
             return a.message
@@ -117,6 +133,10 @@ class _LcmLink(Link):
         self.bus = LcmBus(cfg.url, cfg.allow_network)
         self.rejected = self.bus.rejected
         self.where = f"{self.bus.url} {cfg.status_channel}"
+
+    @property
+    def caught_up(self) -> float:
+        return self.bus.caught_up
 
     def close(self) -> None:
         self.bus.close()
@@ -183,24 +203,35 @@ class DrakePandaServer(_LcmLink):
         self.bus.publish(self.cfg.status_channel, m)
 
 
+def fault_channel(status_channel: str) -> str:
+    """Where a ``joint`` robot side says why it reports kFault (``lcmt_joint_fault``, optional, same utime)."""
+    return f"{status_channel}_FAULT"
+
+
+FAULT_TEXT = 200  # characters of a fault reason kept: a reason, not a log
+
+
 class JointLcmClient(_LcmLink):
     def __init__(self, cfg: LcmTransport, n: int, lower=None, upper=None):
         super().__init__(cfg, n)
+        self._reason: tuple[int, str] | None = None  # (utime, text) of the last fault reason heard
         self.bus.subscribe(cfg.status_channel, lcmt_joint_status, self._on_status)
+        self.bus.subscribe(fault_channel(cfg.status_channel), lcmt_joint_fault, self._on_fault)
         self.bus.start()
+
+    def _on_fault(self, m: lcmt_joint_fault) -> bool:
+        self._reason = (m.utime, " ".join(m.reason.split())[:FAULT_TEXT])
+        return True
 
     def _on_status(self, m: lcmt_joint_status) -> bool:
         if m.num_joints != self.n:
             return False
         healthy = m.mode != lcmt_joint_status.kFault
+        why = "robot reports a fault"
+        if not healthy and self._reason is not None and self._reason[0] == m.utime and self._reason[1]:
+            why += f": {self._reason[1]}"  # sent just before this status, with its utime
         return self._accept(
-            JointSample(
-                np.array(m.position),
-                np.array(m.velocity),
-                time.monotonic(),
-                healthy,
-                "" if healthy else "robot reports a fault",
-            ),
+            JointSample(np.array(m.position), np.array(m.velocity), time.monotonic(), healthy, "" if healthy else why),
             m.utime * 1e-6,
         )
 
@@ -222,9 +253,14 @@ class JointLcmServer(_LcmLink):
             return False
         return self._accept(JointSample(np.array(m.position), np.array(m.velocity), time.monotonic()))
 
-    def publish(self, q, dq, q_des, dq_des, moving: bool, healthy: bool = True, **_) -> None:
+    def publish(self, q, dq, q_des, dq_des, moving: bool, healthy: bool = True, reason: str = "", **_) -> None:
+        """``reason``: why it is not healthy, sent just before the status on ``fault_channel``."""
         m = lcmt_joint_status()
         m.utime, m.num_joints = self._robot_utime(), self.n  # the robot's clock, as drake's robot_utime
+        if not healthy and reason:
+            f = lcmt_joint_fault()
+            f.utime, f.reason = m.utime, reason[:FAULT_TEXT]
+            self.bus.publish(fault_channel(self.cfg.status_channel), f)
         m.position, m.velocity, m.effort = list(map(float, q)), list(map(float, dq)), [0.0] * self.n
         m.mode = (MODE_MOVE if moving else MODE_IDLE) if healthy else MODE_FAULT
         self.bus.publish(self.cfg.status_channel, m)
@@ -249,14 +285,19 @@ class _SihLink(Link):
         self.where = f"{cfg.interface} {cfg.channel} id 0x{self.ids['status']:x}"
         self.seq = 0
         self.heartbeat: tuple[int, float] | None = None
+        self.caught_up = time.monotonic()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._read, name=f"can:{cfg.channel}", daemon=True)
         self._thread.start()
 
     def _read(self) -> None:
         while not self._stop.is_set():
+            t = time.monotonic()
             try:
-                msg = self.bus.recv(timeout=0.02)
+                msg = self.bus.recv(timeout=0.0)
+                if msg is None:  # nothing pending at t: all that arrived before t is handled
+                    self.caught_up = t
+                    msg = self.bus.recv(timeout=0.02)
             except can.CanError:
                 continue
             if msg is None or msg.is_error_frame:

@@ -37,6 +37,35 @@ def lcm_url(url: str, allow_network: bool = False) -> str:
     return urlunsplit(parts._replace(query=urlencode({**query, "ttl": "0"})))
 
 
+def free_udp_port(rng, span: int = 1, attempts: int = 200) -> int:
+    """A UDP port ``p`` with ``p .. p + span - 1`` all free on this host, below the kernel's ephemeral range: a port
+    there may be taken at any moment by a socket the kernel numbers itself (one without SO_REUSEADDR), and LCM's
+    bind then fails ("Address already in use"). Free is checked by binding each port without reuse."""
+    low, high = 20000, _ephemeral_start() - span
+    for _ in range(attempts):
+        port = rng.randrange(low, high)
+        if all(_udp_port_free(port + k) for k in range(span)):
+            return port
+    raise OSError(f"no {span} free UDP port(s) in {low}-{high} after {attempts} tries")
+
+
+def _ephemeral_start() -> int:
+    try:
+        with open("/proc/sys/net/ipv4/ip_local_port_range") as f:
+            return max(int(f.read().split()[0]), 21000)
+    except (OSError, ValueError, IndexError):
+        return 32768  # Linux's default range starts here
+
+
+def _udp_port_free(port: int) -> bool:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        try:
+            s.bind(("", port))
+        except OSError:
+            return False
+    return True
+
+
 def with_receive_buffer(url: str, size: int = 4 << 20) -> str:
     """``url`` with a larger kernel receive buffer (LCM's ``recv_buf_size``; the kernel caps it at
     ``net.core.rmem_max``): an image array is hundreds of kB in UDP fragments, which the 208 kB default drops."""

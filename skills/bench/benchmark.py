@@ -27,6 +27,7 @@ from qdgrasp.perception.geometry import model_geometry
 from qdgrasp.perception.icp import FINE_GATES, icp
 from qdgrasp.perception.locate import locate
 from qdgrasp.perception.metrics import SUCCESS_FRACTION, pose_errors
+from qdgrasp.perception.parts import part_of, part_votes
 from qdgrasp.perception.score import DepthAgreement
 from qdgrasp.perception.track import Tracker
 from qdgrasp.platforms import load_platform
@@ -117,15 +118,15 @@ def available_generators() -> tuple[str, ...]:
     return GENERATORS
 
 
-def _makers(generators, platform: str, camera: str, seed: int) -> dict:
+def _makers(generators, platform: str, camera: str, seed: int, objects: list[str] | None = None) -> dict:
     makers = {}
     for gen in generators:
         if gen == "pybullet":
-            makers[gen] = SceneMaker(load_platform(platform), camera, seed=seed)
+            makers[gen] = SceneMaker(load_platform(platform), camera, seed=seed, objects=objects)
         elif gen == "raycast":
             from qdgrasp.skills.bench.raycast import RaycastMaker
 
-            makers[gen] = RaycastMaker(seed=seed + 1)
+            makers[gen] = RaycastMaker(seed=seed + 1, objects=objects)
         else:
             raise QDGraspError(f"unknown scene generator '{gen}'; known: {', '.join(GENERATORS)}")
     return makers
@@ -136,7 +137,7 @@ def evaluate(scene, baselines: bool = True) -> dict:
     region's overlap with the target), Open3D single-shot and its 8 hypotheses rescored by depth agreement."""
     g = model_geometry(scene.target)
     truth = scene.frame.segmentation == scene.target_body
-    row = {"visible_px": int(truth.sum()), "symmetric": g.symmetric}
+    row = {"visible_px": int(truth.sum()), "symmetric": g.symmetric, "part_visible": part_visible(scene)}
     try:
         est = locate(scene.frame, scene.target)
         errs = [pose_errors(g, h.T_W_O, scene.T_W_O) for h in est.hypotheses]
@@ -178,6 +179,20 @@ def evaluate(scene, baselines: bool = True) -> dict:
     return row
 
 
+PART_VISIBLE = 0.25  # of a part's pixels at the true pose, the net share seen for the part to count as visible
+
+
+def part_visible(scene) -> bool | None:
+    """Whether the target's declared part (the mug's handle) is visible at its true pose (parts.py); None for an
+    object without one."""
+    found = part_of(model_geometry(scene.target))
+    if found is None:
+        return None
+    g = model_geometry(scene.target)
+    net, cover = part_votes(scene.frame, scene.T_W_O[None], g.points[found[1]], g.normals[found[1]])
+    return bool(net[0] >= PART_VISIBLE * max(cover[0], 1))
+
+
 def _roi(mask: np.ndarray) -> tuple[int, int, int, int]:
     ys, xs = np.nonzero(mask)
     m = max(10, int(0.5 * max(np.ptp(xs), np.ptp(ys))))
@@ -213,11 +228,12 @@ def run_benchmark(
     generators: tuple[str, ...] | None = None,
     baselines: bool = True,
     absent: bool = True,
+    objects: list[str] | None = None,
 ) -> dict:
     """Scenes alternate between ``generators`` (default: both where Open3D is installed); each gives one
-    present-target query and one absent-target one."""
+    present-target query and one absent-target one. ``objects``: the targets (default: the whole catalogue)."""
     generators = generators or available_generators()
-    makers = _makers(generators, platform, camera, seed)
+    makers = _makers(generators, platform, camera, seed, objects)
     rng = np.random.default_rng(seed)
     rows = []
     t_start = time.perf_counter()
@@ -328,6 +344,8 @@ def summarise(rows: list[dict], tracking: dict | None) -> dict:
     for r in rows:
         for facet in ("generator", "object", "mount", "upright"):
             by[facet][str(r[facet])].append(r)
+        if r.get("part_visible") is not None:  # the handle's side: is it decided when the handle is seen?
+            by["part"][f"{r['object']} part {'visible' if r['part_visible'] else 'hidden'}"].append(r)
     absent = [r["absent"] for r in rows if r.get("absent")]
     kinds = defaultdict(list)
     for a in absent:

@@ -73,7 +73,7 @@ class SceneMaker:
         n = int(rng.integers(0, 5)) if distractors is None else distractors
         others = list(rng.choice([o for o in catalogue() if o != target], n, replace=False)) if n else []
         placed: list[tuple[np.ndarray, float]] = []
-        bodies = {}
+        bodies, names = {}, []
         for k, name in enumerate([target, *others]):
             obj = load_object(name)
             radius = 0.5 * float(np.hypot(*np.sort(obj.extents)[1:]))
@@ -87,6 +87,7 @@ class SceneMaker:
             key = f"o{k}"
             bodies[key] = w.add_object(name, rest_pose(obj, xy=tuple(xy), yaw=rng.uniform(-np.pi, np.pi)), key=key)
             self._keys.append(key)
+            names.append(str(name))
         w.step(120)  # settle
         T = w.object_pose("o0")
         mount = mount or list(MOUNTS)[index % len(MOUNTS)]
@@ -101,8 +102,7 @@ class SceneMaker:
             frame = render(w.client, self.camera, T_W_C=look_at(eye, centre), noise="d435", rng=rng)
             if np.count_nonzero(frame.segmentation == bodies["o0"]) >= MIN_VISIBLE_PX:
                 break
-        others = [str(o) for o in others[: len(placed) - 1]]
-        return Scene(target, T, others, mount, distance, frame, bodies["o0"], frame.T_W_C)
+        return Scene(target, T, names[1:], mount, distance, frame, bodies["o0"], frame.T_W_C)
 
     def absent(self, scene: Scene, how: str) -> Frame | None:
         """A frame of ``scene`` in which its target is not seen: ``"removed"`` (the same camera after the target is

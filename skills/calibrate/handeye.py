@@ -1,6 +1,7 @@
-"""Solve the eye-to-hand problem: a world-fixed camera, a board rigidly carried by the arm.
+"""Solve the hand-eye problems: a world-fixed camera seeing a board carried by the arm (eye-to-hand, below), and a
+camera carried by the arm seeing a board on the table (eye-in-hand, ``solve_eye_in_hand``).
 
-For every view i, the chain world -> gripper -> board equals world -> camera -> board:
+Eye-to-hand: for every view i, the chain world -> gripper -> board equals world -> camera -> board:
 ``T_W_G[i] @ T_G_T = T_W_C @ T_C_T[i]``, with ``T_W_C`` (the camera) and ``T_G_T`` (the board on the gripper)
 unknown. OpenCV's ``calibrateRobotWorldHandEye`` solves the same AX = ZB form for a camera on the gripper; swapping
 the roles (its "camera" is our board, its "world" our camera) makes it solve ours. A least-squares refinement over
@@ -113,3 +114,95 @@ def _refine(X0, Y0, T_W_G, T_C_T, points):
 
     sol = least_squares(error, np.r_[_vector(X0), _vector(Y0)], loss="soft_l1", f_scale=0.005)
     return _matrix(sol.x[:6]), _matrix(sol.x[6:])
+
+
+@dataclass(frozen=True)
+class EyeInHand:
+    """A wrist camera's solution: the camera on its link ``T_L_C``, the board on the table ``T_W_T`` (a by-product),
+    and the residual (RMS over views of the predicted vs seen board pose)."""
+
+    T_L_C: np.ndarray
+    T_W_T: np.ndarray
+    residual_mm: float
+    residual_deg: float
+    views: int
+
+
+HAND_EYE_METHODS = {
+    "tsai": cv2.CALIB_HAND_EYE_TSAI,
+    "park": cv2.CALIB_HAND_EYE_PARK,
+    "horaud": cv2.CALIB_HAND_EYE_HORAUD,
+    "andreff": cv2.CALIB_HAND_EYE_ANDREFF,
+    "daniilidis": cv2.CALIB_HAND_EYE_DANIILIDIS,
+}
+
+
+def _check_views(T_W_L, T_C_T) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    A = [np.asarray(T, float) for T in T_W_L]
+    B = [np.asarray(T, float) for T in T_C_T]
+    if len(A) != len(B):
+        raise CalibrationError(f"{len(A)} arm poses but {len(B)} board poses: they must be paired")
+    if len(A) < MIN_VIEWS:
+        raise CalibrationError(f"{len(A)} views: at least {MIN_VIEWS} with different orientations are needed")
+    spread = max(np.linalg.norm(Rotation.from_matrix(T[:3, :3].T @ A[0][:3, :3]).as_rotvec()) for T in A)
+    if spread < np.radians(5):
+        raise CalibrationError(
+            f"the arm turned only {np.degrees(spread):.1f} deg between views: the camera pose is not determined; "
+            "use views at orientations at least 10 deg apart"
+        )
+    return A, B
+
+
+def hand_eye(T_W_L, T_C_T, method: str = "park") -> np.ndarray:
+    """OpenCV's ``calibrateHandEye`` (AX = XB) alone: ``T_L_C`` from paired link poses and board poses."""
+    A, B = _check_views(T_W_L, T_C_T)
+    R, t = cv2.calibrateHandEye(
+        [T[:3, :3] for T in A],
+        [T[:3, 3:4] for T in A],
+        [T[:3, :3] for T in B],
+        [T[:3, 3:4] for T in B],
+        method=HAND_EYE_METHODS[method],
+    )
+    X = np.eye(4)
+    X[:3, :3], X[:3, 3] = R, np.ravel(t)
+    return X
+
+
+def eye_in_hand_residuals(T_L_C, T_W_T, T_W_L, T_C_T) -> tuple[np.ndarray, np.ndarray]:
+    """Per view: translation (m) and rotation (rad) between the board pose predicted through the arm and the one
+    the camera saw."""
+    dt, dr = [], []
+    for A, B in zip(T_W_L, T_C_T, strict=True):
+        E = _inv(B) @ _inv(T_L_C) @ _inv(A) @ T_W_T
+        dt.append(np.linalg.norm(E[:3, 3]))
+        dr.append(np.linalg.norm(Rotation.from_matrix(E[:3, :3]).as_rotvec()))
+    return np.array(dt), np.array(dr)
+
+
+def solve_eye_in_hand(T_W_L, T_C_T, points: np.ndarray | None = None, method: str = "park") -> EyeInHand:
+    """The wrist camera: for every view i, ``T_W_L[i] @ T_L_C @ T_C_T[i] = T_W_T`` with the camera on its link
+    ``T_L_C`` and the board on the table ``T_W_T`` unknown. OpenCV's ``calibrateHandEye`` (``method``) gives the
+    start, the board follows as the mean of its per-view estimates, and a least-squares refinement over the board's
+    points in the camera frame (``points``, as ``solve_eye_to_hand``) weighs every view's evidence alike."""
+    A, B = _check_views(T_W_L, T_C_T)
+    X0 = hand_eye(A, B, method)
+    Z0 = _mean_pose([T @ X0 @ S for T, S in zip(A, B, strict=True)])
+    if points is None:
+        points = np.array([[0, 0, 0], [0.2, 0, 0], [0, 0.2, 0], [0.2, 0.2, 0]], float)
+    P = np.c_[points, np.ones(len(points))].T
+
+    def error(x):
+        inv_X, Z = _inv(_matrix(x[:6])), _matrix(x[6:])
+        return np.concatenate([((inv_X @ _inv(T) @ Z - S) @ P)[:3].ravel() for T, S in zip(A, B, strict=True)])
+
+    sol = least_squares(error, np.r_[_vector(X0), _vector(Z0)], loss="soft_l1", f_scale=0.005)
+    X, Z = _matrix(sol.x[:6]), _matrix(sol.x[6:])
+    dt, dr = eye_in_hand_residuals(X, Z, A, B)
+    return EyeInHand(X, Z, 1e3 * float(np.sqrt(np.mean(dt**2))), float(np.degrees(np.sqrt(np.mean(dr**2)))), len(A))
+
+
+def _mean_pose(Ts: list[np.ndarray]) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_matrix(np.stack([M[:3, :3] for M in Ts])).mean().as_matrix()
+    T[:3, 3] = np.mean([M[:3, 3] for M in Ts], axis=0)
+    return T

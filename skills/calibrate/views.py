@@ -1,5 +1,6 @@
-"""Arm poses for calibration: the board in the camera's view, facing it, at diverse orientations, every pose
-reachable within the joint limits and free of collision with the robot itself and the table.
+"""Arm poses for calibration: the board in the camera's view, facing it (a board on the flange before a fixed camera,
+``calibration_poses``, or a wrist camera above a board on the table, ``wrist_poses``), at diverse orientations,
+every pose reachable within the joint limits and free of collision with the robot itself and the table.
 
 Poses are drawn around the camera's approximate pose (the configured ``T_W_C``: a tape-measure guess is enough),
 so the views do not depend on the answer.
@@ -111,3 +112,59 @@ def _short_tour(qs: list[np.ndarray], start: np.ndarray) -> list[np.ndarray]:
         q = left.pop(i)
         tour.append(q)
     return tour
+
+
+WRIST_DEPTH = (0.3, 0.55)  # m from a wrist camera to the board on the table
+WRIST_TILT = np.radians(35)  # the line of sight off the board's normal, at most
+
+
+def wrist_poses(
+    platform,
+    camera: Camera,
+    board: Board,
+    T_W_plate: np.ndarray,
+    T_tcp_C: np.ndarray,
+    count: int,
+    *,
+    table_height: float = 0.0,
+    seed: int = 0,
+    attempts: int = 4000,
+) -> list[np.ndarray]:
+    """``count`` joint configurations, ordered for short moves, each putting a wrist camera (approximately at
+    ``T_tcp_C`` in the TCP frame) above the board's plate lying at ``T_W_plate``, looking down at it from up to
+    ``WRIST_TILT`` off its normal, the whole board in the image."""
+    rng = np.random.default_rng(seed)
+    kin = platform.kinematics()
+    checker = platform.collision()
+    checker.add_table(table_height)
+    inv_cam = np.linalg.inv(T_tcp_C)
+    up = T_W_plate[:3, 2]
+    found: list[np.ndarray] = []
+    for _ in range(attempts):
+        if len(found) == count:
+            break
+        aim = T_W_plate @ np.r_[rng.uniform(-0.03, 0.03, 2), 0.0, 1.0]
+        axis = np.cross(up, rng.normal(size=3))
+        direction = Rotation.from_rotvec(axis / np.linalg.norm(axis) * rng.uniform(0, WRIST_TILT)).apply(up)
+        eye = aim[:3] + direction * rng.uniform(*WRIST_DEPTH)
+        T_W_C = np.eye(4)
+        z = (aim[:3] - eye) / np.linalg.norm(aim[:3] - eye)
+        x = np.cross(z, rng.normal(size=3))  # any roll about the line of sight
+        x /= np.linalg.norm(x)
+        T_W_C[:3, :3] = np.c_[x, np.cross(z, x), z]
+        T_W_C[:3, 3] = eye
+        if not board_in_view(camera, T_W_C, T_W_plate, board):
+            continue
+        start = found[-1] if found else platform.home
+        res = kin.ik(T_W_C @ inv_cam, q0=start, restarts=8)
+        if not res.success or checker.in_collision(res.q):
+            continue
+        if any(np.max(np.abs(res.q - q)) < 0.15 for q in found):
+            continue
+        found.append(res.q)
+    if len(found) < count:
+        raise CalibrationError(
+            f"found {len(found)} of {count} reachable, collision-free poses showing the board on the table to the "
+            f"wrist camera in {attempts} tries: is the board within reach, and the camera's T_L_C roughly right?"
+        )
+    return _short_tour(found, platform.home)

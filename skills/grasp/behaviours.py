@@ -21,6 +21,7 @@ from qdgrasp.skills.grasp.adapt import AdaptError
 from qdgrasp.skills.grasp.flow import AdaptedSet, Candidates, Located, Tried, frozen
 from qdgrasp.skills.grasp.repertoire import Repertoire, RepertoireError, mission_repertoire
 from qdgrasp.skills.grasp.scene import mission_scene
+from qdgrasp.skills.grasp.select import DEFAULT_STRATEGY
 from qdgrasp.skills.tree import Failure, Leaf, Port, register
 
 if TYPE_CHECKING:  # the leaves import what they compute with when they run: loading a tree stays light (no torch)
@@ -235,27 +236,32 @@ class SelectRepertoire(SkillLeaf):
 @register("Adapt")
 class Adapt(SkillLeaf):
     """Rigidly move every repertoire trajectory to each pose hypothesis (eq. 3), after choosing the symmetric
-    equivalent nearest the training pose."""
+    equivalent nearest the training pose. The repertoire is the one for the face the object rests on (from the best
+    hypothesis, ``objects.faces.face_of``), written to ``face_repertoire`` for the later steps."""
 
     inputs: ClassVar = {
         "repertoire": Port(Repertoire, required=True),
         "pose": Port(np.ndarray, required=True),
         "hypotheses": Port(np.ndarray),
     }
-    outputs: ClassVar = {"adapted": Port(AdaptedSet, required=True)}
+    outputs: ClassVar = {
+        "adapted": Port(AdaptedSet, required=True),
+        "face_repertoire": Port(Repertoire, doc="the repertoire of the face the object rests on (bind it)"),
+    }
 
     def work(self, progress, cancelled):
+        from qdgrasp.skills.grasp.faces import repertoire_for_pose
         from qdgrasp.skills.grasp.feasible import adapt_to_hypotheses
 
-        rep: Repertoire = self.read("repertoire")
         poses = self.read("hypotheses")
         poses = np.asarray(self.read("pose"))[None] if poses is None else np.asarray(poses)
+        rep = repertoire_for_pose(self.ctx, self.read("repertoire"), poses[0], "face_repertoire" in self.bindings)
         try:
             adapted = adapt_to_hypotheses(rep, poses, self.ctx.table_height)
         except AdaptError as exc:
             raise Failure("bad_pose", str(exc)) from None
-        progress(f"{len(rep)} trajectories x {len(adapted)} pose hypotheses")
-        return {"adapted": adapted}
+        progress(f"{len(rep)} trajectories (face {rep.face}) x {len(adapted)} pose hypotheses")
+        return {"adapted": adapted, "face_repertoire": rep}
 
 
 @register("Filter")
@@ -266,7 +272,7 @@ class Filter(SkillLeaf):
     inputs: ClassVar = {
         "repertoire": Port(Repertoire, required=True),
         "adapted": Port(AdaptedSet, required=True),
-        "strategy": Port(str, default="quality"),
+        "strategy": Port(str, default=DEFAULT_STRATEGY),
         "keep": Port(int, default=10, doc="candidates handed to planning"),
         "previous": Port(Tried, doc="Plan's record for the last candidates: trajectories tried already go last"),
     }

@@ -14,6 +14,7 @@ CODES: dict[str, str] = {
     "no_pose": "no pose hypothesis explains the detected region",
     "track_lost": "the pose estimate does not hold over the tracking frames",
     "no_repertoire": "the platform has no repertoire for the object",
+    "no_face_repertoire": "the object rests on a face none of the platform's repertoires for it covers",
     "bad_pose": "the estimated object pose is impossible (under the table)",
     "no_feasible_trajectory": "no trajectory of the repertoire is feasible at the object's pose",
     "no_more_candidates": "every feasible trajectory was tried",
@@ -21,4 +22,6 @@ CODES: dict[str, str] = {
     "no_ik": "no inverse-kinematics solution for a target pose",
     "bad_trajectory": "a motion does not start where the arm is, or the driver rejected its samples",
     "grasp_failed": "the gripper closed on nothing, or the object stayed where it was",
+    "target_moved_away": "the object moved where no trajectory of the repertoire is feasible: look and plan again",
+    "sim_check_failed": "none of the candidates checked grasps in a physics copy of the perceived scene",
 }

@@ -5,7 +5,8 @@ grid in front of the robot; a pose scores the number of adapted trajectories the
 translation only (``grid`` x ``grid`` positions, counts 0..5) and translation + rotation (``grid/2`` squared
 positions x 2 rotations about y in [0, pi/6] x 3 about z in [0, 4 pi/3], counts 0..30), at each height. Then a random
 sample of the feasible adapted grasps is executed in simulation at its new pose, beside the same trajectories at
-``O_sim``: the grasp success rate the paper did not measure.
+``O_sim``: the grasp success rate the paper did not measure. At each pose the executed trajectory is the one the
+selection strategy (``quality`` by default) ranks first among the feasible.
 
 The grid is in the paper's frame: x lateral in [-0.4, 0.4], y pointing away from the robot in [0.2, 0.9], z up. The
 robot faces +x of its base frame, so a grid point maps to base = (y, -x, z) (``paper_to_base``), then to the world
@@ -33,6 +34,7 @@ from qdgrasp.skills.grasp.feasibility import FeasibilityFilter, FilterConfig
 from qdgrasp.skills.grasp.feasible import adapt_set, feasible_at
 from qdgrasp.skills.grasp.repertoire import Repertoire
 from qdgrasp.skills.grasp.scene import collision_scene
+from qdgrasp.skills.grasp.select import DEFAULT_STRATEGY, rank
 
 X_RANGE, Y_RANGE = (-0.4, 0.4), (0.2, 0.9)  # paper frame: x lateral, y away from the robot
 # paper axes as base-frame vectors (columns): paper x -> base -y, paper y -> base +x, z -> z; base = M @ paper
@@ -181,26 +183,33 @@ def plot_grid(res: GridResult, out: Path) -> Path:
     return path
 
 
-def execute_sample(platform_name: str, rep: Repertoire, examples: list, n: int, rng) -> dict:
-    """Run ``n`` feasible adapted grasps (object resting on the table, rotated about z only) in simulation, and the
-    same trajectories at ``O_sim``; return both success rates."""
+def execute_sample(
+    platform_name: str, rep: Repertoire, examples: list, n: int, rng, strategy: str = DEFAULT_STRATEGY
+) -> dict:
+    """At ``n`` random grid poses where the object rests on the table (moved, turned about z only) with a feasible
+    adapted trajectory, execute in simulation the one ``strategy`` ranks first among the feasible, and the same
+    trajectory at ``O_sim``; return both success rates."""
     from qdgrasp.skills.grasp.train.evaluate import Evaluator
 
-    on_table = [
-        e
-        for e in examples
-        if abs(e[0][2, 3] - rep.T_W_Osim[2, 3]) < 1e-9
-        and abs(e[0][2, 2] * rep.T_W_Osim[2, 2] + e[0][1, 2] * rep.T_W_Osim[1, 2]) > 0.999
-    ]
-    if not on_table:
-        return {"executed": 0}
-    pick = rng.choice(len(on_table), size=min(n, len(on_table)), replace=False)
+    by_pose: dict[bytes, tuple[np.ndarray, list[int]]] = {}
+    for T, k, _ in examples:
+        if (
+            abs(T[2, 3] - rep.T_W_Osim[2, 3]) < 1e-9
+            and abs(T[2, 2] * rep.T_W_Osim[2, 2] + T[1, 2] * rep.T_W_Osim[1, 2]) > 0.999
+        ):
+            by_pose.setdefault(T.tobytes(), (T, []))[1].append(k)
+    if not by_pose:
+        return {"executed": 0, "strategy": strategy}
+    poses = list(by_pose.values())
+    pick = rng.choice(len(poses), size=min(n, len(poses)), replace=False)
     home = Evaluator.at_repertoire(rep)
     adapted_ok = at_sim_ok = 0
     try:
         for i in pick:
-            T_W_O, k, _ = on_table[i]
-            t = rep.trajectories[k]
+            T_W_O, ks = poses[i]
+            feasible = np.zeros(len(rep), bool)
+            feasible[ks] = True
+            t = rep.trajectories[rank(rep, feasible, strategy, k=1)[0]]
             at_sim_ok += home.replay(t.tcp_poses, t.closing_index, t.synergy).success
             moved = np.linalg.inv(rep.T_W_Osim) @ T_W_O
             adapted_ok += home.replay(
@@ -208,7 +217,12 @@ def execute_sample(platform_name: str, rep: Repertoire, examples: list, n: int, 
             ).success
     finally:
         home.close()
-    return {"executed": len(pick), "success_adapted": adapted_ok / len(pick), "success_at_O_sim": at_sim_ok / len(pick)}
+    return {
+        "executed": len(pick),
+        "strategy": strategy,
+        "success_adapted": adapted_ok / len(pick),
+        "success_at_O_sim": at_sim_ok / len(pick),
+    }
 
 
 def run_experiment(
@@ -221,6 +235,7 @@ def run_experiment(
     execute: int = 20,
     seed: int = 0,
     progress=print,
+    strategy: str = DEFAULT_STRATEGY,
 ) -> dict:
     platform = load_platform(platform_name)
     out.mkdir(parents=True, exist_ok=True)
@@ -231,6 +246,7 @@ def run_experiment(
         "trajectories": trajectories,
         "heights": list(heights),
         "frame": FRAME_NOTE,
+        "strategy": strategy,
         "objects": {},
     }
     rows = []
@@ -275,7 +291,7 @@ def run_experiment(
                     f"{obj} {kind} z={h}: {100 * entry['grids'][-1]['feasible_fraction']:.1f}% feasible, "
                     f"{n_pairs} (trajectory, pose) pairs in {res.seconds:.1f} s -> {png}"
                 )
-        entry["execution"] = execute_sample(platform_name, rep, examples, execute, rng) if execute else {}
+        entry["execution"] = execute_sample(platform_name, rep, examples, execute, rng, strategy) if execute else {}
         progress(f"{obj} execution check: {entry['execution']}")
         summary["objects"][obj] = entry
     with open(out / "adaptation.csv", "w", newline="") as f:

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba as nb
 import numpy as np
 
 from qdgrasp.errors import KinematicsError
@@ -120,13 +121,18 @@ def motion_configs(q: np.ndarray, step: float) -> tuple[np.ndarray, np.ndarray]:
     """The configurations to check along waypoints ``q`` (M, n): the first waypoint, then for each next one the
     straight joint-space motion to it sampled at most ``step`` apart (ending on the waypoint); and for each
     configuration the index of the waypoint it leads to."""
-    n_seg = np.maximum(1, np.ceil(np.abs(np.diff(q, axis=0)).max(axis=1, initial=0) / step)).astype(int)
-    owner = np.concatenate([[0], np.repeat(np.arange(1, len(q)), n_seg)])
-    start = np.concatenate([[0], np.cumsum(n_seg)])[:-1]
-    frac = (np.arange(len(owner) - 1) - np.repeat(start, n_seg) + 1) / np.repeat(n_seg, n_seg)
-    prev = q[owner[1:] - 1]
-    configs = np.vstack([q[:1], prev + (q[owner[1:]] - prev) * frac[:, None]])
-    return configs, owner
+    configs, edge = _edge_configs(q[:-1], q[1:], step, from_child=False)
+    return np.vstack([q[:1], configs]), np.concatenate([[0], edge + 1])
+
+
+def _edge_configs(P: np.ndarray, Q: np.ndarray, step: float, from_child: bool) -> tuple[np.ndarray, np.ndarray]:
+    """The configurations ``motion_configs`` checks on each motion P[i] -> Q[i] (sampled at most ``step`` apart,
+    ending on Q[i], P[i] excluded), in order from P[i] or, ``from_child``, from Q[i] back; and each one's motion."""
+    n_seg = np.maximum(1, np.ceil(np.abs(Q - P).max(axis=1, initial=0) / step)).astype(int)
+    edge = np.repeat(np.arange(len(Q)), n_seg)
+    j = np.arange(len(edge)) - np.repeat(np.cumsum(n_seg) - n_seg, n_seg)  # 0 .. n_seg - 1 along each motion
+    frac = ((n_seg[edge] - j) if from_child else (j + 1)) / n_seg[edge]
+    return P[edge] + (Q - P)[edge] * frac[:, None], edge
 
 
 class FeasibilityFilter:
@@ -205,13 +211,21 @@ class FeasibilityFilter:
 
     # -- batched ------------------------------------------------------------------------------------------------
     def filter_batch(
-        self, trajectories: list[np.ndarray], closing: list[int], synergies: list[str], q_seed: np.ndarray | None = None
+        self,
+        trajectories: list[np.ndarray],
+        closing: list[int],
+        synergies: list[str],
+        q_seed: np.ndarray | None = None,
+        object_poses: np.ndarray | None = None,
     ) -> list[Verdict]:
-        """Verdicts for many adapted trajectories (each (M,4,4) world-frame TCP poses)."""
+        """Verdicts for many adapted trajectories (each (M,4,4) world-frame TCP poses). ``object_poses`` (B,4,4):
+        the pose of the scene's object (``object_body``) for each trajectory, so trajectories adapted to several
+        object poses share the IK batches (the collision checks run pose by pose, the object moved to each)."""
         check_trajectories(trajectories, closing, synergies, self.preshape)
         B = len(trajectories)
         if B == 0:
             return []
+        scenes = self._scenes(object_poses, B)
         by_length: dict[int, list[int]] = {}
         for b, T in enumerate(trajectories):
             by_length.setdefault(len(T), []).append(b)
@@ -266,22 +280,33 @@ class FeasibilityFilter:
                 q_all[alive[k]][i] = res.q[k]
             q_prev[alive[ok]] = res.q[ok]
             alive = alive[ok]
-        for b in range(B):
-            if verdicts[b] is not None:
-                continue
-            idx, close = kept[b]
-            v = self._collisions(q_all[b], idx, close, synergies[b])
-            verdicts[b] = v or Verdict(True, "feasible", "", -1, q_all[b], idx, close)
-        if self.cfg.search:
-            self._search(
-                verdicts,
-                [b for b in range(B) if not verdicts[b].feasible and not beyond[b]],
-                no_ik,
-                waypoints,
-                kept,
-                _BranchSearch(self, waypoints, lengths, [kept[b][1] for b in range(B)], synergies, q0),
-            )
+        search = _BranchSearch(self, waypoints, lengths, [kept[b][1] for b in range(B)], synergies, q0)
+        for pose, rows in scenes:
+            if pose is not None:
+                self.checker.move(self.object_body, pose)
+            for b in rows:
+                if verdicts[b] is not None:
+                    continue
+                idx, close = kept[b]
+                v = self._collisions(q_all[b], idx, close, synergies[b])
+                verdicts[b] = v or Verdict(True, "feasible", "", -1, q_all[b], idx, close)
+            if self.cfg.search:
+                rejected = [b for b in rows if not verdicts[b].feasible and not beyond[b]]
+                self._search(verdicts, rejected, no_ik, waypoints, kept, search)
         return verdicts
+
+    def _scenes(self, object_poses, B: int) -> list[tuple[np.ndarray | None, list[int]]]:
+        """The trajectories grouped by the object pose they are checked under (one group, no move, without poses)."""
+        if object_poses is None:
+            return [(None, list(range(B)))]
+        P = np.asarray(object_poses, dtype=float)
+        if self.object_body is None:
+            raise KinematicsError("filter: object_poses given, but the filter's scene has no object_body")
+        if P.shape != (B, 4, 4):
+            raise KinematicsError(f"filter: object_poses must have shape ({B}, 4, 4); found {P.shape}")
+        unique, which = np.unique(P.reshape(B, 16), axis=0, return_inverse=True)
+        which = which.ravel()
+        return [(unique[u].reshape(4, 4), [int(b) for b in np.flatnonzero(which == u)]) for u in range(len(unique))]
 
     def _search(self, verdicts, rows, no_ik, waypoints, kept, search: _BranchSearch) -> None:
         """Replace the verdicts of ``rows`` by feasible ones where the branch search finds a path: first over IK
@@ -289,37 +314,39 @@ class FeasibilityFilter:
         path found collides, again with the collision check on every motion pruning the branches. Where the fast
         pass found no IK solution at a waypoint, ``search_probe`` more random seeds are tried there first: if none
         solves it, no branch can pass it and the search is skipped."""
+        search.edges.clear()  # the motions judged are this scene's
         probe = [b for b in rows if no_ik[b] >= 0]
         if probe and self.cfg.search_probe:
             start = self.cfg.ik_restarts
             seeds = self.kin.seeds[start : start + self.cfg.search_probe]
-            T = waypoints[np.repeat(probe, len(seeds)), np.repeat(no_ik[probe], len(seeds))]
-            res = self.kin.ik_batch(
-                T,
-                np.tile(seeds, (len(probe), 1)),
-                restarts=0,
-                local=False,
-                checked=True,
-                iterations=self.cfg.search_iterations,
-            )
-            solvable = res.success.reshape(len(probe), len(seeds)).any(axis=1)
+            solvable = np.zeros(len(probe), bool)
+            if len(seeds):  # one descent per seed in turn, stopping at the first that converges
+                solvable = self.kin.ik_batch(
+                    waypoints[probe, no_ik[probe]],
+                    seeds[0],
+                    restarts=len(seeds) - 1,
+                    first_restart=start + 1,
+                    local=False,
+                    checked=True,
+                    iterations=self.cfg.search_iterations,
+                ).success
             hopeless = {b for b, ok in zip(probe, solvable, strict=True) if not ok}
             for b in hopeless:
                 verdicts[b] = self._noted(verdicts[b], f"nor from {len(seeds)} more random seeds")
             rows = [b for b in rows if b not in hopeless]
         retry = []
         for b, (paths, note) in zip(rows, search.run(rows, collide=False), strict=True):
-            if not self._accept(verdicts, b, paths, kept, search.synergies):
+            if not self._accept(verdicts, b, paths, kept, search):
                 (retry if paths else []).append(b)
                 verdicts[b] = self._noted(verdicts[b], note)
         for b, (paths, note) in zip(retry, search.run(retry, collide=True), strict=True):
-            if not self._accept(verdicts, b, paths, kept, search.synergies):
+            if not self._accept(verdicts, b, paths, kept, search):
                 verdicts[b] = self._noted(verdicts[b], note or "branch search: every path found collides")
 
-    def _accept(self, verdicts, b, paths, kept, synergies) -> bool:
+    def _accept(self, verdicts, b, paths, kept, search: _BranchSearch) -> bool:
         idx, close = kept[b]
         for q in paths:
-            if self._collisions(q, idx, close, synergies[b], name=False) is None:  # the one check, on the path found
+            if search.path_free(b, q):  # the one check, on the path found
                 verdicts[b] = Verdict(True, "feasible (branch search)", "", -1, q, idx, close)
                 return True
         return False
@@ -387,6 +414,8 @@ class _BranchSearch:
         self.waypoints, self.lengths, self.closing, self.synergies = waypoints, lengths, closing, synergies
         self.q_seed = q_seed
         self.collide = False
+        self.edges: dict[tuple, bool] = {}  # motion -> collision-free, in the current scene (``_key``)
+        self.first: dict[int, np.ndarray] = {}  # row -> its IK solutions at the first kept waypoint (``_first``)
 
     def run(self, rows: list[int], collide: bool) -> list[tuple[list[np.ndarray], str]]:
         """Per row: the joint paths (m, n) found (one per surviving branch at the last waypoint; [] if none) and, if
@@ -394,15 +423,10 @@ class _BranchSearch:
         if not rows:
             return []
         self.collide = collide
-        cfg, kin = self.cfg, self.kin
+        cfg = self.cfg
         rows = np.asarray(rows)
-        starts = np.vstack([self.q_seed[None], kin.seeds[: max(0, cfg.search_seeds - 1)], self._wrapped_seeds()])
-        item = np.repeat(rows, len(starts))
-        res = kin.ik_batch(
-            self.waypoints[item, 0], np.tile(starts, (len(rows), 1)), restarts=0, local=False, checked=True
-        )
-        ok = np.flatnonzero(res.success)
-        grown = (res.q[ok], item[ok], np.full(len(ok), -1), np.full(len(ok), collide))
+        q, item = self._first(rows)
+        grown = (q, item, np.full(len(q), -1), np.full(len(q), collide))
         layers = [self._pick(None, 0, grown)]
         reached = np.full(int(rows.max()) + 1, -1)
         reached[np.unique(layers[0].owner)] = 0
@@ -437,6 +461,23 @@ class _BranchSearch:
                 paths.append(np.array(path[::-1]))
             out.append((paths, ""))
         return out
+
+    def _first(self, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The IK solutions at the first kept waypoint of each row from the diverse starts, and their rows;
+        solved once per row (the search with collision pruning starts from the same ones)."""
+        cfg, kin = self.cfg, self.kin
+        new = [b for b in rows if b not in self.first]
+        if new:
+            starts = np.vstack([self.q_seed[None], kin.seeds[: max(0, cfg.search_seeds - 1)], self._wrapped_seeds()])
+            item = np.repeat(new, len(starts))
+            res = kin.ik_batch(
+                self.waypoints[item, 0], np.tile(starts, (len(new), 1)), restarts=0, local=False, checked=True
+            )
+            Q, ok = res.q.reshape(len(new), len(starts), -1), res.success.reshape(len(new), -1)
+            for j, b in enumerate(new):
+                self.first[b] = Q[j, ok[j]]
+        q = [self.first[b] for b in rows]
+        return np.vstack(q), np.repeat(rows, [len(x) for x in q])
 
     def _wrapped_seeds(self) -> np.ndarray:
         """For joints whose range exceeds 2 pi (the UR5's), the restart seeds (drawn within +-pi) never reach the
@@ -505,34 +546,81 @@ class _BranchSearch:
         return np.concatenate(parts, axis=1)
 
     def _free(self, P, Q, owner, k) -> np.ndarray:
-        """Whether each motion P[i] -> Q[i] (or the configuration Q[i] alone, P None) is collision-free, checked as
-        the filter checks it (``motion_configs``; contact with the object allowed from the closing waypoint on)."""
+        """Whether each motion P[i] -> Q[i] (or the configuration Q[i] alone, P None) to kept waypoint k (one for
+        all, or one each) is collision-free, checked as the filter checks it (``motion_configs``; contact with the
+        object allowed from the closing waypoint on). Each verdict is remembered for the scene (``edges``)."""
+        k = np.broadcast_to(k, len(Q))
+        keys = [self._key(None if P is None else P[i], Q[i], owner[i], k[i]) for i in range(len(Q))]
+        out = np.array([self.edges.get(key, True) for key in keys], bool)
+        todo = np.array([i for i, key in enumerate(keys) if key not in self.edges], int)
+        if todo.size == 0:
+            return out
         f, c = self.f, self.f.checker
-        out = np.ones(len(Q), bool)
         if P is None:
-            configs, edge = Q, np.arange(len(Q))
-        else:  # every edge sampled at once: n_seg steps of at most motion_step, ending on Q[i] (P[i] is checked)
-            n_seg = np.maximum(1, np.ceil(np.abs(Q - P).max(axis=1, initial=0) / f.cfg.motion_step)).astype(int)
-            edge = np.repeat(np.arange(len(Q)), n_seg)
-            # from Q back towards P: a collision at the child itself (the common case) is found first
-            frac = (n_seg[edge] - (np.arange(len(edge)) - np.repeat(np.cumsum(n_seg) - n_seg, n_seg))) / n_seg[edge]
-            configs = P[edge] + (Q - P)[edge] * frac[:, None]
-        start = np.searchsorted(edge, np.arange(len(Q)))
-        stop = np.searchsorted(edge, np.arange(len(Q)), side="right")
+            configs, edge = Q[todo], np.arange(len(todo))
+        else:  # from Q back towards P: a collision at the child itself (the common case) is found first
+            configs, edge = _edge_configs(P[todo], Q[todo], f.cfg.motion_step, from_child=True)
+        start = np.searchsorted(edge, np.arange(len(todo)))
+        stop = np.searchsorted(edge, np.arange(len(todo)), side="right")
         groups: dict[tuple[str, bool], list[int]] = {}
-        for i, b in enumerate(owner):
-            groups.setdefault((self.synergies[b], k >= self.closing[b]), []).append(i)
+        for t, i in enumerate(todo):
+            groups.setdefault(keys[i][:2], []).append(t)
         try:
             for (synergy, allowed), members in groups.items():
                 c.set_gripper(f.preshape[synergy])
                 if f.object_body is not None:
                     c.allow_contact(f.object_body, f.gripper_links, allowed=allowed)
-                for i in members:
-                    out[i] = c.first_collision(configs[start[i] : stop[i]]) < 0
+                if P is None:  # one configuration each: one call
+                    free = ~c.in_collision_batch(configs[members])
+                else:
+                    free = [c.first_collision(configs[start[t] : stop[t]]) < 0 for t in members]
+                for t, ok in zip(members, free, strict=True):
+                    out[todo[t]] = self.edges[keys[todo[t]]] = ok
         finally:
             if f.object_body is not None:
                 c.allow_contact(f.object_body, f.gripper_links, allowed=False)
         return out
+
+    def path_free(self, b: int, q: np.ndarray) -> bool:
+        """Whether the joint path q (m, n) through trajectory b's kept waypoints is collision-free: the filter's
+        check (``FeasibilityFilter._collisions``, the same configurations) with the motions already judged in this
+        scene taken as judged, the others checked in order, stopping at the first collision."""
+        keys = [self._key(None if i == 0 else q[i - 1], q[i], b, i) for i in range(len(q))]
+        if any(self.edges.get(key) is False for key in keys):
+            return False
+        todo = np.array([i for i, key in enumerate(keys) if key not in self.edges], int)
+        if todo.size == 0:
+            return True
+        f, c = self.f, self.f.checker
+        first = todo[:1] if todo[0] == 0 else todo[:0]  # the first waypoint: its configuration alone
+        rest = todo[len(first) :]
+        configs, edge = _edge_configs(q[rest - 1], q[rest], f.cfg.motion_step, from_child=False)
+        configs, edge = np.vstack([q[first], configs]), np.concatenate([first, rest[edge]])
+        c.set_gripper(f.preshape[self.synergies[b]])
+        allowed = np.array([keys[i][1] for i in edge], bool)
+        split = int(np.searchsorted(allowed, True))  # contact allowed from the closing waypoint on
+        try:
+            for lo, hi, allow in ((0, split, False), (split, len(edge), True)):
+                if lo == hi:
+                    continue
+                if f.object_body is not None:
+                    c.allow_contact(f.object_body, f.gripper_links, allowed=allow)
+                hit = c.first_collision(configs[lo:hi])
+                for i in np.unique(edge[lo : lo + hit if hit >= 0 else hi]):
+                    self.edges[keys[i]] = True
+                if hit >= 0:
+                    self.edges[keys[edge[lo + hit]]] = False  # the edges after it stay unjudged
+                    return False
+        finally:
+            if f.object_body is not None:
+                c.allow_contact(f.object_body, f.gripper_links, allowed=False)
+        return True
+
+    def _key(self, p: np.ndarray | None, q: np.ndarray, b: int, k: int) -> tuple:
+        """What a motion's collision verdict depends on in one scene: the gripper's pre-shape, whether contact with
+        the object is allowed, the two configurations."""
+        allowed = self.f.object_body is not None and bool(k >= self.closing[b])
+        return (self.synergies[b], allowed, b"" if p is None else p.tobytes(), q.tobytes())
 
     def _pick(self, prev: _Layer | None, k: int, grown, blocked=None) -> _Layer:
         """``_select`` over the candidates ``grown`` (``_grow``'s output), checking the pending motions for
@@ -554,31 +642,43 @@ class _BranchSearch:
     def _select(self, Q, owner, blocked=None) -> np.ndarray:
         """The indices of at most ``beam`` candidates per trajectory, in order, none within ``same_branch`` of an
         earlier candidate of the same trajectory or of a ``blocked`` (q, owner) node."""
-        nb = 0 if blocked is None else len(blocked[1])
-        if nb:
+        n_blocked = 0 if blocked is None else len(blocked[1])
+        if n_blocked:
             Q, owner = np.vstack([blocked[0], Q]), np.concatenate([blocked[1], owner])
-        order = np.argsort(owner, kind="stable")
-        o = owner[order]
-        first = np.searchsorted(o, o)  # start of each candidate's group
-        rank = np.arange(len(o)) - first
-        dup = np.zeros(len(o), bool)
-        width = int(rank.max(initial=-1)) + 1
-        groups = np.unique(first)
-        chunk = max(1, 2_000_000 // max(1, width * width * Q.shape[1]))
-        for g0 in range(0, len(groups), chunk):  # pairwise max-abs distances within each group, padded
-            gs = groups[g0 : g0 + chunk]
-            pad = np.full((len(gs), width, Q.shape[1]), 1e9)  # padding: far from everything
-            sel = np.isin(first, gs)
-            gi = np.searchsorted(gs, first[sel])
-            pad[gi, rank[sel]] = Q[order[sel]]
-            dist = np.abs(pad[:, :, None] - pad[:, None]).max(axis=-1)  # (g, w, w)
-            close = np.tril(dist <= self.cfg.same_branch, k=-1).any(axis=2)  # an earlier one within reach
-            dup[np.flatnonzero(sel)] = close[gi, rank[sel]]
-        keep = ~dup & (order >= nb)  # blocked nodes only suppress
-        kept_rank = np.cumsum(keep) - 1
-        new_group = np.r_[True, o[1:] != o[:-1]]
-        base = np.maximum.accumulate(np.where(new_group, np.arange(len(o)), 0))
-        before = np.concatenate([[0], np.cumsum(keep)])[base]
-        start_rank = kept_rank - before
-        keep &= start_rank < self.cfg.beam
-        return np.sort(order[keep]) - nb
+        Q, owner = np.ascontiguousarray(Q, dtype=float), np.asarray(owner, np.int64)
+        return np.flatnonzero(_beam(Q, owner, n_blocked, self.cfg.beam, self.cfg.same_branch)) - n_blocked
+
+
+@nb.njit(cache=True)
+def _beam(Q, owner, blocked, beam, tol):
+    """``_BranchSearch._select``'s mask: per owner, in order, a candidate within ``tol`` (max over joints) of any
+    earlier one of its owner (kept or not, blocked ones included: the first ``blocked`` rows) is a duplicate; of
+    the others, not blocked, the first ``beam`` are kept."""
+    N, n = Q.shape
+    order = np.argsort(owner, kind="mergesort")  # stable: each owner's candidates in their order
+    keep = np.zeros(N, np.bool_)
+    lo = 0
+    while lo < N:
+        hi = lo
+        while hi < N and owner[order[hi]] == owner[order[lo]]:
+            hi += 1
+        kept = 0
+        for a in range(lo, hi):
+            i = order[a]
+            dup = False
+            for c in range(lo, a):
+                j = order[c]
+                near = True
+                for d in range(n):
+                    if not abs(Q[i, d] - Q[j, d]) <= tol:
+                        near = False
+                        break
+                if near:
+                    dup = True
+                    break
+            if not dup and i >= blocked:
+                if kept < beam:
+                    keep[i] = True
+                kept += 1
+        lo = hi
+    return keep

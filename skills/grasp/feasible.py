@@ -51,9 +51,9 @@ def feasible_at(
 ) -> list[list[Verdict]]:
     """``verdicts[p][j]``: trajectory ``indices[j]`` (default: every adapted one) with the object at pose ``p``.
 
-    ``at``: object poses (4,4) or (P,4,4), adapted here, or an ``AdaptedSet`` adapted already. When the filter's
-    scene holds the object (``filt.object_body``) it is moved to each pose in turn; without one, every
-    (trajectory, pose) pair goes to the filter in one batch, trajectory-major.
+    ``at``: object poses (4,4) or (P,4,4), adapted here, or an ``AdaptedSet`` adapted already. Every (trajectory,
+    pose) pair goes to the filter in one batch; when the filter's scene holds the object (``filt.object_body``) it
+    is moved to each pose for the collision checks of that pose's pairs.
     """
     adapted = at if isinstance(at, AdaptedSet) else adapt_set(rep, at, indices)
     col = {k: j for j, k in enumerate(adapted.indices)}
@@ -63,13 +63,16 @@ def feasible_at(
         raise ValueError(f"feasible_at: trajectories {missing} were not adapted")
     closing = [rep.trajectories[k].closing_index for k in ks]
     synergies = [rep.trajectories[k].synergy for k in ks]
-    if filt.object_body is not None:
-        out = []
-        for p, T in enumerate(adapted.poses):
-            filt.checker.move(filt.object_body, T)
-            out.append(filt.filter_batch([adapted.tcp[p][col[k]] for k in ks], closing, synergies, q_seed=q_seed))
-        return out
     P = len(adapted)
+    if filt.object_body is not None:  # pose-major, the object moved to each pose for its trajectories' checks
+        flat = filt.filter_batch(
+            [adapted.tcp[p][col[k]] for p in range(P) for k in ks],
+            closing * P,
+            synergies * P,
+            q_seed=q_seed,
+            object_poses=np.repeat(adapted.poses, len(ks), axis=0),
+        )
+        return [flat[p * len(ks) : (p + 1) * len(ks)] for p in range(P)]
     flat = filt.filter_batch(
         [adapted.tcp[p][col[k]] for k in ks for p in range(P)],
         [c for c in closing for _ in range(P)],
@@ -116,11 +119,8 @@ def find_candidates(
             verdicts[at[k]] = v
     feasible = np.zeros((len(adapted), len(rep)), bool)
     feasible[0, list(adapted.indices)] = [v.feasible for v in verdicts]
-    alive = [int(k) for k in np.flatnonzero(feasible[0])]
-    progress(f"{len(alive)} of {len(rep)} trajectories feasible")
-    for h in range(1, len(adapted)):
-        vs = feasible_at(fast, rep, adapted.hypothesis(h), alive, q_seed=q_now)[0]
-        feasible[h, alive] = [v.feasible for v in vs]
+    progress(f"{int(feasible[0].sum())} of {len(rep)} trajectories feasible")
+    _support(fast, rep, adapted, feasible, strategy, keep, q_now)
     by_index = dict(zip(adapted.indices, verdicts, strict=True))
     try:
         order = rank(rep, feasible, strategy, k=keep)
@@ -131,6 +131,28 @@ def find_candidates(
     tried = set(previous.indices) if previous is not None else set()
     order = [i for i in order if i not in tried] + [i for i in order if i in tried]
     return Candidates(rep.object, adapted.best, tuple(Candidate(i, by_index[i]) for i in order))
+
+
+def _support(fast, rep, adapted, feasible, strategy, keep, q_now) -> None:
+    """Fill ``feasible[h]`` (h >= 1, the alternative hypotheses) for the trajectories feasible under the best one, as
+    far as the ranking's first ``keep`` need it. With "quality" and "robust" the ranking is support first, then a
+    fixed per-trajectory order (``rank`` of the best hypothesis alone), so the trajectories are checked in that
+    order, ``keep`` missing at a time, and the check stops once ``keep`` are feasible under every hypothesis: none
+    after them can rank before them. The rest keep the support of the best hypothesis alone; the first ``keep`` are
+    the ones checking all would give (tests/test_filter_mission.py). "diverse" orders the whole set: all checked."""
+    alive = [int(k) for k in np.flatnonzero(feasible[0])]
+    if len(adapted) == 1 or not alive:
+        return
+    lazy = strategy in ("quality", "robust")
+    todo = rank(rep, feasible[0], strategy) if lazy else alive
+    full, pos = 0, 0
+    while pos < len(todo) and not (lazy and full >= keep):
+        chunk = todo[pos : pos + (max(1, keep - full) if lazy else len(todo))]
+        pos += len(chunk)
+        others = AdaptedSet(adapted.object, adapted.poses[1:], adapted.indices, adapted.tcp[1:])
+        for h, vs in enumerate(feasible_at(fast, rep, others, chunk, q_seed=q_now), start=1):
+            feasible[h, chunk] = [v.feasible for v in vs]
+        full += int(feasible[:, chunk].all(axis=0).sum())
 
 
 def count_reasons(verdicts: list[Verdict]) -> str:

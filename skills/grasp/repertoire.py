@@ -37,6 +37,10 @@ class RepertoireError(QDGraspError):
     """A repertoire file is unreadable, of an unsupported version, or for another platform or object."""
 
 
+class NoFaceRepertoire(RepertoireError):
+    """The platform has repertoires for the object, but none for the face it rests on."""
+
+
 @dataclass(frozen=True)
 class Trajectory:
     tcp_poses: np.ndarray  # (M,4,4), world frame of the simulation (O_sim)
@@ -73,6 +77,22 @@ class Repertoire:
             idx = np.clip(np.floor((t.descriptor - lower) / (upper - lower) * shape).astype(int), 0, shape - 1)
             out.add(tuple(int(i) for i in idx))
         return out
+
+    @property
+    def face(self) -> int:
+        """The stable face (``objects.faces``) the object rested on in training: the header's ``face``, or, in files
+        from before faces were recorded, the face of ``T_W_Osim``."""
+        if "face" in self.meta:
+            return int(self.meta["face"])
+        from qdgrasp.objects.faces import face_of
+
+        return face_of(self.object, self.T_W_Osim)
+
+    def robustness_interval(self) -> tuple[np.ndarray, np.ndarray]:
+        """The 95 % Wilson interval of every trajectory's robustness (NaN where not measured)."""
+        from qdgrasp.skills.grasp.select import wilson
+
+        return wilson([t.robustness for t in self.trajectories], int(self.meta.get("robustness_trials") or 0))
 
     @property
     def synergies(self) -> list[str]:
@@ -247,10 +267,35 @@ def _check_arrays(path: Path, header: dict, arrays: dict[str, np.ndarray]) -> No
                     raise bad(f"'poses': pose {j - off[i]} of trajectory {i} is not rigid ({exc})") from None
 
 
-def find_repertoire(platform, obj: str) -> Repertoire:
-    """The repertoire shipped in ``platform``'s folder for object ``obj`` (``repertoires/<obj>.npz``)."""
+def repertoire_files(platform, obj: str) -> list[Path]:
+    """The files ``platform`` ships for ``obj``: ``<obj>.npz`` (any face, its header says which) and
+    ``<obj>@<face>.npz`` (one per further face)."""
+    folder = platform.folder / "repertoires"
+    main = [folder / f"{obj}.npz"] if (folder / f"{obj}.npz").is_file() else []
+    return main + sorted(folder.glob(f"{obj}@*.npz"), key=lambda p: p.stem)
+
+
+def find_repertoire(platform, obj: str, face: int | None = None) -> Repertoire:
+    """The repertoire shipped in ``platform``'s folder for object ``obj`` resting on ``face`` (None: the file
+    ``repertoires/<obj>.npz``, whatever face it covers). NoFaceRepertoire when the object has repertoires but not
+    for that face."""
     folder = platform.folder / "repertoires"
     path = folder / f"{obj}.npz"
+    files = repertoire_files(platform, obj)
+    if face is not None and files:
+        by_name = folder / f"{obj}@{face}.npz"
+        for f in [by_name] if by_name.is_file() else files:
+            rep = Repertoire.load(f, platform=platform.name, obj=obj)
+            if rep.face == face:
+                return rep
+        if by_name.is_file():
+            raise RepertoireError(f"{by_name}: covers face {rep.face}, not face {face} (misnamed file?)")
+        have = sorted(Repertoire.load(f).face for f in files)
+        raise NoFaceRepertoire(
+            f"platform '{platform.name}' has no repertoire for '{obj}' resting on its face {face} (faces covered: "
+            f"{', '.join(map(str, have))}); train one with: qdgrasp train --platform {platform.name} --object {obj} "
+            f"--face {face} --out {by_name}"
+        )
     if not path.exists():
         have = sorted(p.stem for p in folder.glob("*.npz")) if folder.is_dir() else []
         raise RepertoireError(
@@ -260,9 +305,10 @@ def find_repertoire(platform, obj: str) -> Repertoire:
     return Repertoire.load(path, platform=platform.name, obj=obj)
 
 
-def mission_repertoire(ctx: SkillContext, obj: str) -> Repertoire:
+def mission_repertoire(ctx: SkillContext, obj: str, face: int | None = None) -> Repertoire:
     """``find_repertoire`` for the mission's platform, loaded once per mission (kept in the context's cache)."""
     loaded = ctx.cache.setdefault("grasp.repertoires", {})
-    if obj not in loaded:
-        loaded[obj] = find_repertoire(ctx.platform, obj)
-    return loaded[obj]
+    key = obj if face is None else (obj, face)
+    if key not in loaded:
+        loaded[key] = find_repertoire(ctx.platform, obj, face)
+    return loaded[key]

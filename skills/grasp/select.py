@@ -9,6 +9,8 @@ from qdgrasp.errors import QDGraspError
 from qdgrasp.skills.grasp.repertoire import Repertoire
 
 STRATEGIES = ("quality", "robust", "diverse", "region")
+DEFAULT_STRATEGY = "quality"  # robust (``qdgrasp repertoire score``) beats it on some objects only
+Z95 = 1.959963984540054
 
 
 class SelectionError(QDGraspError):
@@ -25,7 +27,7 @@ def check_strategy(strategy: str) -> str:
 def rank(
     rep: Repertoire,
     feasible: np.ndarray,
-    strategy: str = "quality",
+    strategy: str = DEFAULT_STRATEGY,
     k: int | None = None,
     region: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> list[int]:
@@ -34,6 +36,7 @@ def rank(
     ``feasible`` (K,) bools or (H,K) for H pose hypotheses with hypothesis weights implied equal: then trajectories
     feasible under more hypotheses come first (ambiguity-aware), the strategy ordering the ties.
     ``region``: (lower, upper) corners of a box in the object frame; only first touches inside it qualify.
+    ``robust``: by robustness score (unmeasured last), then quality: on a repertoire without scores, as ``quality``.
     """
     check_strategy(strategy)
     F = np.atleast_2d(np.asarray(feasible, bool))
@@ -71,3 +74,14 @@ def _farthest_first(points: np.ndarray, quality: np.ndarray) -> np.ndarray:
         order.append(nxt)
         dist = np.minimum(dist, np.linalg.norm(points - points[nxt], axis=1))
     return np.array(order)
+
+
+def wilson(rate, n: int, z: float = Z95) -> tuple[np.ndarray, np.ndarray]:
+    """The Wilson score interval (95 % by default) of success rates measured over ``n`` trials each; NaN where a
+    rate is NaN (not measured) or ``n`` is 0."""
+    p = np.asarray(rate, float)
+    if n <= 0:
+        return np.full_like(p, np.nan), np.full_like(p, np.nan)
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return centre - half, centre + half

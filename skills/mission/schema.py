@@ -7,7 +7,8 @@ import math
 from pathlib import Path
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, Field, ValidationInfo, field_validator
+import numpy as np
+from pydantic import BaseModel, Field, ValidationInfo, field_validator, model_validator
 
 from qdgrasp.errors import ConfigError, NotFoundError
 from qdgrasp.platforms.config import AllowNetwork, CanInterface, lcm_url_problem
@@ -21,10 +22,80 @@ class Strict(BaseModel):
     model_config = STRICT
 
 
+MAX_CONVEYOR = 0.05  # m/s: the moving-object scenarios cover a conveyor up to 5 cm/s
+MAX_CIRCLE = 0.03  # m/s along the circle: "slow"
+PUSH_DISTANCE = (0.03, 0.08)  # m: a push displaces the object 3-8 cm ...
+MAX_PUSH_TURN = 45.0  # deg: ... and turns it up to 45 deg
+
+
+class Conveyor(Strict):
+    """Constant velocity along a line in the table plane, from where the object was placed."""
+
+    kind: Literal["conveyor"]
+    speed: Annotated[float, Field(ge=0, le=MAX_CONVEYOR, description="m/s, 0 to 0.05")]
+    direction: Annotated[float, Field(ge=-360, le=360, description="deg from the world x axis, about z")] = 0.0
+    lead: Annotated[float, Field(ge=0, le=60, description="s: the object starts this long upstream of its pose")] = 0.0
+
+    def path(self, rng: np.random.Generator):
+        from qdgrasp.sim.world import conveyor
+
+        return conveyor(self.speed, math.radians(self.direction), self.lead)
+
+
+class Circle(Strict):
+    """The object's origin on a circle through its placed pose (its orientation unchanged): a slow turntable."""
+
+    kind: Literal["circle"]
+    radius: Annotated[float, Field(gt=0, le=0.2, description="m")] = 0.05
+    speed: Annotated[float, Field(ge=0, le=MAX_CIRCLE, description="m/s along the circle")] = 0.01
+    direction: Annotated[float, Field(ge=-360, le=360, description="deg: from the pose towards the centre")] = 90.0
+
+    def path(self, rng: np.random.Generator):
+        from qdgrasp.sim.world import circle
+
+        return circle(self.radius, self.speed, math.radians(self.direction))
+
+
+class Push(Strict):
+    """One push at a random moment of the window: the object displaced ``distance`` and turned by ``turn``."""
+
+    kind: Literal["push"]
+    distance: Annotated[float, Field(ge=PUSH_DISTANCE[0], le=PUSH_DISTANCE[1], description="m, 0.03 to 0.08")]
+    turn: Annotated[float, Field(ge=-MAX_PUSH_TURN, le=MAX_PUSH_TURN, description="deg about z, at most 45")] = 0.0
+    direction: Annotated[float | None, Field(ge=-360, le=360, description="deg; default: random")] = None
+    window: list[float] = Field(
+        [1.0, 4.0], description="s of motion (the world's clock runs while the robot moves): when the push happens"
+    )
+    duration: Annotated[float, Field(gt=0, le=2, description="s the push takes")] = 0.3
+
+    @field_validator("window")
+    @classmethod
+    def _ordered(cls, v):
+        if len(v) != 2 or not (0 <= v[0] <= v[1] <= 600):
+            raise ValueError("expected [earliest, latest] seconds, 0 <= earliest <= latest <= 600")
+        return v
+
+    def path(self, rng: np.random.Generator):
+        """The push's moment (and its direction when not given) drawn from ``rng``: a seed fixes them."""
+        from qdgrasp.sim.world import push
+
+        at = float(rng.uniform(*self.window))
+        direction = (
+            math.radians(self.direction) if self.direction is not None else float(rng.uniform(-math.pi, math.pi))
+        )
+        return push(self.distance, math.radians(self.turn), direction, at, self.duration)
+
+
+ObjectMotion = Annotated[Conveyor | Circle | Push, Field(discriminator="kind")]
+
+
 class PlacedObject(Strict):
     name: str = Field(description="catalogue object")
     pose: Literal["random"] | list[float] = Field(
         "random", description="'random' (a random pose the platform's repertoire can reach) or [x, y, yaw]"
+    )
+    motion: ObjectMotion | None = Field(
+        None, description="simulation: scripted motion of the object (conveyor, circle or push) until it is grasped"
     )
 
     @field_validator("pose")
@@ -86,6 +157,13 @@ class World(Strict):
         if problem:
             raise ValueError(problem)
         return url
+
+    @model_validator(mode="after")
+    def _motion_in_sim(self):
+        moving = [o.name for o in self.objects if o.motion is not None]
+        if moving and self.kind != "sim":
+            raise ValueError(f"objects {moving} have a scripted motion: only world kind 'sim' moves objects")
+        return self
 
 
 class Task(Strict):

@@ -108,6 +108,18 @@ def mission_endpoints(platform: Platform, world) -> Platform:
     )
 
 
+def robot_world(platform: Platform, camera: str) -> dict:
+    """A ``world: robot`` section pointed at ``platform``'s endpoints, those a sim-server started with it serves,
+    with frames from the ``lcm`` camera source: the hardware configuration, the robot side simulated."""
+    world = {"kind": "robot", "camera": camera, "camera_source": {"kind": "lcm"}}
+    for t in platform.config.driver.transports.values():
+        if t.kind == "lcm":
+            world["lcm_url"] = t.url
+        else:
+            world["can_channel"], world["can_interface"] = t.channel, t.interface
+    return world
+
+
 def open_session(
     mission: Mission,
     gui: bool = False,
@@ -158,7 +170,19 @@ def camera_source_kind(mission: Mission) -> str:
 
 
 def open_camera(platform: Platform, mission: Mission, camera: str, kind: str, world=None):
-    """The mission's frame source of ``kind`` for the platform's camera ``camera`` (its intrinsics and ``T_W_C``)."""
+    """The mission's frame source of ``kind`` for the platform's camera ``camera`` (its intrinsics and ``T_W_C``),
+    passing only fresh frames (``perception.freshness``: the camera's limits; a mission's ``stale`` for lcm)."""
+    from qdgrasp.perception.freshness import fresh
+    from qdgrasp.perception.lcm_camera import STALE, WAIT
+
+    src, cam = mission.world.camera_source, platform.config.cameras[camera]
+    frames = _frame_source(platform, mission, camera, kind, world)
+    if kind == "lcm":
+        return fresh(frames, cam, camera, max_age=src.stale if src else STALE, first_timeout=WAIT)
+    return fresh(frames, cam, camera, rate=src.fps if kind == "realsense" else None)
+
+
+def _frame_source(platform: Platform, mission: Mission, camera: str, kind: str, world):
     src, w = mission.world.camera_source, mission.world
     if kind == "sim":
         from qdgrasp.sim.camera import SimCamera
@@ -177,7 +201,7 @@ def open_camera(platform: Platform, mission: Mission, camera: str, kind: str, wo
         from qdgrasp.perception.realsense import RealSenseCamera
 
         cam = platform.config.cameras[camera]
-        return RealSenseCamera(cam.T_W_C.matrix(), serial=src.serial, width=cam.width, height=cam.height, fps=src.fps)
+        return RealSenseCamera(cam.pose(), serial=src.serial, width=cam.width, height=cam.height, fps=src.fps)
     from qdgrasp.perception.recorded import RecordedCamera
 
     if not src.path:
@@ -210,7 +234,11 @@ def _open(
             world.add_object(name, T, key=name)
         world.step(120)
         poses = {name: world.object_pose(name) for name in poses}
-        driver = SimDriver(platform, world=world, realtime=gui or w.realtime)
+        for o in w.objects:  # scripted object motion (moving-object scenarios), from the settled pose
+            if o.motion is not None:
+                world.drive_object(o.name, o.motion.path(rng))
+        moving = any(o.motion is not None for o in w.objects)  # a moving object runs on the clock the camera sees
+        driver = SimDriver(platform, world=world, realtime=gui or w.realtime or moving)
     else:
         platform = mission_endpoints(platform, w)
         world = None

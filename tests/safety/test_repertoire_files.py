@@ -27,6 +27,11 @@ def _read(path: Path) -> tuple[dict, dict]:
     return json.loads(str(arrays.pop("header"))), arrays
 
 
+def _unhashed(header: dict) -> dict:
+    """The header as a version-1 file has it (no hash), so that a corruption meets the checks behind the hash."""
+    return {**{k: v for k, v in header.items() if k != "sha256"}, "version": 1}
+
+
 def _write(path: Path, header: dict, arrays: dict) -> Path:
     np.savez(path, header=np.array(json.dumps(header)), **arrays)
     return path
@@ -82,7 +87,7 @@ def test_a_corrupt_array_is_refused(tmp_path, case):
     (key, change), words = CORRUPTIONS[case]
     header, arrays = _read(shipped())
     arrays[key] = change(arrays[key])
-    path = _write(tmp_path / "mug.npz", header, arrays)
+    path = _write(tmp_path / "mug.npz", _unhashed(header), arrays)
     with pytest.raises(RepertoireError, match=r"mug\.npz") as info:
         Repertoire.load(path)
     assert words in str(info.value)
@@ -135,9 +140,10 @@ def test_the_writer_hashes_and_the_loader_checks_the_hash(tmp_path):
 
 
 @pytest.mark.parametrize("path", sorted(ROOT.glob("platforms/*/repertoires/*.npz")), ids=lambda p: p.stem)
-def test_shipped_version_1_files_pass_every_check_but_the_hash(path):
-    """The shipped files predate the hash: they are read after all the other checks (a decision, docs/safety.md)."""
+def test_shipped_files_are_hashed_or_pass_every_check_but_the_hash(path):
+    """Shipped files written since the hash carry it; older ones (version 1) are read after all the other checks (a
+    decision, docs/safety.md)."""
     header, _ = _read(path)
-    assert header["version"] == 1 and "sha256" not in header
-    rep = Repertoire.load(path, platform=path.parent.parent.name, obj=path.stem)
+    assert (header["version"] == 1 and "sha256" not in header) or (header["version"] >= 2 and "sha256" in header)
+    rep = Repertoire.load(path, platform=path.parent.parent.name, obj=path.stem.partition("@")[0])
     assert len(rep) >= 100

@@ -13,16 +13,18 @@ import numpy as np
 
 from qdgrasp.skills.grasp.repertoire import Repertoire, Trajectory
 from qdgrasp.skills.grasp.train.evaluate import Evaluator
+from qdgrasp.skills.grasp.train.robustness import score_repertoire
 from qdgrasp.skills.grasp.train.search import TrainResult
 
 
 def build_repertoire(
-    result: TrainResult, robustness_trials: int = 0, progress: Callable[[str], None] | None = None
+    result: TrainResult, robustness_trials: int = 0, progress: Callable[[str], None] | None = None, workers: int = 0
 ) -> tuple[Repertoire, dict]:
+    """The verified repertoire of a training run; with ``robustness_trials``, scored (``score_repertoire``, in
+    ``workers`` processes)."""
     cfg = result.config
-    fresh = Evaluator(cfg.platform, cfg.object, stance=cfg.stance, o_sim_xy=cfg.object_xy, o_sim_yaw=cfg.object_yaw)
+    fresh = Evaluator(cfg.platform, cfg.object, **cfg.scene)
     o_sim = {"object_xy": list(fresh.o_sim_xy), "object_yaw": fresh.o_sim_yaw}
-    rng = np.random.default_rng(cfg.seed + 1)
     kept, dropped = [], 0
     elites = result.archive.successes()
     try:
@@ -32,13 +34,10 @@ def build_repertoire(
             if not again.success:
                 dropped += 1
                 continue
-            rob = (
-                fresh.robustness(ev.tcp_poses, ev.closing_index, ev.synergy, robustness_trials, rng)
-                if robustness_trials
-                else float("nan")
-            )
             kept.append(
-                Trajectory(ev.tcp_poses, ev.synergy, ev.closing_index, e.quality, True, e.descriptor, rob, e.genome)
+                Trajectory(
+                    ev.tcp_poses, ev.synergy, ev.closing_index, e.quality, True, e.descriptor, float("nan"), e.genome
+                )
             )
             if progress:
                 progress(
@@ -53,9 +52,11 @@ def build_repertoire(
         "evaluations": result.evaluations,
         "seed": cfg.seed,
         "cell_size": cfg.cell_size,
-        "stance": cfg.stance,
+        "stance": "face" if cfg.face is not None else cfg.stance,
+        "face": fresh.face,
         **o_sim,
         "init": cfg.init,
+        "seed_from": cfg.seed_from,
         "encoding": cfg.encoding,
         "archive_shape": list(result.archive.shape),
         "archive_lower": result.archive.lower.tolist(),
@@ -63,10 +64,13 @@ def build_repertoire(
         "created": str(date.today()),
         "verified_replays": len(elites),
         "dropped_on_replay": dropped,
-        "robustness_trials": robustness_trials,
+        "robustness_trials": 0,
         "history": [list(map(float, h)) for h in result.history],
     }
-    return Repertoire(cfg.platform, cfg.object, result.T_W_Osim, kept, meta), {"kept": len(kept), "dropped": dropped}
+    rep = Repertoire(cfg.platform, cfg.object, result.T_W_Osim, kept, meta)
+    if robustness_trials:
+        rep = score_repertoire(rep, robustness_trials, workers, cfg.seed + 1, progress=progress)
+    return rep, {"kept": len(kept), "dropped": dropped}
 
 
 def verify_repertoire(rep: Repertoire, progress: Callable[[str], None] | None = None) -> tuple[Repertoire, list[int]]:

@@ -1,7 +1,9 @@
 """Evaluation of genomes in simulation: one persistent world per worker, the object resting at ``O_sim``.
 
 ``Evaluator`` is built from names only (platform, object, seed), so worker processes and Ray actors can rebuild it
-without pickling worlds; it is deterministic: the same genome always gives the same ``Evaluation``.
+without pickling worlds. An ``Evaluation`` is a function of the genome and of the episodes run in that world since
+``episode.fresh()`` (restoreState leaves contact history in place): training evaluates chunks from a fresh world
+(workers.py), so there a genome's result depends on its chunk only.
 """
 
 from __future__ import annotations
@@ -10,7 +12,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from qdgrasp.errors import ConfigError
 from qdgrasp.objects import load_object, rest_pose
+from qdgrasp.objects.faces import face_of
 from qdgrasp.platforms import load_platform
 from qdgrasp.sim.grasp_episode import GraspEpisode
 from qdgrasp.sim.world import World
@@ -66,6 +70,20 @@ def grasp_synergies(platform) -> tuple[str, ...]:
     return closing or tuple(g.synergy_names)
 
 
+def scene_of(rep) -> dict:
+    """The Evaluator's scene arguments for the scene ``rep`` was trained in (its object pose and how the object was
+    put down: a stance, or a stable face for ``stance: face``); files from before the pose was recorded: the
+    platform's training pose."""
+    meta = rep.meta
+    stance = meta.get("stance", "mesh")
+    return {
+        "o_sim_xy": meta.get("object_xy"),
+        "o_sim_yaw": meta.get("object_yaw"),
+        "stance": "mesh" if stance == "face" else stance,
+        "face": meta.get("face") if stance == "face" else None,
+    }
+
+
 class Evaluator:
     def __init__(
         self,
@@ -75,6 +93,7 @@ class Evaluator:
         o_sim_yaw: float | None = None,
         stance: str = "mesh",
         encoding: str = "compact",
+        face: int | None = None,
     ):
         self.platform = load_platform(platform)
         self.obj = load_object(obj)
@@ -83,19 +102,22 @@ class Evaluator:
         training = self.platform.config.training  # where this platform trains unless told otherwise
         self.o_sim_xy = tuple(map(float, training.object_xy if o_sim_xy is None else o_sim_xy))
         self.o_sim_yaw = float(training.object_yaw if o_sim_yaw is None else o_sim_yaw)
-        T = rest_pose(self.obj, self.o_sim_xy, self.o_sim_yaw, self.world.table_height, stance)
+        T = rest_pose(self.obj, self.o_sim_xy, self.o_sim_yaw, self.world.table_height, stance, face)
         self.world.add_object(self.obj.name, T)
         self.world.step(240)  # settle, then this is O_sim
         self.T_W_Osim = self.world.object_pose(self.obj.name)
+        self.face = face_of(self.obj, self.T_W_Osim)
+        if face is not None and self.face != face:
+            raise ConfigError(f"{obj} put on its face {face} rolled onto face {self.face} in the simulation")
         self.episode = GraspEpisode(self.world, self.obj.name)
-        self.space = genome_space(encoding, self.obj.bounds, grasp_synergies(self.platform))
+        # a face's lift goes up in the world; stance scenes keep the object's z, as their repertoires were trained
+        up_O = self.T_W_Osim[:3, :3].T @ [0.0, 0.0, 1.0] if face is not None else (0.0, 0.0, 1.0)
+        self.space = genome_space(encoding, self.obj.bounds, grasp_synergies(self.platform), up_O)
 
     @classmethod
     def at_repertoire(cls, rep) -> Evaluator:
-        """The scene a repertoire was trained in (its stance and object pose; files from before the pose was
-        recorded: the platform's training pose, then fixed at 0.55, 0)."""
-        meta = rep.meta
-        return cls(rep.platform, rep.object, meta.get("object_xy"), meta.get("object_yaw"), meta.get("stance", "mesh"))
+        """The scene a repertoire was trained in (``scene_of``)."""
+        return cls(rep.platform, rep.object, **scene_of(rep))
 
     def waypoints_W(self, genome: np.ndarray) -> tuple[list[np.ndarray], str]:
         A, P, L, synergy = self.space.decode(genome)
@@ -129,7 +151,8 @@ class Evaluator:
     ) -> Evaluation:
         """Execute a recorded trajectory (TCP poses, world frame) again: IK along it, then the same episode.
 
-        ``object_offset`` (4x4, object frame) perturbs where the object rests, for robustness scores.
+        ``object_offset`` (4x4, object frame) perturbs where the object rests, for robustness scores
+        (``robustness.py``).
         """
         q, path = self.platform.home, []
         for T in tcp_poses:
@@ -161,27 +184,6 @@ class Evaluator:
             ep.closing_index,
             ep.tcp_poses,
         )
-
-    def robustness(
-        self,
-        tcp_poses,
-        closing_index,
-        synergy,
-        n: int,
-        rng: np.random.Generator,
-        sigma_xy: float = 0.005,
-        sigma_deg: float = 0.2,
-    ) -> float:
-        """Success fraction of ``n`` replays with the object pose perturbed (x, y ~ N(0, 5 mm), Euler ~ N(0, 0.2°))."""
-        from scipy.spatial.transform import Rotation
-
-        wins = 0
-        for _ in range(n):
-            T = np.eye(4)
-            T[:2, 3] = rng.normal(0.0, sigma_xy, 2)
-            T[:3, :3] = Rotation.from_euler("xyz", rng.normal(0.0, np.radians(sigma_deg), 3)).as_matrix()
-            wins += self.replay(tcp_poses, closing_index, synergy, object_offset=T).success
-        return wins / max(n, 1)
 
     def close(self) -> None:
         self.world.close()

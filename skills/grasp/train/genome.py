@@ -11,7 +11,9 @@ Compact layout (13 genes):
   orientation has one encoding, unlike the published 3 Euler angles in [-2 pi, 2 pi]) applied to a top-down TCP;
 - 6-8: approach via-point: ``approach_min..approach_max`` behind the prehension pose along the TCP's z axis,
   plus a lateral offset of up to ``lateral`` in the TCP's x-y plane; same orientation as the prehension;
-- 9-11: lift via-point: ``lift_min..lift_max`` above the prehension point (object frame z), +-``lateral`` in x-y;
+- 9-11: lift via-point: ``lift_min..lift_max`` above the prehension point, +-``lateral`` across: "above" is
+  ``up_O``, world up in the object frame at ``O_sim`` (the object's z when it stands on its mesh's base; sideways
+  for a mug on its side, where lifting along the object's z would drag it over the table);
 - 12: synergy index.
 
 Published layout (19 genes): for approach, prehension and lift in turn, xyz mapped linearly into the object's box
@@ -77,11 +79,17 @@ class GenomeSpace(_Space):
     lateral: float = 0.03
     lift_min: float = 0.10
     lift_max: float = 0.25
+    up_O: tuple[float, float, float] = (0.0, 0.0, 1.0)  # world up in the object frame: the lift's direction
 
     @property
     def box(self) -> np.ndarray:
         """Where the prehension point lies: the descriptor grid's box."""
         return self.descriptor_box
+
+    @property
+    def R_up(self) -> np.ndarray:
+        """The lift's frame: z along ``up_O``, the identity when ``up_O`` is the object's z."""
+        return _z_to(np.asarray(self.up_O, float))
 
     def encode(
         self,
@@ -120,7 +128,7 @@ class GenomeSpace(_Space):
         A[:3, 3] = p + R @ np.array([g[7] * self.lateral, g[8] * self.lateral, -back])
         L = P.copy()
         up = self.lift_min + (g[9] + 1.0) / 2.0 * (self.lift_max - self.lift_min)
-        L[:3, 3] = p + np.array([g[10] * self.lateral, g[11] * self.lateral, up])
+        L[:3, 3] = p + self.R_up @ np.array([g[10] * self.lateral, g[11] * self.lateral, up])
         return A, P, L, self._synergy(g)
 
 
@@ -130,6 +138,7 @@ class EulerGenomeSpace(_Space):
 
     POSE_GENES = 18
     reach: float = 0.10  # via-points lie in the bounding box grown by this
+    up_O: tuple[float, float, float] = (0.0, 0.0, 1.0)  # world up in the object frame (``encode``'s lift)
 
     @property
     def box(self) -> np.ndarray:
@@ -147,7 +156,7 @@ class EulerGenomeSpace(_Space):
         R, p = prehension_O[:3, :3], prehension_O[:3, 3]
         angles = Rotation.from_matrix(R).as_euler("xyz") / (2.0 * np.pi)
         g = np.zeros(self.dim)
-        for i, x in enumerate((p - approach * R[:, 2], p, p + np.array([0.0, 0.0, lift]))):
+        for i, x in enumerate((p - approach * R[:, 2], p, p + lift * np.asarray(self.up_O, float))):
             g[6 * i : 6 * i + 3] = 2.0 * (x - lo) / (hi - lo) - 1.0
             g[6 * i + 3 : 6 * i + 6] = angles
         return self._with_synergy(g, synergy)
@@ -175,7 +184,20 @@ SPACES = {"compact": GenomeSpace, "published": EulerGenomeSpace}
 ENCODINGS = tuple(SPACES)
 
 
-def genome_space(encoding: str, bounds_O: np.ndarray, synergies: tuple[str, ...]) -> GenomeSpace | EulerGenomeSpace:
+def genome_space(
+    encoding: str, bounds_O: np.ndarray, synergies: tuple[str, ...], up_O=(0.0, 0.0, 1.0)
+) -> GenomeSpace | EulerGenomeSpace:
     if encoding not in SPACES:
         raise ValueError(f"unknown genome encoding '{encoding}'; choose one of {', '.join(ENCODINGS)}")
-    return SPACES[encoding](bounds_O, synergies)
+    up = np.asarray(up_O, float)
+    return SPACES[encoding](bounds_O, synergies, up_O=tuple(map(float, up / np.linalg.norm(up))))
+
+
+def _z_to(u: np.ndarray) -> np.ndarray:
+    """The smallest rotation taking z onto the unit vector ``u`` (exactly the identity for z itself)."""
+    z = np.array([0.0, 0.0, 1.0])
+    axis = np.cross(z, u)
+    s = float(np.linalg.norm(axis))
+    if s < 1e-12:
+        return np.eye(3) if u[2] > 0 else np.diag([1.0, -1.0, -1.0])
+    return Rotation.from_rotvec(axis / s * np.arctan2(s, float(u @ z))).as_matrix()

@@ -1,7 +1,9 @@
 """The QD search loop: ME-scs (success-greedy MAP-Elites), ME-rand and random sampling under the same budget.
 
 Population N per generation, Gaussian mutation (sigma 0.5) on 30% of the genes, clipped to [-1, 1], no crossover;
-re-initialisation after ``reinit_after`` generations without any success (Huber et al. 2023). Checkpoints every
+re-initialisation after ``reinit_after`` generations without any success (Huber et al. 2023). ``seed_from``: the
+first generations are another repertoire's genomes instead (``seed_genomes``), for faces where random genomes
+almost never grasp. Checkpoints every
 ``checkpoint_every`` evaluations; ``resume=True`` continues from the checkpoint exactly where it stopped.
 """
 
@@ -48,6 +50,8 @@ class TrainConfig:
     encoding: str = "compact"  # the genome: "compact" (non-redundant, object-relative) or "published" (18 genes)
     object_xy: tuple[float, float] | None = None  # where the object rests (m); None: the platform's training.object_xy
     object_yaw: float | None = None  # its yaw (rad); None: the platform's training.object_yaw
+    face: int | None = None  # the stable face it rests on (objects.faces), instead of ``stance``
+    seed_from: str | None = None  # a repertoire file whose genomes are the first population (``seed_genomes``)
 
     @property
     def scene(self) -> dict:
@@ -57,6 +61,7 @@ class TrainConfig:
             "encoding": self.encoding,
             "o_sim_xy": self.object_xy,
             "o_sim_yaw": self.object_yaw,
+            "face": self.face,
         }
 
     def __post_init__(self):
@@ -103,13 +108,17 @@ def train(cfg: TrainConfig, resume: bool = False, progress: Callable[[str], None
         archive.load_state(ck["archive"])
         rng.bit_generator.state = ck["rng"]
         evals, dry, history, elapsed0 = ck["evals"], ck["dry"], ck["history"], ck["elapsed"]
+    seeds = seed_genomes(cfg.seed_from, cfg, space.dim) if cfg.seed_from else np.zeros((0, space.dim))
     pool = make_pool(cfg.platform, cfg.object, cfg.workers, cfg.cluster, **scene)
     t0 = time.monotonic() - elapsed0
     last_ck = evals
     try:
         while evals < cfg.budget and not (cfg.target_cells and archive.n_success >= cfg.target_cells):
             n = min(cfg.population, cfg.budget - evals)
-            if cfg.algorithm == "random" or not archive.cells or dry >= cfg.reinit_after:
+            if evals < len(seeds):  # the seeds first, in order (a resumed run knows where it was from evals)
+                genomes = seeds[evals : evals + n]
+                n = len(genomes)
+            elif cfg.algorithm == "random" or not archive.cells or dry >= cfg.reinit_after:
                 genomes = space.random(rng, n)
                 if cfg.init == "topdown" and cfg.algorithm != "random":
                     genomes = space.with_orientation(genomes, _world_top_down(T_W_Osim, rng, n))
@@ -142,13 +151,37 @@ def train(cfg: TrainConfig, resume: bool = False, progress: Callable[[str], None
     return TrainResult(cfg, archive, T_W_Osim, evals, history)
 
 
+def seed_genomes(path: str, cfg: TrainConfig, dim: int) -> np.ndarray:
+    """The genomes of the repertoire at ``path`` (same platform, object and encoding), to start a search from.
+
+    Genomes are object-relative, so the same genome on another face is the same grasp of the object, the world
+    trajectory turned with the object (``T_W_O' . T_O_TCP``, the re-expression of Adapt's eq. 3 between faces): those
+    that do not run into the table or out of reach there grasp the lying object from the first generation on.
+    """
+    from qdgrasp.skills.grasp.repertoire import Repertoire
+
+    rep = Repertoire.load(path)
+    if (rep.platform, rep.object) != (cfg.platform, cfg.object):
+        raise ConfigError(
+            f"{path}: seeds must come from a {cfg.platform}/{cfg.object} repertoire, not {rep.platform}/{rep.object}"
+        )
+    if rep.meta.get("encoding", "compact") != cfg.encoding:
+        raise ConfigError(
+            f"{path}: its genomes are in the {rep.meta.get('encoding', 'compact')} encoding, not {cfg.encoding}"
+        )
+    genomes = np.array([t.genome for t in rep.trajectories if t.genome is not None and len(t.genome) == dim])
+    if not len(genomes):
+        raise ConfigError(f"{path}: no {dim}-gene genome to seed from")
+    return np.clip(genomes, -1.0, 1.0)
+
+
 def _world_top_down(T_W_Osim: np.ndarray, rng: np.random.Generator, n: int) -> np.ndarray:
     """Object-frame orientations (n,3,3) of TCPs pointing straight down in the world (random yaw), whatever way
     the object rests: R_O_TCP = R_W_O^T . Rz(yaw) . TOP_DOWN."""
     from scipy.spatial.transform import Rotation
 
     yaw = rng.uniform(-np.pi / 2, np.pi / 2, n)
-    return T_W_Osim[:3, :3].T @ Rotation.from_euler("z", yaw).as_matrix() @ TOP_DOWN
+    return T_W_Osim[:3, :3].T @ Rotation.from_euler("z", yaw[:, None]).as_matrix() @ TOP_DOWN  # (n, 1): one axis
 
 
 # what may differ between a run and its resumption

@@ -1,7 +1,9 @@
 """Parallel evaluation: persistent pybullet workers in a local process pool, or Ray actors on a cluster.
 
-Both map a list of genomes to evaluations in order. A genome's outcome can depend on the episode evaluated before it
-in the same world (see ``GraspEpisode.reset``), so for a fixed seed the archive may differ with the number of workers.
+Both map a list of genomes to evaluations in order, in chunks of ``CHUNK`` genomes whatever the number of workers,
+each chunk evaluated from a fresh world (``GraspEpisode.fresh``). An outcome can depend on the episodes before it in
+the same world (restoreState leaves contact history in place), so that is what makes a genome's result depend on its
+chunk alone: for a fixed seed the archive is the same for any number of workers, either backend, in any order.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ from qdgrasp.skills.grasp.train.evaluate import Evaluation, Evaluator
 
 _worker: Evaluator | None = None
 WORKER_NICENESS = 10  # evaluation is batch compute: it must never starve a robot driver's loop on the same machine
+CHUNK = 10  # genomes per task; each task starts from a fresh world (~20 ms, against ~50 ms per evaluation)
 
 
 def worker_setup() -> None:
@@ -40,8 +43,19 @@ def _init(platform: str, obj: str, scene: dict) -> None:
     _worker = Evaluator(platform, obj, **scene)
 
 
+def chunks(genomes: np.ndarray) -> list[np.ndarray]:
+    """The tasks: ``CHUNK`` genomes each, in order, the same however many workers there are."""
+    return [genomes[i : i + CHUNK] for i in range(0, len(genomes), CHUNK)]
+
+
+def evaluate_chunk(evaluator: Evaluator, genomes: np.ndarray) -> list[Evaluation]:
+    """One task: from a fresh world, the genomes one after the other."""
+    evaluator.episode.fresh()
+    return [evaluator.evaluate(g).compact() for g in genomes]
+
+
 def _evaluate_chunk(genomes: np.ndarray) -> list[Evaluation]:
-    return [_worker.evaluate(g).compact() for g in genomes]
+    return evaluate_chunk(_worker, genomes)
 
 
 class LocalPool:
@@ -57,10 +71,9 @@ class LocalPool:
             self.pool = mp.get_context("spawn").Pool(workers, initializer=_init, initargs=(platform, obj, scene))
 
     def map(self, genomes: np.ndarray) -> list[Evaluation]:
-        if self.pool is None:
-            return _evaluate_chunk(genomes)
-        chunks = np.array_split(genomes, max(1, self.workers * 4))
-        return [e for part in self.pool.map(_evaluate_chunk, [c for c in chunks if len(c)]) for e in part]
+        tasks = chunks(genomes)
+        parts = map(_evaluate_chunk, tasks) if self.pool is None else self.pool.map(_evaluate_chunk, tasks, 1)
+        return [e for part in parts for e in part]
 
     def close(self) -> None:
         if self.pool is not None:
@@ -88,8 +101,7 @@ class RayPool:
         self.actors = [actor.remote(platform, obj, **scene) for _ in range(max(1, workers))]
 
     def map(self, genomes: np.ndarray) -> list[Evaluation]:
-        chunks = [c for c in np.array_split(genomes, len(self.actors) * 4) if len(c)]
-        futures = [self.actors[i % len(self.actors)].evaluate.remote(c) for i, c in enumerate(chunks)]
+        futures = [self.actors[i % len(self.actors)].evaluate.remote(c) for i, c in enumerate(chunks(genomes))]
         return [e for part in self.ray.get(futures) for e in part]
 
     def close(self) -> None:
@@ -103,7 +115,7 @@ class _RayWorker:
         self.evaluator = Evaluator(platform, obj, **scene)
 
     def evaluate(self, genomes: Sequence[np.ndarray]) -> list[Evaluation]:
-        return [self.evaluator.evaluate(g).compact() for g in genomes]
+        return evaluate_chunk(self.evaluator, genomes)
 
 
 def make_pool(platform: str, obj: str, workers: int, cluster: str | None, **scene):

@@ -6,3 +6,4 @@ lcm-gen 1.5.3
 
 from .lcmt_joint_command import lcmt_joint_command as lcmt_joint_command
 from .lcmt_joint_status import lcmt_joint_status as lcmt_joint_status
+from .lcmt_joint_fault import lcmt_joint_fault as lcmt_joint_fault

@@ -1,0 +1,373 @@
+"""The reactive grasp tree's leaves (trees/grasp_dynamic.yaml): tracking in parallel with a following approach.
+
+``WatchObject`` starts a live track from the confirmed pose; ``TrackObject`` feeds it frames until halted (it runs
+beside ``Follow`` under a parallel); ``Follow`` executes the plan's approach and then the reach, re-adapting the rest
+of the reach to the predicted object pose and splicing it into the running motion (skills/grasp/follow.py), switching
+to another feasible trajectory when its own stops being feasible; without a trusted prediction (the track lost, the
+object occluded) it goes on open loop with the last one. A halt stops the arm (``MotionLeaf``). Code:
+``target_moved_away`` (no trajectory of the repertoire is feasible at the predicted pose: the tree takes a fresh look
+and plans again).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import asdict, dataclass
+from typing import ClassVar
+
+import numpy as np
+
+from qdgrasp.errors import DriverError
+from qdgrasp.skills.grasp.behaviours import GRASP_PLAN, MAX_BEND, MotionLeaf, SkillLeaf
+from qdgrasp.skills.grasp.flow import Candidates, Located, frozen
+from qdgrasp.skills.grasp.follow_track import Watch
+from qdgrasp.skills.grasp.repertoire import Repertoire
+from qdgrasp.skills.grasp.scene import OBJECT, mission_scene
+from qdgrasp.skills.tree import Failure, Port, register
+
+WATCH = "qdgrasp.skills.grasp.follow_track:Watch"
+MAX_LEAD = 1.0  # s: the splice lead grows with the time a re-adaptation takes (a loaded CPU), up to this
+
+
+@register("WatchObject")
+class WatchObject(SkillLeaf):
+    """A live track of the object from its confirmed pose (the handle ``TrackObject`` feeds and ``Follow`` reads)."""
+
+    inputs: ClassVar = {"estimate": Port(Located, required=True), "pose": Port(np.ndarray, required=True)}
+    outputs: ClassVar = {"watch": Port(WATCH, required=True)}
+
+    def work(self, progress, cancelled):
+        located: Located = self.read("estimate")
+        return {"watch": Watch(located.object, np.asarray(self.read("pose")), located.table)}
+
+
+@register("TrackObject")
+class TrackObject(SkillLeaf):
+    """Track the watched object on every frame the camera gives, until halted (never succeeds on its own: it runs
+    beside the motion). A lost track is recorded on the watch (``Follow`` then goes on open loop), not a failure."""
+
+    inputs: ClassVar = {"watch": Port(WATCH, required=True)}
+
+    def work(self, progress, cancelled):
+        watch: Watch = self.read("watch")
+        while not cancelled.is_set():
+            with self.ctx.lock:
+                frame = self.ctx.camera.read()
+            state = watch.update(frame, now=self._now(frame.stamp))
+            progress(f"{'lost' if state.lost else 'tracking'}: agreement {state.score:.2f}")
+        raise Failure("halted", "tracking stopped")
+
+    def _now(self, default: float) -> float:
+        try:
+            return self.ctx.driver.read_state().stamp
+        except DriverError:
+            return default
+
+
+@dataclass
+class _Pass:
+    """How one followed motion ended: the trajectory as last spliced, the verdict and object pose it was adapted to,
+    and, when the trajectory stopped fitting the object, the predicted pose to switch at."""
+
+    traj: object
+    verdict: object
+    target: np.ndarray
+    switch_at: np.ndarray | None = None
+
+
+@register("Follow")
+class Follow(MotionLeaf):
+    """Open the gripper, approach, and reach to the closing waypoint while the object moves: the approach's end and
+    the rest of the reach re-adapted to the object's predicted pose (when the hand will close) and spliced into the
+    running motion, each join checked for collisions; the target frozen in the last ``freeze`` m; another feasible
+    trajectory when this one stops being feasible. Outputs the plan as executed (its lift re-adapted too) and the
+    object pose the hand closed on."""
+
+    inputs: ClassVar = {
+        "plan": Port(GRASP_PLAN, required=True),
+        "choice": Port(int, required=True, doc="the plan's repertoire trajectory"),
+        "repertoire": Port(Repertoire, required=True),
+        "candidates": Port(Candidates, required=True),
+        "watch": Port(WATCH, required=True),
+        "freeze": Port(float, default=0.03, doc="m: the target is frozen this close to the closing waypoint"),
+        "period": Port(float, default=0.1, doc="s between re-adaptations"),
+        "scale": Port(float, default=0.5, doc="fraction of the joint limits for the approach and the reach"),
+    }
+    outputs: ClassVar = {
+        "followed": Port(GRASP_PLAN, required=True, doc="the plan as executed: reach and lift re-adapted"),
+        "pose": Port(np.ndarray, required=True, doc="the object pose the hand closed on (predicted)"),
+    }
+
+    def work(self, progress, cancelled):
+        from qdgrasp.skills.grasp.follow import FollowConfig, Follower, FollowStats
+
+        plan = self.read("plan")
+        cfg = FollowConfig(freeze=self.read("freeze"), period=self.read("period"))
+        stats = FollowStats(trajectories=[self.read("choice")])
+        try:
+            follower = Follower(self.ctx.platform, self.read("repertoire"), self.ctx.table_height)
+            pose = follower.pose(self.read("candidates").pose)
+            self._scene = mission_scene(self.ctx, follower.rep.object, pose, plan.synergy)
+            self._lead, self._scale = cfg.lead, max(self.ctx.scale, min(1.0, self.read("scale")))
+            self.gripper(plan.synergy, 0.0, 0.3)
+            out = self._follow(follower, plan, cfg, stats, progress, cancelled)
+        finally:
+            self._save(stats)
+        progress(
+            f"reached: {stats.splices} splices, {stats.switches} switches, {stats.replans} replans, "
+            f"{stats.refused} refused, {stats.blind} blind"
+        )
+        return out
+
+    # -- phases ----------------------------------------------------------------------------------------------------
+    def _follow(self, follower, plan, cfg, stats, progress, cancelled) -> dict:
+        """Approach (its end re-targeted as the object moves), then reach (its rest re-adapted); a pass per
+        trajectory: a switch plans an approach to another one and starts over."""
+        from qdgrasp.platforms.trajectory import JointTrajectory
+        from qdgrasp.skills.grasp.execution import GraspPlan
+
+        drv, watch, limits, scale = self.ctx.driver, self.read("watch"), self.ctx.platform.limits, self._scale
+        cands: Candidates = self.read("candidates")
+        index, approach, reach_s = self.read("choice"), self._approach(plan), plan.reach.duration + cfg.close
+        target = follower.pose(cands.pose)
+        while True:
+            done = self._drive(follower, approach, index, None, None, target, cfg, stats, progress, cancelled, reach_s)
+            if done.switch_at is not None:
+                index, approach = self._switch(follower, done.switch_at, cands, stats, cfg, plan, progress)
+                target = follower.pose(done.switch_at)
+                continue
+            q_now, now = drv.read_state().q, self._clock()
+            T_pred, trusted = watch.predict(now + reach_s, now)
+            stats.blind += not trusted  # occluded (the hand above it, often): open loop on the last prediction
+            (v,) = follower.verdicts(T_pred, [index], q_now)
+            if not v.feasible:
+                stats.why_infeasible.append(f"{v.reason} (at the reach's start)")
+                index, approach = self._switch(follower, T_pred, cands, stats, cfg, plan, progress)
+                target = follower.pose(T_pred)
+                continue
+            rows, target = v.q[: v.closing + 1], follower.pose(T_pred)
+            lead_in = self._to_start(follower, target, q_now, rows[0], cfg, stats)
+            if lead_in is not None:  # planned to the re-adapted first waypoint: followed as an approach
+                approach = lead_in
+                continue
+            path = np.vstack([q_now, rows])
+            reach = JointTrajectory.through(path, limits, scale)
+            done = self._drive(
+                follower, reach, index, [-1, *range(len(rows))], v, target, cfg, stats, progress, cancelled, cfg.close
+            )
+            if done.switch_at is not None:
+                index, approach = self._switch(follower, done.switch_at, cands, stats, cfg, plan, progress)
+                target = follower.pose(done.switch_at)
+                continue
+            break
+        verdict, c = done.verdict, done.verdict.closing
+        lift = JointTrajectory.through(verdict.q[c:], limits, self.ctx.scale)  # carrying: the plan's pace
+        q_close = verdict.q[c]
+        followed = GraspPlan(
+            plan.approach, done.traj, lift, plan.synergy, plan.events, plan.scene, follower.tcp(q_close)
+        )
+        return {"followed": followed, "pose": frozen(done.target)}
+
+    def _drive(
+        self, follower, traj, index, marks, verdict, target, cfg, stats, progress, cancelled, after=0.0
+    ) -> _Pass:
+        """Execute ``traj`` re-adapting what is ahead of the arm to the object's predicted pose ``after`` s past its
+        end. A reach (``marks``: the kept-waypoint index of each row of its path, -1 for the start) has its rest
+        re-adapted up to the freeze; an approach (``marks`` None) has its end moved to the re-adapted first waypoint."""
+        from qdgrasp.platforms.continuation import JoinCollides
+        from qdgrasp.skills.grasp.follow import moved, passed_waypoint
+
+        drv, watch = self.ctx.driver, self.read("watch")
+        reach = marks is not None
+        path = traj.q[[0, -1]] if not reach else np.vstack([traj.q[0], verdict.q[: verdict.closing + 1]])
+        motion, t_end = self._start(traj), traj.duration  # on the motion's clock (give or take the ramp)
+        while not motion.done:
+            if cancelled.is_set():
+                motion.cancel()
+                raise Failure("halted", f"{'reach' if reach else 'approach'} cancelled")
+            cancelled.wait(cfg.period)
+            if motion.done or (reach and stats.frozen):
+                continue
+            asked = self._clock()
+            try:
+                point = drv.splice_point(self._lead)
+            except DriverError:  # the motion ended (or is about to): nothing left to replace
+                continue
+            if reach and np.linalg.norm(follower.tcp(point.q)[:3, 3] - follower.tcp(path[-1])[:3, 3]) < cfg.freeze:
+                stats.frozen = True
+                continue
+            now = self._clock()
+            T_pred, trusted = watch.predict(now + self._lead + max(0.0, t_end - point.t) + after, now)
+            if not trusted:
+                stats.blind += 1
+                continue
+            d, a = moved(target, follower.pose(T_pred))
+            if d < cfg.moved and a < cfg.turned:
+                continue
+            passed = passed_waypoint(path, marks, point.q) if reach else -1
+            (v,) = follower.verdicts(T_pred, [index], point.q if reach else path[-1])
+            if not v.feasible and len(stats.why_infeasible) < 8:
+                xyz = ", ".join(f"{1e3 * x:.0f}" for x in T_pred[:3, 3])
+                stats.why_infeasible.append(f"{v.reason} (object predicted at {xyz} mm, {d * 1e3:.0f} mm on)")
+            if not v.feasible and not reach:  # seconds ahead, on a young track: the reach decides
+                stats.infeasible += 1
+                continue
+            if not v.feasible:  # this trajectory no longer fits the object: stop and change
+                stats.infeasible += 1
+                motion.cancel()
+                motion.wait(5.0)
+                return _Pass(traj, verdict, target, switch_at=T_pred)
+            if reach:
+                rows = follower.remaining(v, passed, point.q, cfg.jump)
+            else:
+                rows = v.q[:1] if np.abs(v.q[0] - path[-1]).max() <= cfg.jump else None
+            if rows is None:  # another IK branch: not a splice
+                stats.infeasible += 1
+                continue
+            new_target = follower.pose(T_pred)
+            try:
+                cont = self._continuation(point, rows, new_target)
+                motion = drv.splice(point, cont)
+            except (DriverError, ValueError, JoinCollides) as exc:  # refused: the running motion goes on untouched
+                stats.refused += 1
+                stats.refusals.append(str(exc)[:200])
+                continue
+            finally:  # the splice point must stay ahead of the work between asking for it and splicing
+                self._lead = min(MAX_LEAD, max(self._lead, 1.5 * (self._clock() - asked)))
+            stats.splices += 1
+            t_end, traj, path = point.t + cont.duration, cont, np.vstack([point.q, rows])
+            if reach:
+                marks = [-1, *range(passed + 1, passed + 1 + len(rows))]
+            verdict, target = v, new_target
+            what = "reach: re-adapted" if reach else "approach: re-targeted"
+            progress(f"{what} ({stats.splices}), object moved {1e3 * d:.0f} mm")
+        try:
+            motion.wait(1.0)
+        except DriverError as exc:
+            raise Failure("driver_fault", f"{'reach' if reach else 'approach'}: {exc}") from None
+        return _Pass(traj, verdict, target)
+
+    def _approach(self, plan):
+        """The plan's approach, planned again from where the arm is when it is too far from its start."""
+        from qdgrasp.skills.grasp.execution import deviation
+        from qdgrasp.skills.grasp.plan import PlanningError, plan_approach
+
+        q, approach = self.ctx.driver.read_state().q, plan.approach
+        if deviation(approach, q) <= MAX_BEND:
+            return self._paced(approach)
+        try:
+            return plan_approach(plan.scene or mission_scene(self.ctx), q, approach.q[-1], scale=self._scale)
+        except PlanningError as exc:
+            raise Failure("no_plan", f"approach from the current configuration: {exc}") from None
+
+    def _to_start(self, follower, target, q_now, q_first, cfg, stats):
+        """None when the move from the arm to the re-adapted first waypoint is short and free (the reach starts
+        with it), else an approach planned to it (OMPL: a replan)."""
+        from qdgrasp.skills.grasp.plan import find_collision
+
+        scene = self._at(target)
+        if np.abs(q_first - q_now).max() <= cfg.jump and find_collision(scene, np.vstack([q_now, q_first])) is None:
+            return None
+        if stats.replans >= cfg.max_replans:
+            raise Failure("target_moved_away", f"the object kept moving away from {stats.replans} replanned approaches")
+        stats.replans += 1
+        return self._plan(target, q_now, q_first, "to the re-adapted first waypoint")
+
+    def _switch(self, follower, T_pred, cands, stats, cfg, plan, progress):
+        """Another feasible trajectory at the predicted pose, the nearest in joint space, and an approach planned to
+        it from here (OMPL): a switch and a replan; ``target_moved_away`` when there is none."""
+        if stats.switches >= cfg.max_switches:
+            raise Failure("target_moved_away", f"still infeasible after {stats.switches} trajectory switches")
+        q_now = self.ctx.driver.read_state().q
+        tried = set(stats.trajectories)
+        found = follower.switch(T_pred, [k for k in cands.indices if k not in tried], q_now)
+        if found is None:
+            raise Failure("target_moved_away", "no trajectory of the repertoire is feasible at the predicted pose")
+        k, v = found
+        stats.switches += 1
+        stats.replans += 1
+        stats.trajectories.append(k)
+        progress(f"switch to trajectory {k}")
+        return k, self._plan(follower.pose(T_pred), q_now, v.q[0], f"approach to trajectory {k}")
+
+    def _plan(self, target, q_from, q_to, what):
+        """An approach (OMPL) from ``q_from`` with the object at ``target``, or where it is now when the arm at
+        ``q_from`` is in the way of the predicted pose (the object comes to the hand: the start is free now);
+        ``target_moved_away`` when the hand touches the object now (a fresh look, from home)."""
+        from qdgrasp.skills.grasp.plan import PlanningError, plan_approach
+
+        scene = self._at(target)
+        if scene.in_collision(q_from):
+            now = self._clock()
+            T_now, _ = self.read("watch").predict(now, now)
+            scene = self._at(T_now)
+            if scene.in_collision(q_from):
+                raise Failure(
+                    "target_moved_away", f"{what}: the hand is in the object's way: {scene.check(q_from).reason}"
+                )
+        try:
+            return plan_approach(scene, q_from, q_to, scale=self._scale)
+        except PlanningError as exc:
+            raise Failure("no_plan", f"{what}: {exc}") from None
+
+    def _at(self, T_W_O):
+        """The follow's collision scene with the object at ``T_W_O``."""
+        self._scene.move(OBJECT, np.asarray(T_W_O, float))
+        return self._scene
+
+    # -- driver ----------------------------------------------------------------------------------------------------
+    def _start(self, traj):
+        from qdgrasp.platforms.trajectory import TrajectoryError
+        from qdgrasp.skills.grasp.execution import deviation, start_from
+
+        q = self.ctx.driver.read_state().q
+        off = deviation(traj, q)
+        if off > MAX_BEND:
+            raise Failure("bad_trajectory", f"the arm is {off:.3f} rad from the start of the motion")
+        try:
+            return self.ctx.driver.execute(start_from(traj, q) if off > 1e-4 else traj, blocking=False)
+        except DriverError as exc:
+            raise Failure("driver_fault", f"{exc}") from None
+        except TrajectoryError as exc:
+            raise Failure("bad_trajectory", f"{exc}") from None
+
+    def _continuation(self, point, rows, target):
+        """The continuation onto ``rows``, its join checked against the object at ``target`` (and the table)."""
+        from qdgrasp.platforms.continuation import continuation
+        from qdgrasp.skills.grasp.plan import find_collision
+
+        scene = self._at(target)
+
+        def collides(Q):
+            q = find_collision(scene, Q)
+            return None if q is None else scene.check(q).reason
+
+        return continuation(self.ctx.platform, point, rows, scale=self._scale, collides=collides)
+
+    def _paced(self, traj):
+        """The plan's approach (timed at the context's scale) run faster in time, uniformly, to the follow's scale
+        (velocity x f, acceleration x f^2: the same path, every limit kept at ``scale``); as planned if the faster one
+        fails the driver's check (it cannot, barring rounding: then the plan's is kept)."""
+        from qdgrasp.platforms.trajectory import JointTrajectory, TrajectoryError, check_trajectory
+
+        f = float(np.sqrt(self._scale / self.ctx.scale))
+        if f <= 1.0 or traj.dq is None:
+            return traj
+        fast = JointTrajectory(traj.t / f, traj.q, traj.dq * f)
+        p = self.ctx.platform
+        try:
+            check_trajectory(fast, p.arm_joints, p.limits, period=1.0 / float(p.config.driver.command_rate))
+        except TrajectoryError:
+            return traj
+        return fast
+
+    def _clock(self) -> float:
+        """Now on the driver's clock (the one frame stamps share in simulation)."""
+        return self.ctx.driver.read_state().stamp
+
+    def _save(self, stats) -> None:
+        path = self.ctx.save(f"follow_{time.monotonic_ns()}.json")
+        if path is not None:
+            watch = self.read("watch")
+            path.write_text(json.dumps({**asdict(stats), "tracking": asdict(watch.stats())}, indent=1))
