@@ -92,12 +92,16 @@ class Platform:
         can_channel: str | None = None,
         can_interface: str | None = None,
         allow_network: bool | None = None,
+        status_timeout: float | None = None,
     ) -> Platform:
         """The same platform with its LCM URL and/or CAN bus replaced (e.g. to run two simulators side by side).
-        ``allow_network``: set on every transport (a mission's own permission); None keeps the platform's."""
+        ``allow_network``, ``status_timeout``: set on every transport (a mission's own choice); None keeps the
+        platform's."""
         transports = {}
         for name, t in self.config.driver.transports.items():
             update = {} if allow_network is None else {"allow_network": allow_network}
+            if status_timeout is not None:
+                update["status_timeout"] = status_timeout
             if t.kind == "lcm" and lcm_url:
                 update["url"] = lcm_url
             if t.kind == "can":

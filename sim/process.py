@@ -33,6 +33,11 @@ if TYPE_CHECKING:  # a type only: the CLI imports this module to build its parse
 
 PR_SET_PDEATHSIG = 1  # linux/prctl.h
 STOP_TIMEOUT = 10.0  # s a graceful stop may take before the child is killed
+#: s the drivers allow between statuses of a robot side simulated on this machine (``world: sim-server``, tests):
+#: a process sharing the CPU, which a busy machine leaves unscheduled for 150-800 ms now and then (2 cores, a load
+#: of 3-19: docs/benchmarks.md); a real robot's controller is never, and its drivers keep the platform's status
+#: timeout (150 ms for the arms)
+SHARED_HOST_STATUS_TIMEOUT = 0.5
 RT_PRIORITY = 10  # the SCHED_RR priority to ask for (``realtime``): opt-in, see SimServerProcess
 
 

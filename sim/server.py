@@ -30,6 +30,9 @@ from qdgrasp.platforms.transports import sih_can
 from qdgrasp.platforms.transports.links import COMMAND_TIMEOUT, open_link, someone_publishing
 from qdgrasp.sim.world import TIME_STEP, World
 
+MAX_CATCH_UP = 12  # physics steps per status at most (50 ms at 240 Hz): a robot side behind time still reports
+GAP_REPORT = 0.1  # s without a status that the server reports (the drivers' status timeouts are 0.15-0.25 s)
+
 
 class SimServer:
     def __init__(
@@ -63,7 +66,8 @@ class SimServer:
         self.moving = False
         self.hold, _ = self.world.arm_state()
         self.q_des, self.dq_des = self.hold.copy(), np.zeros(platform.n_arm)
-        self.stats = {"status_sent": 0, "watchdog_stops": 0}
+        self.stats = {"status_sent": 0, "watchdog_stops": 0, "longest_gap_ms": 0.0, "slipped_s": 0.0}
+        self._last_status: tuple[float, float] | None = None  # when the last status went out, and the CPU used by then
         self.hand_fault = False  # robot-side faults, injected by tests (SIGUSR1 / SIGUSR2 in ``serve``)
         self.heartbeat = sih_can.OPERATIONAL
         self.fault: str | None = None  # a refused command: the arm holds and the status reports it until restart
@@ -135,7 +139,7 @@ class SimServer:
 
     def run(self, duration: float | None = None, on_ready=None) -> None:
         """Serve until stopped (SIGINT/SIGTERM, ``stop_event``) or for ``duration`` seconds."""
-        start = time.monotonic()
+        start = began = time.monotonic()  # ``start``: the simulated clock's origin, moved on when it slips
         period = 1.0 / self.status_rate
         next_hand = next_heartbeat = next_scene = start  # by time, not by tick: skipped ticks skip no hand or scene
         tick = 0
@@ -143,14 +147,20 @@ class SimServer:
             on_ready()
         while not self.stop_event.is_set():
             now = time.monotonic()
-            if duration is not None and now - start > duration:
+            if duration is not None and now - began > duration:
                 break
             self._apply_commands(now)
-            while self.world.time < now - start:
+            for _ in range(MAX_CATCH_UP):
+                if self.world.time >= now - start:
+                    break
                 self.world.step()
+            else:  # starved or slower than real time: the simulated clock slips rather than the status going quiet
+                self.stats["slipped_s"] += now - start - self.world.time
+                start = now - self.world.time
             q, dq = self.world.arm_state()
             self.arm.publish(q, dq, self.q_des, self.dq_des, self.moving, healthy=self.fault is None)
             self.stats["status_sent"] += 1
+            self._note_gap(time.monotonic(), time.thread_time())
             if self.hand is not None and now >= next_hand:
                 self._publish_hand(healthy=not self.hand_fault)
                 next_hand = max(next_hand + 1.0 / self.hand_rate, now)
@@ -161,10 +171,20 @@ class SimServer:
                 self._publish_scene()
                 next_scene = max(next_scene + 1.0 / self.scene_rate, now)
             tick += 1
-            time.sleep(max(0.0, start + tick * period - time.monotonic()))
-            if time.monotonic() - (start + tick * period) > 0.05:  # far behind: skip ticks rather than burst
-                tick = int((time.monotonic() - start) / period)
+            time.sleep(max(0.0, began + tick * period - time.monotonic()))
+            if time.monotonic() - (began + tick * period) > 0.05:  # far behind: skip ticks rather than burst
+                tick = int((time.monotonic() - began) / period)
         self._say_stopping()
+
+    def _note_gap(self, now: float, cpu: float) -> None:
+        """Say when the status went quiet for long (``GAP_REPORT``) and why: little CPU used meanwhile means this
+        process was not scheduled (a busy host), much means its own work (physics catching up)."""
+        if self._last_status is not None:
+            gap, used = now - self._last_status[0], cpu - self._last_status[1]
+            self.stats["longest_gap_ms"] = max(self.stats["longest_gap_ms"], round(gap * 1e3, 1))
+            if gap > GAP_REPORT:
+                print(f"sim-server: no status for {gap * 1e3:.0f} ms ({used * 1e3:.0f} ms of CPU then)", flush=True)
+        self._last_status = now, cpu
 
     def _publish_scene(self) -> None:
         from qdgrasp.platforms.transports.images import SCENE_CHANNEL, encode_poses

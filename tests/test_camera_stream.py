@@ -18,7 +18,7 @@ from qdgrasp.objects import load_object
 from qdgrasp.perception.lcm_camera import LcmCamera
 from qdgrasp.platforms.transports.images import channel, decode, encode, image_url
 from qdgrasp.platforms.transports.lcmtypes.drake import lcmt_image_array
-from qdgrasp.sim.process import RT_PRIORITY, SimServerProcess, private_endpoints
+from qdgrasp.sim.process import RT_PRIORITY, SHARED_HOST_STATUS_TIMEOUT, SimServerProcess, private_endpoints
 
 from robot_side import move_through_stalls
 
@@ -74,7 +74,8 @@ def streaming(platform):
     arm = platform.config.driver.transports.get("arm")
     if not cameras or arm is None or arm.kind != "lcm":
         pytest.skip(f"platform {platform.name} has no camera or no LCM arm")
-    endpoints = private_endpoints(platform)
+    # the robot side is a process on this machine: its statuses are allowed what a sim-server world allows them
+    endpoints = private_endpoints(platform).with_endpoints(status_timeout=SHARED_HOST_STATUS_TIMEOUT)
     T = np.eye(4)
     T[:3, 3] = [0.5, -0.1, 0.05]
     server = SimServerProcess(endpoints, objects={"soup_can": T}, cameras=cameras[:1], camera_rate=5).start()

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-pytest.importorskip("open3d")
+pytest.importorskip("open3d", exc_type=ImportError)  # absent, or without its system libraries
 
 from qdgrasp.platforms.camera import backproject
 from qdgrasp.skills.bench.raycast import RaycastMaker, stable_poses

@@ -94,3 +94,25 @@ def test_save_restore_and_time(world):
 def test_unknown_camera_is_named(world):
     with pytest.raises(NotFoundError, match=next(iter(world.platform.config.cameras))):
         world.render("periscope")
+
+
+def test_a_sim_server_world_allows_its_robot_side_half_a_second(platform):
+    """Its robot side shares this machine's CPU; a robot world keeps the platform's status timeouts unless the
+    mission says otherwise, and no mission may go beyond the platform bound (1 s)."""
+    from pydantic import ValidationError
+
+    from qdgrasp.sim.process import SHARED_HOST_STATUS_TIMEOUT
+    from qdgrasp.skills.mission.schema import World as MissionWorld
+    from qdgrasp.skills.mission.session import mission_endpoints
+
+    def timeouts(**world):
+        p = mission_endpoints(platform, MissionWorld.model_validate(world))
+        return {n: t.status_timeout for n, t in p.config.driver.transports.items()}
+
+    own = {n: t.status_timeout for n, t in platform.config.driver.transports.items()}
+    assert timeouts(kind="robot") == own
+    assert set(timeouts(kind="sim-server").values()) == {SHARED_HOST_STATUS_TIMEOUT}
+    assert set(timeouts(kind="sim-server", status_timeout=0.2).values()) == {0.2}
+    assert set(timeouts(kind="robot", status_timeout=0.3).values()) == {0.3}
+    with pytest.raises(ValidationError, match="status_timeout"):
+        MissionWorld.model_validate({"kind": "robot", "status_timeout": 1.5})

@@ -11,7 +11,7 @@ import numpy as np
 from pydantic import BaseModel, Field, ValidationInfo, field_validator, model_validator
 
 from qdgrasp.errors import ConfigError, NotFoundError
-from qdgrasp.platforms.config import AllowNetwork, CanInterface, lcm_url_problem
+from qdgrasp.platforms.config import AllowNetwork, CanInterface, StatusTimeout, lcm_url_problem
 from qdgrasp.yamlio import STRICT, load_yaml, validate
 
 MAX_TASK_SECONDS = 7 * 24 * 3600.0  # a task timeout beyond a week is a typo
@@ -148,6 +148,11 @@ class World(Strict):
     lcm_url: str | None = Field(None, description="replaces the platform's LCM URL; ttl must be 0 unless allow_network")
     can_channel: str | None = None
     can_interface: CanInterface | None = None
+    status_timeout: StatusTimeout | None = Field(
+        None,
+        description="s: the drivers' status timeout on every transport (default: the platform's; sim-server: 0.5, "
+        "its robot side is a process sharing this machine's CPU)",
+    )
     realtime: bool = Field(False, description="sim: step the physics in real time (as with --gui)")
 
     @field_validator("lcm_url")

@@ -96,22 +96,29 @@ def reachable_pose(
 def mission_endpoints(platform: Platform, world) -> Platform:
     """The endpoints of the mission's driver, and of its sim-server: private ones for a sim-server (so that it never
     meets another robot), with the mission's ``lcm_url``/``can_*`` on top. One platform for both sides."""
+    timeout = world.status_timeout
     if world.kind == "sim-server":
-        from qdgrasp.sim.process import private_endpoints
+        from qdgrasp.sim.process import SHARED_HOST_STATUS_TIMEOUT, private_endpoints
 
         platform = private_endpoints(platform)
+        timeout = timeout or SHARED_HOST_STATUS_TIMEOUT
     return platform.with_endpoints(
         lcm_url=world.lcm_url,
         can_channel=world.can_channel,
         can_interface=world.can_interface,
         allow_network=world.allow_network or None,  # the links refuse a ttl > 0 unless allowed
+        status_timeout=timeout,
     )
 
 
 def robot_world(platform: Platform, camera: str) -> dict:
     """A ``world: robot`` section pointed at ``platform``'s endpoints, those a sim-server started with it serves,
-    with frames from the ``lcm`` camera source: the hardware configuration, the robot side simulated."""
+    with frames from the ``lcm`` camera source: the hardware configuration, the robot side simulated on this machine
+    (so its statuses are allowed ``SHARED_HOST_STATUS_TIMEOUT``, as for ``world: sim-server``)."""
+    from qdgrasp.sim.process import SHARED_HOST_STATUS_TIMEOUT
+
     world = {"kind": "robot", "camera": camera, "camera_source": {"kind": "lcm"}}
+    world["status_timeout"] = SHARED_HOST_STATUS_TIMEOUT
     for t in platform.config.driver.transports.values():
         if t.kind == "lcm":
             world["lcm_url"] = t.url
