@@ -62,6 +62,7 @@ def test_a_robot_world_mission_grasps_the_mug_held_by_a_sim_server(name, tmp_pat
         if report.ok:
             break
         why.append((seed, [(r.reason, r.message) for r in report.results]))
+        print(f"{name}: seed {seed} failed: {why[-1]}")  # shown with -s or on a failure: what the retries were for
     assert report.ok, f"{report.table()}\n{why}"
     assert report.results[0].held is None  # a robot world has no ground truth: the tree's verification decided
     assert lifted is not None and lifted[2, 3] > T[2, 3] + 0.03, "the sim-server's mug is up in the hand"
