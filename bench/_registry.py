@@ -367,6 +367,25 @@ def _calibrate(d: dict) -> list[Measure]:
     return out
 
 
+def _status_gaps(d: dict) -> list[Measure]:
+    out: list[Measure] = []
+    for name in dict.fromkeys(r["platform"] for r in d["rows"]):
+        normal, rt = (
+            next(r for r in d["rows"] if r["platform"] == name and (r["rt_priority"] > 0) == k) for k in (0, 1)
+        )
+        out.append(
+            (
+                f"{name}: longest status gap (vs the robot side at SCHED_RR)",
+                "ms",
+                normal["gap_max_ms"],
+                rt["gap_max_ms"],
+                "time",
+            )
+        )
+        out.append((f"{name}: gaps over 150 ms", "", normal["gaps_over_150_ms"], rt["gaps_over_150_ms"], "time"))
+    return out
+
+
 def _camera_stream(d: dict) -> list[Measure]:
     out: list[Measure] = []
     for r in d["rows"]:
@@ -722,6 +741,15 @@ BENCHES = [
         ["--seconds", "8"],
         "the same camera rendered in-process",
         _camera_stream,
+    ),
+    Bench(
+        "status_gaps",
+        "A sim-server's status gaps",
+        ["bench/status_gaps.py", "--out", "{out}"],
+        ["--seconds", "30"],
+        ["--platform", "ur5_sih", "--seconds", "5"],
+        "the robot side at real-time priority",
+        _status_gaps,
     ),
     Bench(
         "robot_world",

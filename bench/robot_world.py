@@ -61,7 +61,13 @@ def _robot(name: str, seed: int, runs: Path) -> dict:
         scene.close()
         server.stop()
     lifted = now is not None and now[2, 3] > T[2, 3] + 0.03
-    return {"ok": r.ok, "success": bool(r.ok and lifted), "reason": r.reason, "seconds": time.perf_counter() - t}
+    return {
+        "ok": r.ok,
+        "success": bool(r.ok and lifted),
+        "reason": r.reason,
+        "message": r.message,
+        "seconds": time.perf_counter() - t,
+    }
 
 
 def main(argv=None) -> int:

@@ -7,6 +7,8 @@ while the simulated robot (another process) keeps publishing, as the GIL or the 
 
 from __future__ import annotations
 
+import os
+import signal
 import threading
 import time
 
@@ -19,6 +21,7 @@ from qdgrasp.platforms.trajectory import JointTrajectory
 from qdgrasp.platforms.transport_driver import TransportDriver
 from qdgrasp.platforms.transports.lcmtypes.qdgrasp_lcm import lcmt_joint_status
 from qdgrasp.platforms.transports.links import COMMAND_TIMEOUT, RECEIVER_LAG_LIMIT, JointSample, Link
+from qdgrasp.sim.process import SHARED_HOST_STATUS_TIMEOUT
 
 from robot_side import robot_side_stalled
 
@@ -171,3 +174,34 @@ def test_a_blocking_wait_lasts_while_the_motion_progresses_and_fails_when_it_sta
     with pytest.raises(DriverError, match=r"no progress for 0\.5 s"):
         Driver._wait(stuck, None)
     assert time.monotonic() - t < 5.0
+
+
+def test_a_robot_side_frozen_mid_motion_comes_back_without_a_jump(endpoints, server):
+    """The sim-server stopped (SIGSTOP) for 0.3 s while the arm moves at full speed, as a busy host leaves it
+    unscheduled, with the status timeout of a sim-server world: the motion goes on. Before: its physics caught up
+    in bursts after the stop, and a status showed more motion than its clock allowed (``status jumped 0.108 rad on
+    joint 1 in 7.0 ms ... a second publisher?``)."""
+    platform = endpoints.with_endpoints(status_timeout=SHARED_HOST_STATUS_TIMEOUT)
+    lim = platform.limits
+    with TransportDriver(platform) as driver:
+        q = driver.read_state().q
+        goal = platform.home + 0.6  # as ``_slow_move``: free of the table on every platform
+        for attempt in range(2):
+            to = (goal, q)[attempt % 2]
+            for start in range(3):  # its checks before the motion may see the robot side stall, as anywhere here
+                move = JointTrajectory.linear(driver.read_state().q, to, lim.velocity, lim.acceleration, 1.0)
+                try:
+                    motion = driver.execute(move, blocking=False)
+                    break
+                except DriverError as exc:
+                    if start == 2 or not robot_side_stalled(exc):
+                        raise
+                    time.sleep(0.5)
+            time.sleep(move.duration / 3)
+            os.kill(server.pid, signal.SIGSTOP)
+            time.sleep(0.3)
+            os.kill(server.pid, signal.SIGCONT)
+            motion.wait(timeout=move.duration + 10.0)
+            time.sleep(0.5)  # the arm, behind its command stream since the stop, catches up at its velocity limits
+            # at the end, as the test above (the simulated UR5's shoulder sags 0.16 rad at that pose, stop or not)
+            np.testing.assert_allclose(driver.read_state().q, to, atol=0.2)
