@@ -124,6 +124,18 @@ def stream(platform, camera: str, seconds: float, rate: float, moving: bool = Fa
     }
 
 
+def streaming_platforms(names: list[str] | None = None) -> list:
+    """The platforms (``names``, default every discovered one but the test scaffold) whose sim-server streams
+    cameras beside an LCM arm."""
+    out = []
+    for name in names or available():
+        p = load_platform(name)
+        arm = p.config.driver.transports.get("arm")
+        if name != "scaffolded_from_template" and p.config.cameras and arm is not None and arm.kind == "lcm":
+            out.append(p)
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=20.0)
@@ -134,11 +146,8 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     load = os.getloadavg()[0]
     rows = []
-    for name in args.platform or available():
-        p = load_platform(name)
-        arm = p.config.driver.transports.get("arm")
-        if name == "scaffolded_from_template" or not p.config.cameras or arm is None or arm.kind != "lcm":
-            continue
+    for p in streaming_platforms(args.platform):
+        name = p.name
         camera = next(iter(p.config.cameras))
         row = {"platform": name, "camera": camera, **stream(p, camera, args.seconds, args.rate, args.moving)}
         row["in_process_fps"] = 1.0 / in_process(p, camera)

@@ -20,8 +20,8 @@ from pathlib import Path
 
 import lcm
 import numpy as np
+from camera_stream import streaming_platforms  # bench/ is the script's folder
 
-from qdgrasp.platforms import available, load_platform
 from qdgrasp.sim.process import RT_PRIORITY, SHARED_HOST_STATUS_TIMEOUT, SimServerProcess, private_endpoints, realtime
 
 LIMITS_MS = (150, 250, 1e3 * SHARED_HOST_STATUS_TIMEOUT)  # the arms', the hands' and a sim-server world's timeouts
@@ -65,11 +65,8 @@ def main(argv=None) -> int:
     listener_rt = realtime(50)  # the listener must not be the one starved
     load = os.getloadavg()[0]
     rows = []
-    for name in args.platform or available():
-        p = load_platform(name)
-        arm = p.config.driver.transports.get("arm")
-        if name == "scaffolded_from_template" or not p.config.cameras or arm is None or arm.kind != "lcm":
-            continue
+    for p in streaming_platforms(args.platform):
+        name = p.name
         for prio in (0, RT_PRIORITY):
             row = {"platform": name, **listen(private_endpoints(p), prio, args.seconds)}
             rows.append(row)

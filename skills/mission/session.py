@@ -117,8 +117,12 @@ def robot_world(platform: Platform, camera: str) -> dict:
     (so its statuses are allowed ``SHARED_HOST_STATUS_TIMEOUT``, as for ``world: sim-server``)."""
     from qdgrasp.sim.process import SHARED_HOST_STATUS_TIMEOUT
 
-    world = {"kind": "robot", "camera": camera, "camera_source": {"kind": "lcm"}}
-    world["status_timeout"] = SHARED_HOST_STATUS_TIMEOUT
+    world = {
+        "kind": "robot",
+        "camera": camera,
+        "camera_source": {"kind": "lcm"},
+        "status_timeout": SHARED_HOST_STATUS_TIMEOUT,
+    }
     for t in platform.config.driver.transports.values():
         if t.kind == "lcm":
             world["lcm_url"] = t.url
