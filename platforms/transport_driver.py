@@ -156,11 +156,11 @@ class TransportDriver(Driver):
             if self._restarted("arm", self.arm):
                 self._hold = None  # never replay an old target into a restarted robot
                 if self._traj is not None and not why:
-                    why = "arm: status came back after a silence (robot side restarted?)"
+                    why = f"arm: status came back after a silence (robot side restarted?): {self.arm.came_back}"
             if self.hand is not None and self._restarted("hand", self.hand):
                 self._hand_target = None
                 if self._hand_motion is not None and not why:
-                    why = "hand: status came back after a silence (robot side restarted?)"
+                    why = f"hand: status came back after a silence (robot side restarted?): {self.hand.came_back}"
             self._tick_arm(now, why)
             if self.hand is not None:
                 self._tick_hand(now, why)

@@ -31,6 +31,7 @@ from qdgrasp.platforms.transports.links import COMMAND_TIMEOUT, open_link, someo
 from qdgrasp.sim.world import TIME_STEP, World
 
 MAX_CATCH_UP = 12  # physics steps per status at most (50 ms at 240 Hz): a robot side behind time still reports
+OWN_STALL = 0.02  # s between two loop iterations (1 ms apart) beyond which this process was not running
 GAP_REPORT = 0.1  # s without a status that the server reports (the drivers' status timeouts are 0.15-0.25 s)
 
 
@@ -66,6 +67,15 @@ class SimServer:
         self.moving = False
         self.hold, _ = self.world.arm_state()
         self.q_des, self.dq_des = self.hold.copy(), np.zeros(platform.n_arm)
+        self._setpoint = self.hold.copy()  # the arm controller's own, following q_des within the velocity limits
+        self._stalled = 0.0  # s this process was not running, until a watchdog period after it runs again
+        self._last_tick = time.monotonic()  # when the serving loop last began an iteration
+        # The robot's clock in the statuses is the simulated one (s since ``_origin``, which moves on when the
+        # simulation slips), read once per serving iteration: a status shows the motion its physics made over its
+        # own time, and the clock only advances, whatever the host did to this process in between.
+        self._origin, self._sim_now = time.monotonic(), 0.0
+        self.arm.clock = lambda: self._sim_now
+        self._grace_until = 0.0  # until then the watchdog does not judge: the receive thread catches up first
         self.stats = {"status_sent": 0, "watchdog_stops": 0, "longest_gap_ms": 0.0, "slipped_s": 0.0}
         self._last_status: tuple[float, float] | None = None  # when the last status went out, and the CPU used by then
         self.hand_fault = False  # robot-side faults, injected by tests (SIGUSR1 / SIGUSR2 in ``serve``)
@@ -85,7 +95,8 @@ class SimServer:
         """Counters for logs and benchmarks: statuses sent, commands received and rejected, watchdog stops."""
         bus = getattr(self.arm, "bus", None)
         received = dict(bus.received) if hasattr(bus, "received") else {}
-        return {**self.stats, "commands_received": received, "rejected": dict(self.arm.rejected)}
+        stats = {**self.stats, "slipped_s": round(self.stats["slipped_s"], 3)}
+        return {**stats, "commands_received": received, "rejected": dict(self.arm.rejected)}
 
     def close(self) -> None:
         if self.scene is not None:
@@ -97,7 +108,14 @@ class SimServer:
 
     def _apply_commands(self, now: float) -> None:
         cmd = self.arm.latest
-        current = cmd is not None and self.arm.silence(now) <= self.watchdog  # a receive backlog is no silence
+        own, self._last_tick = now - self._last_tick, now
+        if own > OWN_STALL:  # this process was not running: the silence meanwhile was not the driver's
+            self._stalled += own
+            self._grace_until = now + self.watchdog  # while the receive thread delivers what came meanwhile
+        elif now >= self._grace_until:
+            self._stalled = 0.0
+        # a receive backlog is no silence, nor this process's own stall
+        current = cmd is not None and (self.arm.silence(now) <= self.watchdog or now < self._grace_until)
         if current and self.fault is None and not self._command_safe(cmd):
             self.moving = False  # refused: hold where the arm is; the status reports the fault until a restart
             self.stats["command_faults"] = self.stats.get("command_faults", 0) + 1
@@ -112,9 +130,19 @@ class SimServer:
             print(f"sim-server: watchdog stop: no arm command for {self.arm.silence(now) * 1e3:.0f} ms", flush=True)
             self.hold, _ = self.world.arm_state()
             self.q_des, self.dq_des = self.hold, np.zeros(self.platform.n_arm)
-        self.world.command_arm(self.q_des, self.dq_des)
         if self.hand is not None and self.hand.latest is not None:
             self.world.command_gripper(dict(zip(self.platform.gripper.actuated, self.hand.latest.q, strict=True)))
+
+    def _drive(self, dt: float) -> None:
+        """The arm's controller for one physics step: its setpoint follows the commanded position at most at the
+        arm's velocity limits, as a robot's controller does. A command stream that ran on while this process was
+        not scheduled would otherwise have the arm jump after it (10-17 rad/s in the simulation), faster than any
+        arm and than the drivers' jump check allows."""
+        v = self.platform.limits.velocity * dt
+        step = np.clip(self.q_des - self._setpoint, -v, v)
+        self._setpoint = self._setpoint + step
+        caught_up = np.allclose(self._setpoint, self.q_des)
+        self.world.command_arm(self._setpoint, self.dq_des if caught_up else step / dt)
 
     def _command_safe(self, cmd) -> bool:
         """Whether ``cmd`` is within the arm's limits (``check_command``, the drivers' comparison); else latch the
@@ -126,9 +154,17 @@ class SimServer:
         if last is not None and cmd.stamp == last.stamp:
             return True  # the same command as last tick
         elapsed = cmd.stamp - last.stamp if last is not None and self.moving else 0.0
+        # this process's own recent stalls count as delivery delay too: the commands sent meanwhile are received in
+        # a burst after them, and ``_drive`` keeps the arm within its velocity limits whatever the step
         try:
             check_command(
-                cmd.q, cmd.dq, self.platform.arm_joints, self.platform.limits, self.q_des, elapsed, self.watchdog
+                cmd.q,
+                cmd.dq,
+                self.platform.arm_joints,
+                self.platform.limits,
+                self.q_des,
+                elapsed,
+                self.watchdog + self._stalled,
             )
         except TrajectoryError as exc:
             self.fault = str(exc)
@@ -139,10 +175,11 @@ class SimServer:
 
     def run(self, duration: float | None = None, on_ready=None) -> None:
         """Serve until stopped (SIGINT/SIGTERM, ``stop_event``) or for ``duration`` seconds."""
-        start = began = time.monotonic()  # ``start``: the simulated clock's origin, moved on when it slips
+        self._origin = began = time.monotonic()
         period = 1.0 / self.status_rate
-        next_hand = next_heartbeat = next_scene = start  # by time, not by tick: skipped ticks skip no hand or scene
+        next_hand = next_heartbeat = next_scene = began  # by time, not by tick: skipped ticks skip no hand or scene
         tick = 0
+        self._last_tick = began
         if on_ready:
             on_ready()
         while not self.stop_event.is_set():
@@ -151,12 +188,14 @@ class SimServer:
                 break
             self._apply_commands(now)
             for _ in range(MAX_CATCH_UP):
-                if self.world.time >= now - start:
+                if self.world.time >= now - self._origin:
                     break
+                self._drive(TIME_STEP)
                 self.world.step()
             else:  # starved or slower than real time: the simulated clock slips rather than the status going quiet
-                self.stats["slipped_s"] += now - start - self.world.time
-                start = now - self.world.time
+                self.stats["slipped_s"] += now - self._origin - self.world.time
+                self._origin = now - self.world.time
+            self._sim_now = now - self._origin
             q, dq = self.world.arm_state()
             self.arm.publish(q, dq, self.q_des, self.dq_des, self.moving, healthy=self.fault is None)
             self.stats["status_sent"] += 1
@@ -200,6 +239,7 @@ class SimServer:
         """Tell the driver that this robot side is going away (a few times: UDP may drop one)."""
         q, dq = self.world.arm_state()
         for _ in range(3):
+            self._sim_now = time.monotonic() - self._origin  # the clock goes on: these are new statuses
             self.arm.publish(q, dq, self.q_des, self.dq_des, False, healthy=False, stopping=True)
             if self.hand is not None:
                 self._publish_hand(healthy=False)

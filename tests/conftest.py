@@ -85,3 +85,6 @@ def pytest_collection_modifyitems(config, items):
     for item in items:
         if any(key in item.nodeid for key in LIVE_CAMERAS):
             item.add_marker(pytest.mark.xdist_group("live_cameras"))
+    # The long tests first (a stable sort: the order within each kind stays), so that on 2 workers none of them
+    # starts last and leaves the other worker idle at the end: the suite's wall time is its longest worker's.
+    items.sort(key=lambda item: item.get_closest_marker("slow") is None)

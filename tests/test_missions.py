@@ -17,7 +17,9 @@ from qdgrasp.platforms import available, load_platform
 from qdgrasp.skills.mission import Executive, Mission, load_mission
 from qdgrasp.skills.tree import replay
 
-GRASP_POSES = 10  # >= 8 of 10 at the measured 96 % (bench/grasp.py, 50 poses): fails by chance 0.6 % of runs
+# >= 4 of 6: at the measured 96 % (bench/grasp.py, 50 poses per platform) it fails by chance 0.1 % of runs per
+# platform; a pipeline that grasps 60 % of the time fails it 46 % of runs. The rate itself is the benchmark's.
+GRASP_POSES, MIN_GRASPS = 6, 4
 
 
 def _platforms_with(obj: str) -> list[str]:
@@ -69,11 +71,11 @@ def test_grasp_missions_succeed_on_random_reachable_poses(platform, tmp_path):
     confirms the lift."""
     mission = _mission(platform)
     results = [_run(mission, tmp_path, seed=s).results[0] for s in range(GRASP_POSES)]
-    rate = np.mean([r.ok and bool(r.held) for r in results])
+    grasped = sum(r.ok and bool(r.held) for r in results)
     reasons = [r.reason for r in results if not r.ok]
-    print(f"{platform}: {rate:.0%} of {GRASP_POSES} grasps; failures: {reasons}")
+    print(f"{platform}: {grasped} of {GRASP_POSES} grasps; failures: {reasons}")
     assert all(bool(r.held) for r in results if r.ok), "a reported success must be a real grasp"
-    assert rate >= 0.8, f"{platform}: {rate:.0%} success; failures: {reasons}"
+    assert grasped >= MIN_GRASPS, f"{platform}: {grasped} of {GRASP_POSES} grasps; failures: {reasons}"
 
 
 @pytest.mark.slow

@@ -19,6 +19,7 @@ from __future__ import annotations
 import threading
 import time
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import can
@@ -74,16 +75,23 @@ class Link:
         self.rejected: Counter[str] = Counter()
         self.guard: StatusGuard | None = None  # clients only: one robot per status stream
         self._report: tuple[str, float] | None = None  # the robot's last fault report and when it came
-        self._t0 = time.monotonic()  # servers: the simulated robot's clock starts with it
+        t0 = time.monotonic()
+        #: servers: the robot's own clock, s since it started (a simulator sets its simulated clock)
+        self.clock: Callable[[], float] = lambda: time.monotonic() - t0
 
     def _robot_utime(self) -> int:
         """The robot's own clock (us since it started, like libfranka's robot time): distinct per robot."""
-        return int((time.monotonic() - self._t0) * 1e6) + 1
+        return int(self.clock() * 1e6) + 1
 
     @property
     def fault(self) -> str | None:
         """Why this link's status stream was refused for good (a second source); None while it is one robot."""
         return None if self.guard is None else self.guard.fault
+
+    @property
+    def came_back(self) -> str:
+        """How the robot side showed it had come back (a restart): the silence and its clock's step."""
+        return "" if self.guard is None else self.guard.came_back
 
     @property
     def epoch(self) -> int:

@@ -44,6 +44,7 @@ class StatusGuard:
         self.rate, self.lost_after, self.jitter, self.tol, self.window = rate, lost_after, jitter, tol, window
         self.fault: str | None = None
         self.epoch = 0
+        self.came_back = ""  # how the last new source showed itself: the silence and the robot clock's step
         self._t: float | None = None  # robot clock of the last status (s)
         self._q: np.ndarray | None = None
         self._rx = 0.0  # time.monotonic() of its reception
@@ -63,6 +64,8 @@ class StatusGuard:
             # silence longer than a restart takes. Silence on ours only (this process starved, statuses queued in
             # the socket) continues the source, and so does a shorter silence on both (a robot side that was itself
             # starved: the freshness check, not this one, judges a robot that went quiet).
+            if self._t is not None:
+                self.came_back = f"{silence:.3f} s without a status, the robot's clock {t - self._t:+.3f} s"
             self.epoch += 1
             self._times.clear()
         else:

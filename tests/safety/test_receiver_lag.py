@@ -176,12 +176,6 @@ def test_a_blocking_wait_lasts_while_the_motion_progresses_and_fails_when_it_sta
     assert time.monotonic() - t < 5.0
 
 
-@pytest.mark.xfail(
-    reason="open: after its own stall the sim-server's arm chases the command stream that ran on faster than an arm "
-    "can (`status jumped ... a second publisher?`), and its command check can take the burst of commands for a "
-    "jump (`robot reports a fault`); docs/benchmarks.md, 'A sim-server's status gaps'",
-    strict=False,
-)
 def test_a_robot_side_frozen_mid_motion_comes_back_without_a_jump(endpoints, server):
     """The sim-server stopped (SIGSTOP) for 0.3 s while the arm moves at full speed, as a busy host leaves it
     unscheduled, with the status timeout of a sim-server world: the motion goes on. Before: its physics caught up
