@@ -12,6 +12,7 @@ import argparse
 import json
 import os
 import platform as host
+import sys
 import time
 from datetime import date
 from pathlib import Path
@@ -37,7 +38,8 @@ def _sim(name: str, seed: int, runs: Path) -> dict:
     )
     t = time.perf_counter()
     r = Executive(mission, "sim", seed=seed, runs=runs, progress=lambda *_: None).run().results[0]
-    return {"ok": r.ok, "success": bool(r.ok and r.held), "reason": r.reason, "seconds": time.perf_counter() - t}
+    seconds = time.perf_counter() - t
+    return {"ok": r.ok, "success": bool(r.ok and r.held), "reason": r.reason, "message": r.message, "seconds": seconds}
 
 
 def _robot(name: str, seed: int, runs: Path) -> dict:
@@ -75,6 +77,7 @@ def main(argv=None) -> int:
     ap.add_argument("--platforms", help="default: every discovered platform with a mug repertoire and a camera")
     ap.add_argument("--poses", type=int, default=30)
     ap.add_argument("--out", type=Path)
+    argv = sys.argv[1:] if argv is None else argv
     args = ap.parse_args(argv)
     names = (
         args.platforms.split(",")
@@ -105,6 +108,7 @@ def main(argv=None) -> int:
                 "false_successes": sum(r["ok"] and not r["success"] for r in res),
                 "seconds_median": float(np.median([r["seconds"] for r in res])),
                 "failures": [r["reason"] for r in res if not r["success"]],
+                "failure_messages": [r["message"] for r in res if not r["success"]],
             }
         rows.append(row)
         print(f"{name}: success world: sim {row['sim']['success']:.0%}, world: robot {row['robot']['success']:.0%}")
@@ -116,7 +120,7 @@ def main(argv=None) -> int:
                     "machine": f"{host.node()} {os.cpu_count()} cores",
                     "load_before": load,
                     "load_after": os.getloadavg()[0],
-                    "command": "python bench/robot_world.py " + " ".join(argv or []),
+                    "command": "python bench/robot_world.py " + " ".join(argv),
                     "rows": rows,
                 },
                 indent=1,
