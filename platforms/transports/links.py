@@ -73,7 +73,8 @@ class Link:
         self.n = n
         self.latest: JointSample | None = None
         self.rejected: Counter[str] = Counter()
-        self.guard: StatusGuard | None = None  # clients only: one robot per status stream
+        self.guard: StatusGuard | None = None  # clients only: one robot per status stream (``guard_with``)
+        self._accepting = threading.Lock()  # a status is admitted whole, before or after the guard is installed
         self._report: tuple[str, float] | None = None  # the robot's last fault report and when it came
         t0 = time.monotonic()
         #: servers: the robot's own clock, s since it started (a simulator sets its simulated clock)
@@ -98,14 +99,22 @@ class Link:
         """Counts the sources latched: it changes when the robot side comes back after silence (a restart)."""
         return 0 if self.guard is None else self.guard.epoch
 
+    def guard_with(self, guard: StatusGuard) -> None:
+        """Judge every status from now on by ``guard``, and forget what came before it (the receive thread runs
+        from construction: a status it admitted unguarded would be a state no guard saw, and the guard's first
+        status would then count as a restart of the robot side)."""
+        with self._accepting:
+            self.guard, self.latest, self._report = guard, None, None
+
     def _accept(self, sample: JointSample, robot_time: float | None = None) -> bool:
         if sample.q.shape != (self.n,) or not np.all(np.isfinite(sample.q)):
             return False
-        if self.guard is not None and self.guard.check(robot_time, sample.q, sample.stamp) is not None:
-            return False
-        if not sample.healthy:
-            self._report = (sample.message, sample.stamp)
-        self.latest = sample
+        with self._accepting:
+            if self.guard is not None and self.guard.check(robot_time, sample.q, sample.stamp) is not None:
+                return False
+            if not sample.healthy:
+                self._report = (sample.message, sample.stamp)
+            self.latest = sample
         return True
 
     def silence(self, now: float) -> float:
@@ -388,7 +397,7 @@ def open_link(cfg, n: int, lower=None, upper=None, server: bool = False, v_max=N
     link = cls(cfg, n, lower, upper)
     if not server:
         v = np.full(n, np.inf) if v_max is None else np.asarray(v_max, float)
-        link.guard = StatusGuard(link.where, v, cls.STATUS_RATE, cfg.status_timeout)
+        link.guard_with(StatusGuard(link.where, v, cls.STATUS_RATE, cfg.status_timeout))
     return link
 
 

@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 
 from qdgrasp.errors import DriverError
+from qdgrasp.platforms.registry import PROTOCOLS, load_ref
 from qdgrasp.platforms.trajectory import JointTrajectory
 from qdgrasp.platforms.transports import sih_can
 from qdgrasp.platforms.transports.source import StatusGuard
@@ -169,6 +170,7 @@ def test_status_guard_catches_each_sign_of_a_second_source():
     g = fresh()
     g.check(5.0, q, now=0.0)
     assert g.check(0.5, q + 1.0, now=1.0) is None and g.epoch == 2, "silence, then a restarted robot"
+    assert g.came_back == "1.000 s without a status, the robot's clock -4.500 s"
     g = fresh()
     g.check(5.0, q, now=0.0)
     assert g.check(5.001, q, now=1.0) is None and g.epoch == 1, "we were starved: the robot's clock ran on"
@@ -178,6 +180,24 @@ def test_status_guard_catches_each_sign_of_a_second_source():
     g = fresh()
     g.check(5.0, q, now=0.0)
     assert g.check(7.0, q, now=2.0) is None and g.epoch == 2, "a silence longer than any restart: a new source"
+
+
+def test_what_a_client_received_before_its_guard_is_forgotten(endpoints, server):
+    """A client link receives from its construction on; ``open_link`` installs the guard just after. A status
+    admitted unguarded in between would be a state no guard saw, and the guard's first status would count as a
+    restart: once, in the full suite, a motion started from such a state was aborted ('status came back after a
+    silence') with no silence at all."""
+    arm = endpoints.config.driver.transports["arm"]
+    cls = load_ref(PROTOCOLS.get(arm.protocol).client)
+    link = cls(arm, endpoints.n_arm)
+    try:
+        _until(lambda: link.latest, what="an unguarded status")
+        link.guard_with(StatusGuard(link.where, endpoints.limits.velocity, cls.STATUS_RATE, arm.status_timeout))
+        assert link.latest is None and link.epoch == 0
+        _until(lambda: link.latest, what="a guarded status")
+        assert link.epoch == 1 and link.came_back == "", "the guard's first status is the robot's first"
+    finally:
+        link.close()
 
 
 # -- item 3: every transport's fault stops the robot ---------------------------------------------------------------
