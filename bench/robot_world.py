@@ -96,11 +96,11 @@ def main(argv=None) -> int:
         for seed in range(args.poses):
             sim.append(_sim(name, seed, runs))
             robot.append(_robot(name, seed, runs))
-            print(
-                f"{name} pose {seed + 1}/{args.poses}: sim {'ok' if sim[-1]['success'] else sim[-1]['reason']}, "
-                f"robot {'ok' if robot[-1]['success'] else robot[-1]['reason']}",
-                flush=True,
-            )
+            said = {
+                kind: "ok" if r["success"] else f"{r['reason']} ({r['message']})"
+                for kind, r in (("sim", sim[-1]), ("robot", robot[-1]))
+            }
+            print(f"{name} pose {seed + 1}/{args.poses}: sim {said['sim']}, robot {said['robot']}", flush=True)
         row = {"platform": name, "poses": args.poses}
         for kind, res in (("sim", sim), ("robot", robot)):
             row[kind] = {

@@ -69,13 +69,13 @@ class SimServer:
         self.q_des, self.dq_des = self.hold.copy(), np.zeros(platform.n_arm)
         self._setpoint = self.hold.copy()  # the arm controller's own, following q_des within the velocity limits
         self._stalled = 0.0  # s this process was not running, until a watchdog period after it runs again
+        self._grace_until = 0.0  # until then the watchdog does not judge: the receive thread catches up first
         self._last_tick = time.monotonic()  # when the serving loop last began an iteration
         # The robot's clock in the statuses is the simulated one (s since ``_origin``, which moves on when the
         # simulation slips), read once per serving iteration: a status shows the motion its physics made over its
         # own time, and the clock only advances, whatever the host did to this process in between.
         self._origin, self._sim_now = time.monotonic(), 0.0
         self.arm.clock = lambda: self._sim_now
-        self._grace_until = 0.0  # until then the watchdog does not judge: the receive thread catches up first
         self.stats = {"status_sent": 0, "watchdog_stops": 0, "longest_gap_ms": 0.0, "slipped_s": 0.0}
         self._last_status: tuple[float, float] | None = None  # when the last status went out, and the CPU used by then
         self.hand_fault = False  # robot-side faults, injected by tests (SIGUSR1 / SIGUSR2 in ``serve``)
