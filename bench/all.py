@@ -175,6 +175,15 @@ def _vs(kind: str, ours: float | None, base: float | None) -> str:
     return f"{r:.1f}x faster" if r >= 1 else f"{1 / r:.1f}x slower"
 
 
+def comparable(runs: dict) -> dict:
+    """The records (by load) at the newest record's size: idle and loaded stand side by side only at one size, so a
+    full run supersedes the other load's older quick record (and the other way round)."""
+    if not runs:
+        return runs
+    size = max(runs.values(), key=lambda r: r["date"])["size"]
+    return {load: r for load, r in runs.items() if r["size"] == size}
+
+
 def rows(doc: dict) -> list[dict]:
     """The measures of both loads side by side."""
     runs = doc.get("runs", {})
@@ -280,6 +289,9 @@ def replace_block(text: str, name: str, body: str) -> str:
 
 def write_docs(out_dir: Path, doc_path: Path) -> None:
     docs = {b.name: _read(out_dir / b.record_file) for b in BENCHES}
+    for doc in docs.values():
+        if doc and doc.get("runs"):
+            doc["runs"] = comparable(doc["runs"])
     for b in BENCHES:
         for rec in (docs[b.name] or {}).get("runs", {}).values():
             measures(b, rec)
@@ -329,7 +341,7 @@ def main(argv: list[str] | None = None) -> int:
             doc = _read(path) or {}
             doc = {"name": b.name, "title": b.title, "baseline": b.baseline, "runs": doc.get("runs", {})}
             for load in loads:
-                doc["runs"][load] = run_one(b, size, load, logs, timeout)
+                doc["runs"] = comparable({**doc["runs"], load: run_one(b, size, load, logs, timeout)})
                 path.write_text(json.dumps(doc, indent=1) + "\n")  # after each run: an interruption keeps the rest
     write_docs(args.out_dir, args.doc)
     return 0

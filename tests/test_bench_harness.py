@@ -30,6 +30,18 @@ def test_a_missing_block_is_appended_and_an_unclosed_one_refused():
         harness.replace_block("<!-- bench:sim -->\nt\n", "sim", "u")
 
 
+def test_idle_and_loaded_stand_side_by_side_only_at_one_size():
+    """A full idle run beside an older quick loaded record: the table would set 30 poses against 1."""
+    quick = {"size": "quick", "date": "2026-12-17T08:03:04Z"}
+    full = {"size": "full", "date": "2026-12-17T16:13:16Z"}
+    assert harness.comparable({"idle": full, "loaded": quick}) == {"idle": full}
+    assert harness.comparable({"idle": quick, "loaded": {**full, "size": "quick"}}) == {
+        "idle": quick,
+        "loaded": {**full, "size": "quick"},
+    }
+    assert harness.comparable({}) == {}
+
+
 @pytest.mark.parametrize(
     ("kind", "idle", "loaded", "worse"),
     [("time", 1.0, 3.0, 3.0), ("rate", 300.0, 100.0, 3.0), ("time", 2.0, 1.0, 0.5), ("accuracy", 90.0, 50.0, None)],
