@@ -38,8 +38,7 @@ def _sim(name: str, seed: int, runs: Path) -> dict:
     )
     t = time.perf_counter()
     r = Executive(mission, "sim", seed=seed, runs=runs, progress=lambda *_: None).run().results[0]
-    seconds = time.perf_counter() - t
-    return {"ok": r.ok, "success": bool(r.ok and r.held), "reason": r.reason, "message": r.message, "seconds": seconds}
+    return _outcome(r, bool(r.ok and r.held), t)
 
 
 def _robot(name: str, seed: int, runs: Path) -> dict:
@@ -63,13 +62,13 @@ def _robot(name: str, seed: int, runs: Path) -> dict:
         scene.close()
         server.stop()
     lifted = now is not None and now[2, 3] > T[2, 3] + 0.03
-    return {
-        "ok": r.ok,
-        "success": bool(r.ok and lifted),
-        "reason": r.reason,
-        "message": r.message,
-        "seconds": time.perf_counter() - t,
-    }
+    return _outcome(r, bool(r.ok and lifted), t)
+
+
+def _outcome(r, success: bool, t: float) -> dict:
+    """One task's record: what the tree said, what the simulation confirms, the seconds since ``t``."""
+    seconds = time.perf_counter() - t
+    return {"ok": r.ok, "success": success, "reason": r.reason, "message": r.message, "seconds": seconds}
 
 
 def main(argv=None) -> int:
