@@ -3,7 +3,11 @@ sim-server in another process, beside ``world: sim`` (everything in this process
 the same random reachable mug poses. Success is the simulation's: in the hand and off the table (``world: sim``),
 up 3 cm above where it was placed by the sim-server's own object poses (``world: robot``).
 
-    python bench/robot_world.py [--platforms fr3,ur5_sih] [--poses 30] [--out FILE.json]
+Both worlds run the same tree with the same options, so the comparison is of the paths alone: in particular the
+same ``sim_check`` (``--sim-check``, default on). Left at ``auto`` it is on in ``world: sim`` and off in
+``world: robot``, and the two would differ by the check rather than by the hardware path.
+
+    python bench/robot_world.py [--platforms fr3,ur5_sih] [--poses 30] [--sim-check on|off|auto] [--out FILE.json]
 """
 
 from __future__ import annotations
@@ -28,12 +32,16 @@ from qdgrasp.skills.mission.session import reachable_pose, robot_world
 OBJECT = "mug"
 
 
-def _sim(name: str, seed: int, runs: Path) -> dict:
+def _task(sim_check: str) -> dict:
+    return {"tree": "grasp", "params": {"object": OBJECT, "sim_check": sim_check}}
+
+
+def _sim(name: str, seed: int, runs: Path, sim_check: str) -> dict:
     mission = Mission.model_validate(
         {
             "platform": name,
             "world": {"kind": "sim", "objects": [{"name": OBJECT, "pose": "random"}]},
-            "tasks": [{"tree": "grasp", "params": {"object": OBJECT}}],
+            "tasks": [_task(sim_check)],
         }
     )
     t = time.perf_counter()
@@ -41,7 +49,7 @@ def _sim(name: str, seed: int, runs: Path) -> dict:
     return _outcome(r, bool(r.ok and r.held), t)
 
 
-def _robot(name: str, seed: int, runs: Path) -> dict:
+def _robot(name: str, seed: int, runs: Path, sim_check: str) -> dict:
     platform = private_endpoints(load_platform(name))
     camera = next(iter(platform.config.cameras))
     T = reachable_pose(platform, OBJECT, np.random.default_rng(seed))  # the pose world: sim draws for this seed
@@ -49,7 +57,7 @@ def _robot(name: str, seed: int, runs: Path) -> dict:
         {
             "platform": name,
             "world": robot_world(platform, camera),
-            "tasks": [{"tree": "grasp", "params": {"object": OBJECT}}],
+            "tasks": [_task(sim_check)],
         }
     )
     t = time.perf_counter()
@@ -75,6 +83,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--platforms", help="default: every discovered platform with a mug repertoire and a camera")
     ap.add_argument("--poses", type=int, default=30)
+    ap.add_argument("--sim-check", default="on", choices=("on", "off", "auto"), help="the tree's sim_check, both")
     ap.add_argument("--out", type=Path)
     argv = sys.argv[1:] if argv is None else argv
     args = ap.parse_args(argv)
@@ -93,14 +102,14 @@ def main(argv=None) -> int:
     for name in names:
         sim, robot = [], []
         for seed in range(args.poses):
-            sim.append(_sim(name, seed, runs))
-            robot.append(_robot(name, seed, runs))
+            sim.append(_sim(name, seed, runs, args.sim_check))
+            robot.append(_robot(name, seed, runs, args.sim_check))
             said = {
                 kind: "ok" if r["success"] else f"{r['reason']} ({r['message']})"
                 for kind, r in (("sim", sim[-1]), ("robot", robot[-1]))
             }
             print(f"{name} pose {seed + 1}/{args.poses}: sim {said['sim']}, robot {said['robot']}", flush=True)
-        row = {"platform": name, "poses": args.poses}
+        row = {"platform": name, "poses": args.poses, "sim_check": args.sim_check}
         for kind, res in (("sim", sim), ("robot", robot)):
             row[kind] = {
                 "success": float(np.mean([r["success"] for r in res])),

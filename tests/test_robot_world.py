@@ -30,11 +30,12 @@ def _with_mug_and_camera() -> list[str]:
 
 
 def _robot_mission(platform, camera: str) -> Mission:
+    """The grasp with the sim check on, as in world: sim (its ``auto`` is off on a robot: see docs/deployment.md)."""
     return Mission.model_validate(
         {
             "platform": platform.name,
             "world": robot_world(platform, camera),
-            "tasks": [{"tree": "grasp", "params": {"object": "mug"}}],
+            "tasks": [{"tree": "grasp", "params": {"object": "mug", "sim_check": "on"}}],
         }
     )
 
