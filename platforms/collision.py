@@ -82,6 +82,7 @@ class CollisionChecker:
         self._arm_idx = np.array([self.model.joints[self.model.getJointId(j)].idx_q for j in platform.arm_joints])
         self._q_ref = pin.neutral(self.model)
         self._gripper_idx = {j: self.model.joints[self.model.getJointId(j)].idx_q for j in platform.gripper.joints}
+        self._posture: dict[str, float] | None = None  # the actuated joints' values last set
         self.set_gripper(platform.gripper.posture(platform.gripper.default_synergy, 0.0))
         self.T_B_W = np.linalg.inv(platform.T_W_B)
         self._rebuild_data()
@@ -190,8 +191,12 @@ class CollisionChecker:
     # -- configuration ------------------------------------------------------------------------------------------
     def set_gripper(self, posture: dict[str, float]) -> None:
         """Gripper joint values used by subsequent checks (default: the default synergy's pre-shape)."""
-        for j, v in self.platform.gripper.expand({k: posture[k] for k in self.platform.gripper.actuated}).items():
-            self._q_ref[self.model.joints[self.model.getJointId(j)].idx_q] = v
+        actuated = {k: float(posture[k]) for k in self.platform.gripper.actuated}
+        if actuated == self._posture:  # the filter sets it per trajectory: mostly the same
+            return
+        for j, v in self.platform.gripper.expand(actuated).items():
+            self._q_ref[self._gripper_idx[j]] = v
+        self._posture = actuated
 
     def _full_q(self, q: np.ndarray) -> np.ndarray:
         q = np.asarray(q, dtype=float)

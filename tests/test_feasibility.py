@@ -105,6 +105,18 @@ def test_a_nan_waypoint_is_refused_naming_trajectory_and_waypoint(setup):
     sheared[2, 0, 1] += 0.1
     with pytest.raises(KinematicsError, match="trajectory 0, waypoint 2: the pose is not a rigid transform"):
         f.filter_batch([sheared], [t.closing_index], [t.synergy])
+    mirrored = good.copy()
+    mirrored[4, :3, 0] *= -1  # orthonormal, but a reflection (det -1)
+    with pytest.raises(KinematicsError, match="trajectory 1, waypoint 4: the pose is not a rigid transform"):
+        f.filter_batch([good, mirrored], [t.closing_index] * 2, [t.synergy] * 2)
+    projective = good.copy()
+    projective[1, 3, 0] = 1e-6
+    with pytest.raises(KinematicsError, match="trajectory 0, waypoint 1: the pose is not a rigid transform"):
+        f.filter_batch([projective], [t.closing_index], [t.synergy])
+    infinite = good.copy()
+    infinite[2, 1, 1] = -np.inf
+    with pytest.raises(KinematicsError, match="trajectory 0, waypoint 2: the pose contains NaN or inf"):
+        f.filter_batch([infinite], [t.closing_index], [t.synergy])
     with pytest.raises(KinematicsError, match="closing index"):
         f.filter_batch([good], [len(good)], [t.synergy])
     with pytest.raises(KinematicsError, match="unknown synergy"):

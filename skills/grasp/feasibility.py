@@ -73,21 +73,37 @@ def check_trajectories(trajectories, closing, synergies, known_synergies) -> Non
             raise KinematicsError(
                 f"filter: trajectory {b}: unknown synergy '{synergies[b]}'; known {sorted(known_synergies)}"
             )
-    if not len(trajectories):
-        return
-    T = np.concatenate([np.asarray(t, dtype=float) for t in trajectories])  # every waypoint at once: (sum M, 4, 4)
-    finite = np.isfinite(T).all(axis=(-1, -2))
-    Tf = np.where(finite[:, None, None], T, np.eye(4))
-    R = Tf[:, :3, :3]
-    rigid = np.abs(R @ R.transpose(0, 2, 1) - np.eye(3)).max(axis=(-1, -2)) <= 1e-6
-    rigid &= np.abs(np.linalg.det(R) - 1) <= 1e-6
-    rigid &= np.abs(Tf[:, 3, :] - [0, 0, 0, 1]).max(axis=-1) <= 1e-9
-    bad = np.flatnonzero(~(finite & rigid))
-    if bad.size:
-        starts = np.cumsum([0] + [len(t) for t in trajectories])
-        b = int(np.searchsorted(starts, bad[0], side="right")) - 1
-        what = "contains NaN or inf" if not finite[bad[0]] else "is not a rigid transform"
-        raise KinematicsError(f"filter: trajectory {b}, waypoint {bad[0] - starts[b]}: the pose {what}")
+    for b, T in enumerate(trajectories):  # one compiled pass per trajectory: no copy of the whole batch
+        k, code = _first_bad_pose(np.ascontiguousarray(T, dtype=float))
+        if k >= 0:
+            what = "contains NaN or inf" if code == 1 else "is not a rigid transform"
+            raise KinematicsError(f"filter: trajectory {b}, waypoint {k}: the pose {what}")
+
+
+@nb.njit(cache=True)
+def _first_bad_pose(T):
+    """The first waypoint of ``T`` (M, 4, 4) that is not a finite rigid transform, and why (1: NaN or inf, 2: not
+    rigid: R R^T off the identity or det R off 1 by more than 1e-6, a last row other than 0 0 0 1); (-1, 0) if none."""
+    for k in range(T.shape[0]):
+        P = T[k]
+        for i in range(4):
+            for j in range(4):
+                if not np.isfinite(P[i, j]):
+                    return k, 1
+        worst = 0.0
+        for i in range(3):
+            for j in range(3):
+                dot = P[i, 0] * P[j, 0] + P[i, 1] * P[j, 1] + P[i, 2] * P[j, 2]
+                worst = max(worst, abs(dot - (1.0 if i == j else 0.0)))
+        det = (
+            P[0, 0] * (P[1, 1] * P[2, 2] - P[1, 2] * P[2, 1])
+            - P[0, 1] * (P[1, 0] * P[2, 2] - P[1, 2] * P[2, 0])
+            + P[0, 2] * (P[1, 0] * P[2, 1] - P[1, 1] * P[2, 0])
+        )
+        row = max(abs(P[3, 0]), abs(P[3, 1]), abs(P[3, 2]), abs(P[3, 3] - 1.0))
+        if not (worst <= 1e-6 and abs(det - 1.0) <= 1e-6 and row <= 1e-9):
+            return k, 2
+    return -1, 0
 
 
 def compress(T: np.ndarray, closing: int, cfg: FilterConfig) -> tuple[np.ndarray, int]:
@@ -121,8 +137,25 @@ def motion_configs(q: np.ndarray, step: float) -> tuple[np.ndarray, np.ndarray]:
     """The configurations to check along waypoints ``q`` (M, n): the first waypoint, then for each next one the
     straight joint-space motion to it sampled at most ``step`` apart (ending on the waypoint); and for each
     configuration the index of the waypoint it leads to."""
-    configs, edge = _edge_configs(q[:-1], q[1:], step, from_child=False)
-    return np.vstack([q[:1], configs]), np.concatenate([[0], edge + 1])
+    return motion_configs_many([q], step)[0]
+
+
+def motion_configs_many(qs: list[np.ndarray], step: float) -> list[tuple[np.ndarray, np.ndarray]]:
+    """``motion_configs`` of many joint paths, sampled in one pass (per path, the numpy calls cost more than the
+    sampling itself)."""
+    if not qs:
+        return []
+    first = np.concatenate([[0], np.cumsum([len(q) - 1 for q in qs])])  # each path's first motion
+    P = np.vstack([q[:-1] for q in qs])
+    configs, edge = _edge_configs(P, np.vstack([q[1:] for q in qs]), step, from_child=False)
+    cut = np.searchsorted(edge, first)
+    return [
+        (
+            np.vstack([q[:1], configs[cut[b] : cut[b + 1]]]),
+            np.concatenate([[0], edge[cut[b] : cut[b + 1]] - first[b] + 1]),
+        )
+        for b, q in enumerate(qs)
+    ]
 
 
 def _edge_configs(P: np.ndarray, Q: np.ndarray, step: float, from_child: bool) -> tuple[np.ndarray, np.ndarray]:
@@ -149,14 +182,22 @@ class FeasibilityFilter:
 
     # -- shared per-trajectory collision pass -------------------------------------------------------------------
     def _collisions(
-        self, q: np.ndarray, idx: np.ndarray, closing: int, synergy: str, exhaustive: bool = False, name: bool = True
+        self,
+        q: np.ndarray,
+        idx: np.ndarray,
+        closing: int,
+        synergy: str,
+        exhaustive: bool = False,
+        name: bool = True,
+        motion: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> Verdict | None:
         """Check the waypoints ``q`` (trajectory indices ``idx``) and the motion between them, in order: before the
         closing waypoint with finger-object contact forbidden, from it on with contact allowed. ``exhaustive``:
-        every pair at every configuration, no broad phase (the reference)."""
+        every pair at every configuration, no broad phase (the reference). ``motion``: ``motion_configs(q)`` if
+        already sampled."""
         c = self.checker
         c.set_gripper(self.preshape[synergy])
-        configs, owner = motion_configs(q, self.cfg.motion_step)
+        configs, owner = motion or motion_configs(q, self.cfg.motion_step)
         if self.object_body is None:  # nothing to allow: the whole motion at once
             k = c.first_collision(configs, exhaustive)
             return self._collision_verdict(configs[k], owner, k, idx, name) if k >= 0 else None
@@ -284,11 +325,11 @@ class FeasibilityFilter:
         for pose, rows in scenes:
             if pose is not None:
                 self.checker.move(self.object_body, pose)
-            for b in rows:
-                if verdicts[b] is not None:
-                    continue
+            todo = [b for b in rows if verdicts[b] is None]
+            motions = motion_configs_many([q_all[b] for b in todo], self.cfg.motion_step)
+            for b, motion in zip(todo, motions, strict=True):
                 idx, close = kept[b]
-                v = self._collisions(q_all[b], idx, close, synergies[b])
+                v = self._collisions(q_all[b], idx, close, synergies[b], motion=motion)
                 verdicts[b] = v or Verdict(True, "feasible", "", -1, q_all[b], idx, close)
             if self.cfg.search:
                 rejected = [b for b in rows if not verdicts[b].feasible and not beyond[b]]
