@@ -9,7 +9,7 @@ from conftest import shipped_repertoire
 from qdgrasp.errors import KinematicsError
 from qdgrasp.platforms import load_platform
 from qdgrasp.skills.grasp.adapt import adapt
-from qdgrasp.skills.grasp.feasibility import FeasibilityFilter, FilterConfig
+from qdgrasp.skills.grasp.feasibility import FeasibilityFilter, FilterConfig, motion_configs_many
 from qdgrasp.skills.grasp.repertoire import Repertoire
 
 
@@ -164,3 +164,23 @@ def test_batched_and_reference_filters_agree(setup):
     assert any(v.feasible for v in batch) and not all(v.feasible for v in batch)
     searched = f.filter_batch(trajs, closing, syn)
     assert all(s.feasible for s, b in zip(searched, batch, strict=True) if b.feasible)  # the search only adds
+
+
+def test_motions_sampled_together_are_each_path_sampled_alone():
+    """``motion_configs_many`` (one pass for a batch) against the sampling written out segment by segment: the
+    first waypoint, then each motion in ceil(largest joint step / step) equal parts (at least one), ending on its
+    waypoint; paths of one waypoint and motions that do not move included."""
+    rng = np.random.default_rng(3)
+    step = 0.05
+    paths = [rng.uniform(-0.3, 0.3, (m, 7)).cumsum(axis=0) for m in (1, 2, 5, 9)]
+    paths[2][3] = paths[2][2]  # a motion that does not move
+    for q, (configs, owner) in zip(paths, motion_configs_many(paths, step), strict=True):
+        want, lead = [q[0]], [0]
+        for i in range(1, len(q)):
+            n = max(1, int(np.ceil(np.abs(q[i] - q[i - 1]).max() / step)))
+            want += [q[i - 1] + (q[i] - q[i - 1]) * (j / n) for j in range(1, n + 1)]
+            lead += [i] * n
+        np.testing.assert_allclose(configs, np.array(want), atol=1e-12)
+        np.testing.assert_array_equal(owner, lead)
+        assert np.abs(np.diff(configs, axis=0)).max(initial=0) <= step + 1e-12
+    assert motion_configs_many([], step) == []
