@@ -1,4 +1,4 @@
-"""An Intel RealSense D4xx as a frame source (optional: ``pip install pyrealsense2``).
+"""An Intel RealSense D4xx as a frame source (optional: ``pip install "qdgrasp[realsense]"``).
 
 Depth is aligned to the colour stream and converted to metres (NaN where the SDK reports 0); the intrinsics come
 from the stream profile; ``T_W_C`` is your hand-eye calibration of the colour optical frame.
@@ -21,7 +21,7 @@ class RealSenseCamera:
         try:
             import pyrealsense2 as rs
         except ImportError as exc:
-            raise PerceptionError("a RealSense camera needs pyrealsense2: pip install pyrealsense2") from exc
+            raise PerceptionError('a RealSense camera needs pyrealsense2: pip install "qdgrasp[realsense]"') from exc
         self.rs, self.T_W_C = rs, np.asarray(T_W_C, float)
         config = rs.config()
         if serial:
