@@ -16,8 +16,19 @@ NEAR, FAR = 0.05, 4.0
 OPTICAL_TO_GL = np.diag([1.0, -1.0, -1.0, 1.0])  # optical (z fwd, y down) -> OpenGL camera (z back, y up)
 
 
+#: where pybullet's rasteriser puts the principal point, against the projection's (cx, cy), in Frame's convention
+#: (pixel u spans [u, u + 1)); measured by tests/test_render_intrinsics.py
+RASTER_OFFSET = (0.5, -0.5)
+
+
 def intrinsic_matrix(cam: Camera) -> np.ndarray:
     return np.array([[cam.fx, 0.0, cam.cx], [0.0, cam.fy, cam.cy], [0.0, 0.0, 1.0]])
+
+
+def as_configured(cam: Camera) -> Camera:
+    """The camera to render so that the image's principal point is the configured (cx, cy): for frames whose
+    receiver knows only the configuration (a camera driver's images on LCM carry no intrinsics)."""
+    return cam.model_copy(update={"cx": cam.cx - RASTER_OFFSET[0], "cy": cam.cy - RASTER_OFFSET[1]})
 
 
 def projection_matrix(cam: Camera, near: float = NEAR, far: float = FAR) -> list[float]:
@@ -68,10 +79,7 @@ def render(
     if kind != "none":
         depth = add_depth_noise(depth, cam.fx, cam.fy, kind, rng or np.random.default_rng(0))
     K = intrinsic_matrix(cam)
-    # pybullet's rasteriser samples at pixel corners, not centres (measured against known surfaces): report the
-    # principal point the rendered image really has, in the usual pixel-centre convention
-    K[0, 2] += 0.5
-    K[1, 2] -= 0.5
+    K[:2, 2] += RASTER_OFFSET  # the principal point the rendered image really has (pixel u spans [u, u + 1))
     return Frame(rgb, depth.astype(np.float32), K, T, stamp, segmentation=body)
 
 

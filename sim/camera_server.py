@@ -46,7 +46,7 @@ from qdgrasp.platforms.transports.images import (
 from qdgrasp.platforms.transports.lcm_bus import LcmBus
 from qdgrasp.platforms.transports.lcmtypes.drake import lcmt_viewer_draw
 from qdgrasp.platforms.transports.links import open_link
-from qdgrasp.sim.camera import render
+from qdgrasp.sim.camera import as_configured, render
 from qdgrasp.sim.world import World
 
 #: the camera process's niceness in the sim-server's scheduler group: the robot side's statuses come first, yet a
@@ -155,7 +155,7 @@ class CameraServer:
         """One frame of camera ``name`` of the scene as mirrored at ``captured``, published unless it is stale."""
         T_W_C = cam.pose(self.world.link_pose)
         if name not in self._pictures:
-            frame = render(self.world.client, cam, T_W_C, noise="none")
+            frame = render(self.world.client, as_configured(cam), T_W_C, noise="none")  # the receiver's K
             self._pictures[name] = (frame.rgb, frame.depth)
             self.redrawn += 1
         rgb, depth = self._pictures[name]
