@@ -48,6 +48,7 @@ from qdgrasp.platforms.transports.lcmtypes.drake import lcmt_viewer_draw
 from qdgrasp.platforms.transports.links import open_link
 from qdgrasp.sim.camera import as_configured, render
 from qdgrasp.sim.world import World
+from qdgrasp.stopflag import StopFlag
 
 #: the camera process's niceness in the sim-server's scheduler group: the robot side's statuses come first, yet a
 #: render (0.1-0.2 s of CPU) still gets a tenth of a core (19 left it 1.5 %)
@@ -90,7 +91,7 @@ class CameraServer:
         for link in (self.arm, self.hand):  # a recent state is all a picture needs: sampled, not every status
             if isinstance(getattr(link, "bus", None), LcmBus):
                 link.bus.sample(SAMPLE_PERIOD)
-        self.stop_event = threading.Event()
+        self.stop_event = StopFlag()  # set by a signal handler too: no lock
         self.sent = self.dropped = self.redrawn = 0
         self._seq = 0
         self._drawn: tuple | None = None  # the scene state the cached pictures show
@@ -208,8 +209,8 @@ def main(argv: list[str]) -> int:
     args = ap.parse_args(argv[1:])
     platform = load_platform(args.platform).with_endpoints(args.lcm_url, args.can_channel, args.can_interface)
     server = CameraServer(platform, args.cameras.split(","), args.rate, args.seed)
-    signal.signal(signal.SIGTERM, lambda *_: server.stop_event.set())
-    signal.signal(signal.SIGINT, lambda *_: server.stop_event.set())
+    signal.signal(signal.SIGTERM, server.stop_event.on_signal)
+    signal.signal(signal.SIGINT, server.stop_event.on_signal)
     try:
         server.run(on_ready=lambda: print(f"camera server ready: {args.cameras} at {args.rate:g} Hz", flush=True))
     finally:

@@ -29,6 +29,7 @@ from qdgrasp.platforms.trajectory import TrajectoryError, check_command
 from qdgrasp.platforms.transports import sih_can
 from qdgrasp.platforms.transports.links import COMMAND_TIMEOUT, open_link, someone_publishing
 from qdgrasp.sim.world import TIME_STEP, World
+from qdgrasp.stopflag import StopFlag
 
 MAX_CATCH_UP = 12  # physics steps per status at most (50 ms at 240 Hz): a robot side behind time still reports
 OWN_STALL = 0.02  # s between two loop iterations (1 ms apart) beyond which this process was not running
@@ -63,7 +64,7 @@ class SimServer:
                 server=True,
             )
         self.status_rate, self.hand_rate, self.watchdog = status_rate, hand_rate, watchdog
-        self.stop_event = threading.Event()
+        self.stop_event = StopFlag()  # set by a signal handler too: no lock
         self.moving = False
         self.hold, _ = self.world.arm_state()
         self.q_des, self.dq_des = self.hold.copy(), np.zeros(platform.n_arm)
@@ -267,17 +268,14 @@ def serve(
     for name, T in (objects or {}).items():
         server.world.add_object(name, T, key=name)
 
-    def stop(*_):
-        server.stop_event.set()
-
     def toggle_hand_fault(*_):
         server.hand_fault = not server.hand_fault
 
     def toggle_heartbeat(*_):
         server.heartbeat = sih_can.STOPPED if server.heartbeat == sih_can.OPERATIONAL else sih_can.OPERATIONAL
 
-    signal.signal(signal.SIGTERM, stop)
-    signal.signal(signal.SIGINT, stop)
+    signal.signal(signal.SIGTERM, server.stop_event.on_signal)
+    signal.signal(signal.SIGINT, server.stop_event.on_signal)
     signal.signal(signal.SIGUSR1, toggle_hand_fault)
     signal.signal(signal.SIGUSR2, toggle_heartbeat)
     endpoints = ", ".join(

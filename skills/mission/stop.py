@@ -13,8 +13,10 @@ import signal
 import threading
 
 from qdgrasp.errors import QDGraspError
+from qdgrasp.stopflag import StopFlag
 
 SIGNALS = (signal.SIGINT, signal.SIGTERM)
+SIGNAL_NAMES = {int(s): s.name for s in SIGNALS}  # looked up in the handler: no enum machinery there
 
 
 class MissionStopped(QDGraspError):
@@ -25,10 +27,13 @@ class StopRequest:
     """A one-way flag: set by a signal handler or ``set()`` from any thread; the reason says who asked."""
 
     def __init__(self) -> None:
-        self._event = threading.Event()
+        self._flag = StopFlag()  # no lock: a second signal during the first handler must not deadlock it
         self.reason = ""  # "SIGINT", "SIGTERM", "halted"
-        self.signum: int | None = None
         self._previous: dict[int, object] = {}
+
+    @property
+    def signum(self) -> int | None:
+        return self._flag.signum
 
     def install(self) -> bool:
         """Route SIGINT and SIGTERM here (main thread only); False when that is not possible or already done."""
@@ -45,18 +50,19 @@ class StopRequest:
         self._previous.clear()
 
     def _on_signal(self, signum: int, _frame) -> None:
-        self.signum = self.signum or signum
-        self.set(signal.Signals(signum).name)
+        if not self._flag.is_set():
+            self.reason = SIGNAL_NAMES.get(signum, str(signum))
+        self._flag.on_signal(signum)
 
     def set(self, reason: str = "halted") -> None:
-        if not self._event.is_set():
+        if not self._flag.is_set():
             self.reason = reason
-        self._event.set()
+        self._flag.set()
 
     def is_set(self) -> bool:
-        return self._event.is_set()
+        return self._flag.is_set()
 
     def check(self, where: str) -> None:
         """MissionStopped if a stop was requested: called between setup steps."""
-        if self._event.is_set():
+        if self._flag.is_set():
             raise MissionStopped(f"{self.reason} during {where}: stopped before any motion")
