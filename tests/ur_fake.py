@@ -35,6 +35,8 @@ import time
 
 import numpy as np
 
+from qdgrasp.stopflag import StopFlag
+
 PERIOD = 0.008  # CB3 controller: 125 Hz
 VERSION = (3, 15, 7, 106331)  # a CB3 UR5: ur-rtde checks remote control on PolyScope >= 5.6 only
 V_MAX, A_MAX, A_STOP = 3.14, 8.0, 20.0  # rad/s, rad/s^2 (UR5 limits), braking of a protective stop
@@ -164,7 +166,7 @@ class Arm:
         self.qd = np.clip(v_des, self.qd - a * PERIOD, self.qd + a * PERIOD)
         self.q = self.q + self.qd * PERIOD
 
-    def run(self, stop: threading.Event) -> None:
+    def run(self, stop: StopFlag) -> None:
         tick, start = 0, time.monotonic()
         while not stop.is_set():
             with self.lock:
@@ -380,13 +382,13 @@ def listen(host: str, port: int, handler, *args) -> socket.socket:
 
 
 def run_arm(host: str, q0) -> int:
-    arm, stop = Arm(q0), threading.Event()
+    arm, stop = Arm(q0), StopFlag()  # set by the SIGTERM handler: no lock
     servers = [listen(host, 30004, lambda a, s: RtdeClient(a, s).serve(), arm)]
     servers.append(listen(host, 29999, serve_dashboard, arm))
     servers += [listen(host, port, serve_script, arm) for port in (30002, 30003)]
     signal.signal(signal.SIGUSR1, lambda *_: arm.fault(PROTECTIVE_STOP))
     signal.signal(signal.SIGUSR2, lambda *_: arm.fault(ROBOT_EMERGENCY_STOP))
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    signal.signal(signal.SIGTERM, stop.on_signal)
     print("ready", flush=True)
     loop = threading.Thread(target=arm.run, args=(stop,), daemon=True)
     loop.start()
@@ -410,8 +412,8 @@ def run_hand(folder: str, channel: str) -> int:
     g, lim = p.gripper, p.description.joint_limits
     lower, upper = [lim[j][0] for j in g.actuated], [lim[j][1] for j in g.actuated]
     hand = open_link(p.config.driver.transports["hand"], len(g.actuated), lower, upper, server=True)
-    stop = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    stop = StopFlag()
+    signal.signal(signal.SIGTERM, stop.on_signal)
     q = (np.array(lower) + np.array(upper)) / 2
     print("ready", flush=True)
     tick = 0

@@ -26,7 +26,6 @@ import argparse
 import signal
 import socket
 import sys
-import threading
 import time
 from typing import TYPE_CHECKING
 
@@ -35,6 +34,7 @@ import numpy as np
 from qdgrasp.errors import ConfigError, DriverError, QDGraspError
 from qdgrasp.platforms.trajectory import TrajectoryError, check_command
 from qdgrasp.platforms.transports.links import JointSample, open_link, someone_publishing
+from qdgrasp.stopflag import StopFlag
 
 if TYPE_CHECKING:
     from qdgrasp.platforms.platform import Platform
@@ -130,7 +130,7 @@ class UrRtdeBridge:
         self.servo = (servo_time, lookahead, gain)
         self.timeout = float(arm.status_timeout)
         self.period = 1.0 / platform.config.driver.command_rate
-        self.stop_event = threading.Event()
+        self.stop_event = StopFlag()  # set by a signal handler too: no lock
         self.stats = {"servoj": 0, "status_sent": 0, "refused": 0}
         reach(robot_ip)
         try:
@@ -327,7 +327,7 @@ def run(args: argparse.Namespace) -> int:
         watchdog_hz=args.watchdog_hz,
     )
     for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: bridge.stop_event.set())
+        signal.signal(sig, bridge.stop_event.on_signal)
     return bridge.run()
 
 
