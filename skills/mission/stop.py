@@ -16,7 +16,6 @@ from qdgrasp.errors import QDGraspError
 from qdgrasp.stopflag import StopFlag
 
 SIGNALS = (signal.SIGINT, signal.SIGTERM)
-SIGNAL_NAMES = {int(s): s.name for s in SIGNALS}  # looked up in the handler: no enum machinery there
 
 
 class MissionStopped(QDGraspError):
@@ -50,9 +49,8 @@ class StopRequest:
         self._previous.clear()
 
     def _on_signal(self, signum: int, _frame) -> None:
-        if not self._flag.is_set():
-            self.reason = SIGNAL_NAMES.get(signum, str(signum))
-        self._flag.on_signal(signum)
+        self.set(signal.Signals(signum).name)
+        self._flag.on_signal(signum)  # which signal it was
 
     def set(self, reason: str = "halted") -> None:
         if not self._flag.is_set():
