@@ -4,7 +4,7 @@ pipeline (trees/grasp.yaml) on the same seeds in the same run; grasp time, traje
 tracking rate achieved.
 
     python bench/dynamic.py --runs 30 [--platforms fr3,ur5_sih] [--objects mug,tomato_soup_can] \\
-        [--speeds 0,1,2,3,5] [--pushes 3,5,8] [--lead 0] [--out FILE.json]
+        [--speeds 0,1,2,3,5] [--pushes 3,5,8] [--lead 0] [--reachable-for 0] [--out FILE.json]
 
 Speeds in cm/s along a direction drawn per seed; pushes in cm, turned by up to 45 deg, at a moment drawn in the first
 seconds of motion (the world's clock runs while the robot moves). Each run gets its own folder under runs/bench/.
@@ -30,12 +30,19 @@ from qdgrasp.skills.mission import Executive, Mission
 PIPELINES = {"open_loop": "grasp", "closed_loop": "grasp_dynamic"}
 
 
-def scenario(kind: str, size: float, seed: int, lead: float = 0.0) -> dict:
-    """The object's motion for one run: conveyor at ``size`` cm/s (starting ``lead`` s upstream of the drawn pose),
-    or a push of ``size`` cm; drawn from the seed."""
+def scenario(kind: str, size: float, seed: int, lead: float = 0.0, reachable_for: float = 0.0) -> dict:
+    """The object's motion for one run: conveyor at ``size`` cm/s (starting ``lead`` s upstream of the drawn pose,
+    which is drawn where the object stays reachable for ``reachable_for`` s), or a push of ``size`` cm; drawn from
+    the seed."""
     rng = np.random.default_rng(1000 + seed)
     if kind == "conveyor":
-        return {"kind": "conveyor", "speed": size / 100, "direction": float(rng.uniform(-180, 180)), "lead": lead}
+        return {
+            "kind": "conveyor",
+            "speed": size / 100,
+            "direction": float(rng.uniform(-180, 180)),
+            "lead": lead,
+            "reachable_for": reachable_for,
+        }
     return {
         "kind": "push",
         "distance": size / 100,
@@ -56,10 +63,18 @@ def mission(platform: str, obj: str, tree: str, motion: dict) -> Mission:
 
 
 def one(
-    platform: str, obj: str, pipeline: str, kind: str, size: float, seed: int, runs_dir: Path, lead: float = 0.0
+    platform: str,
+    obj: str,
+    pipeline: str,
+    kind: str,
+    size: float,
+    seed: int,
+    runs_dir: Path,
+    lead: float = 0.0,
+    reachable_for: float = 0.0,
 ) -> dict:
     ex = Executive(
-        mission(platform, obj, PIPELINES[pipeline], scenario(kind, size, seed, lead)),
+        mission(platform, obj, PIPELINES[pipeline], scenario(kind, size, seed, lead, reachable_for)),
         f"dyn-{pipeline}",
         seed=seed,
         runs=runs_dir,
@@ -120,6 +135,12 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--pushes", default="3,5,8", help="push sizes, cm ('' for none)")
     ap.add_argument("--pipelines", default="open_loop,closed_loop")
     ap.add_argument("--lead", type=float, default=0.0, help="s: conveyors start this long upstream of the pose")
+    ap.add_argument(
+        "--reachable-for",
+        type=float,
+        default=0.0,
+        help="s: a conveyor's object is placed where it stays in the robot's reach this long (0: anywhere reachable)",
+    )
     ap.add_argument("--runs", type=int, default=30, help="runs per cell (seeds 0..runs-1, the same for each pipeline)")
     ap.add_argument("--out", help="results file (default: results.json in this run's own folder under runs/bench/)")
     args = ap.parse_args(argv)
@@ -139,7 +160,7 @@ def main(argv: list[str] | None = None) -> dict:
                 for pipeline in args.pipelines.split(","):
                     rs = []
                     for seed in range(args.runs):
-                        rs.append(one(p, obj, pipeline, kind, size, seed, run_dir, args.lead))
+                        rs.append(one(p, obj, pipeline, kind, size, seed, run_dir, args.lead, args.reachable_for))
                         x = rs[-1]
                         print(
                             f"  {p} {obj} {kind} {size:g} {pipeline} seed {seed}: "

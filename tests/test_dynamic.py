@@ -82,6 +82,44 @@ def test_the_shipped_conveyor_mission_loads():
     assert obj.motion.kind == "conveyor" and 0 < obj.motion.speed <= 0.05
 
 
+
+@pytest.mark.parametrize("platform_name", _platforms_with("mug"))
+def test_a_conveyor_that_must_stay_in_reach_places_the_object_where_it_does(platform_name):
+    """``reachable_for``: where the object starts and where it is that many seconds later are both poses the
+    repertoire reaches; without it, the second one often is not (the check this option exists for)."""
+    from qdgrasp.skills.grasp.feasibility import FeasibilityFilter
+    from qdgrasp.skills.grasp.feasible import feasible_at
+    from qdgrasp.skills.grasp.repertoire import find_repertoire
+    from qdgrasp.skills.grasp.scene import OBJECT, collision_scene
+    from qdgrasp.skills.mission.schema import Conveyor
+    from qdgrasp.skills.mission.session import MIN_FEASIBLE, reachable_pose
+
+    p = load_platform(platform_name)
+    rep = find_repertoire(p, "mug")
+    filt = FeasibilityFilter(p, collision_scene(p, 0.0, "mug", rep.T_W_Osim), object_body=OBJECT)
+
+    def reachable(T):
+        return sum(v.feasible for v in feasible_at(filt, rep, T)[0]) >= MIN_FEASIBLE
+
+    skew = Conveyor(kind="conveyor", speed=0.05, direction=-90, lead=1.0, reachable_for=4.0)
+    (start, later) = skew.offsets()
+    np.testing.assert_allclose(start, [0, 0.05], atol=1e-12)  # 1 s upstream: against the direction
+    np.testing.assert_allclose(later, [0, -0.15], atol=1e-12)  # 4 s on: 3 s past the placed pose
+    assert Conveyor(kind="conveyor", speed=0.05).offsets() == []
+    belt = Conveyor(kind="conveyor", speed=0.05, direction=0, reachable_for=5.0)  # 25 cm away from the robot
+    def shifted(T, d):
+        P = T.copy()
+        P[:2, 3] += d
+        return P
+
+    misses = 0
+    for seed in range(6):
+        T = reachable_pose(p, "mug", np.random.default_rng(seed), then=belt.offsets())
+        assert all(reachable(shifted(T, d)) for d in belt.offsets())
+        T = reachable_pose(p, "mug", np.random.default_rng(seed))
+        misses += not all(reachable(shifted(T, d)) for d in belt.offsets())
+    assert misses > 0, "every unconstrained pose stayed in reach: the test cannot tell the option works"
+
 # -- the object moves as declared --------------------------------------------------------------------------------
 @pytest.fixture
 def world():

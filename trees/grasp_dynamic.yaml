@@ -13,7 +13,7 @@ params:
   strategy: {type: str, default: quality, doc: "quality | robust | diverse"}
   freeze: {type: float, default: 0.03, doc: "m: the target is frozen this close to the closing waypoint"}
   period: {type: float, default: 0.1, doc: "s between re-adaptations"}
-  scale: {type: float, default: 0.5, doc: "fraction of the joint limits for the approach and the reach"}
+  scale: {type: float, default: 0.8, doc: "fraction of the joint limits for the approach and the reach"}
 
 subtrees:
   perceive:

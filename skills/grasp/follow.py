@@ -17,7 +17,7 @@ import numpy as np
 
 from qdgrasp.objects import load_object
 from qdgrasp.skills.grasp.adapt import nearest_symmetric
-from qdgrasp.skills.grasp.feasibility import FeasibilityFilter, FilterConfig, Verdict
+from qdgrasp.skills.grasp.feasibility import FeasibilityFilter, Verdict
 from qdgrasp.skills.grasp.feasible import feasible_at
 from qdgrasp.skills.grasp.repertoire import Repertoire
 from qdgrasp.skills.grasp.scene import OBJECT, collision_scene
@@ -34,6 +34,7 @@ class FollowConfig:
     close: float = 0.5  # s from the reach's end to the fingers on the object (settling, the gripper closing)
     freeze: float = 0.03  # m: TCP this close to the closing waypoint: the target is frozen, the hand closes on it
     jump: float = 0.3  # rad: a re-adapted path may start at most this far from the splice (an IK branch flip)
+    settle: int = 3  # predictions in a row at which the trajectory is infeasible before the approach switches
     max_switches: int = 2  # trajectories switched to in one approach before giving up (a fresh look instead)
     max_replans: int = 3  # approaches planned again to a re-adapted first waypoint before giving up (a fresh look)
 
@@ -62,7 +63,7 @@ class Follower:
         self.platform, self.rep = platform, rep
         self.kin = platform.kinematics()
         scene = collision_scene(platform, table_height, rep.object, rep.T_W_Osim)
-        self.filt = FeasibilityFilter(platform, scene, object_body=OBJECT, cfg=FilterConfig(search=False))
+        self.filt = FeasibilityFilter(platform, scene, object_body=OBJECT)
         self.symmetries = load_object(rep.object).symmetry.transforms()
 
     def pose(self, T_W_O: np.ndarray) -> np.ndarray:
@@ -82,17 +83,25 @@ class Follower:
             return None
         return rows
 
-    def switch(self, T_W_O: np.ndarray, candidates: Sequence[int], q_now: np.ndarray) -> tuple[int, Verdict] | None:
-        """Another trajectory for the object at ``T_W_O``: among ``candidates`` (ranked by the filter, ambiguity
-        first) the feasible ones, the nearest first waypoint in joint space to ``q_now`` (proximity); None if none."""
-        if not candidates:
-            return None
-        vs = self.verdicts(T_W_O, candidates, q_now)
-        ok = [(float(np.abs(v.q[0] - q_now).max()), k, v) for k, v in zip(candidates, vs, strict=True) if v.feasible]
-        if not ok:
-            return None
-        _, k, v = min(ok, key=lambda x: x[0])
-        return k, v
+    def switch(
+        self, T_W_O: np.ndarray, candidates: Sequence[int], q_now: np.ndarray, exclude: Sequence[int] = ()
+    ) -> tuple[int, Verdict] | None:
+        """Another trajectory for the object at ``T_W_O``, the feasible one whose first waypoint is nearest ``q_now``
+        in joint space (proximity): among ``candidates`` (those the filter ranked where the object was, ambiguity
+        first), else among the rest of the repertoire (the object moved where others reach); never one of
+        ``exclude``; None if none is feasible."""
+        skip = set(exclude)
+        ranked = [k for k in candidates if k not in skip]
+        rest = [k for k in range(len(self.rep)) if k not in skip and k not in set(candidates)]
+        for tier in (ranked, rest):
+            if not tier:
+                continue
+            vs = self.verdicts(T_W_O, tier, q_now)
+            ok = [(float(np.abs(v.q[0] - q_now).max()), k, v) for k, v in zip(tier, vs, strict=True) if v.feasible]
+            if ok:
+                _, k, v = min(ok, key=lambda x: x[0])
+                return k, v
+        return None
 
     def tcp(self, q: np.ndarray) -> np.ndarray:
         return self.kin.fk(np.asarray(q, float))

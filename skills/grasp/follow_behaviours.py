@@ -73,6 +73,7 @@ class _Pass:
     traj: object
     verdict: object
     target: np.ndarray
+    index: int
     switch_at: np.ndarray | None = None
 
 
@@ -92,7 +93,7 @@ class Follow(MotionLeaf):
         "watch": Port(WATCH, required=True),
         "freeze": Port(float, default=0.03, doc="m: the target is frozen this close to the closing waypoint"),
         "period": Port(float, default=0.1, doc="s between re-adaptations"),
-        "scale": Port(float, default=0.5, doc="fraction of the joint limits for the approach and the reach"),
+        "scale": Port(float, default=0.8, doc="fraction of the joint limits for the approach and the reach"),
     }
     outputs: ClassVar = {
         "followed": Port(GRASP_PLAN, required=True, doc="the plan as executed: reach and lift re-adapted"),
@@ -110,7 +111,7 @@ class Follow(MotionLeaf):
             pose = follower.pose(self.read("candidates").pose)
             self._scene = mission_scene(self.ctx, follower.rep.object, pose, plan.synergy)
             self._lead, self._scale = cfg.lead, max(self.ctx.scale, min(1.0, self.read("scale")))
-            self.gripper(plan.synergy, 0.0, 0.3)
+            self._opening = self._open_hand(plan.synergy)  # during the approach: 0.3 s sooner at the object
             out = self._follow(follower, plan, cfg, stats, progress, cancelled)
         finally:
             self._save(stats)
@@ -133,6 +134,7 @@ class Follow(MotionLeaf):
         target = follower.pose(cands.pose)
         while True:
             done = self._drive(follower, approach, index, None, None, target, cfg, stats, progress, cancelled, reach_s)
+            index = done.index  # switched during the approach: onto another trajectory's first waypoint
             if done.switch_at is not None:
                 index, approach = self._switch(follower, done.switch_at, cands, stats, cfg, plan, progress)
                 target = follower.pose(done.switch_at)
@@ -151,6 +153,7 @@ class Follow(MotionLeaf):
             if lead_in is not None:  # planned to the re-adapted first waypoint: followed as an approach
                 approach = lead_in
                 continue
+            self._hand_open()
             path = np.vstack([q_now, rows])
             reach = JointTrajectory.through(path, limits, scale)
             done = self._drive(
@@ -182,6 +185,7 @@ class Follow(MotionLeaf):
         reach = marks is not None
         path = traj.q[[0, -1]] if not reach else np.vstack([traj.q[0], verdict.q[: verdict.closing + 1]])
         motion, t_end = self._start(traj), traj.duration  # on the motion's clock (give or take the ramp)
+        misses = 0  # consecutive cycles the trajectory was infeasible at the prediction
         while not motion.done:
             if cancelled.is_set():
                 motion.cancel()
@@ -210,18 +214,22 @@ class Follow(MotionLeaf):
             if not v.feasible and len(stats.why_infeasible) < 8:
                 xyz = ", ".join(f"{1e3 * x:.0f}" for x in T_pred[:3, 3])
                 stats.why_infeasible.append(f"{v.reason} (object predicted at {xyz} mm, {d * 1e3:.0f} mm on)")
-            if not v.feasible and not reach:  # seconds ahead, on a young track: the reach decides
+            misses = 0 if v.feasible else misses + 1
+            switch_to = None
+            if not v.feasible and not reach:  # the approach: onto another trajectory once the prediction holds
                 stats.infeasible += 1
-                continue
-            if not v.feasible:  # this trajectory no longer fits the object: stop and change
+                found = self._early_switch(follower, T_pred, path[-1], misses, cfg, stats)
+                if found is None:
+                    continue
+                switch_to, v = found
+            elif not v.feasible:  # this trajectory no longer fits the object: stop and change
                 stats.infeasible += 1
                 motion.cancel()
                 motion.wait(5.0)
-                return _Pass(traj, verdict, target, switch_at=T_pred)
-            if reach:
-                rows = follower.remaining(v, passed, point.q, cfg.jump)
-            else:
-                rows = v.q[:1] if np.abs(v.q[0] - path[-1]).max() <= cfg.jump else None
+                return _Pass(traj, verdict, target, index, switch_at=T_pred)
+            # the reach goes on from the splice point (another IK branch there is no splice); the approach's end may
+            # move as far as the object did (its join is checked for collisions, the driver checks its limits)
+            rows = follower.remaining(v, passed, point.q, cfg.jump) if reach else v.q[:1]
             if rows is None:  # another IK branch: not a splice
                 stats.infeasible += 1
                 continue
@@ -236,6 +244,11 @@ class Follow(MotionLeaf):
             finally:  # the splice point must stay ahead of the work between asking for it and splicing
                 self._lead = min(MAX_LEAD, max(self._lead, 1.5 * (self._clock() - asked)))
             stats.splices += 1
+            if switch_to is not None:
+                index = switch_to
+                stats.switches += 1
+                stats.trajectories.append(index)
+                progress(f"approach: switched to trajectory {index}")
             t_end, traj, path = point.t + cont.duration, cont, np.vstack([point.q, rows])
             if reach:
                 marks = [-1, *range(passed + 1, passed + 1 + len(rows))]
@@ -246,7 +259,7 @@ class Follow(MotionLeaf):
             motion.wait(1.0)
         except DriverError as exc:
             raise Failure("driver_fault", f"{'reach' if reach else 'approach'}: {exc}") from None
-        return _Pass(traj, verdict, target)
+        return _Pass(traj, verdict, target, index)
 
     def _approach(self, plan):
         """The plan's approach, planned again from where the arm is when it is too far from its start."""
@@ -260,6 +273,15 @@ class Follow(MotionLeaf):
             return plan_approach(plan.scene or mission_scene(self.ctx), q, approach.q[-1], scale=self._scale)
         except PlanningError as exc:
             raise Failure("no_plan", f"approach from the current configuration: {exc}") from None
+
+    def _early_switch(self, follower, T_pred, q_end, misses, cfg, stats):
+        """During the approach, (trajectory, verdict) to re-target it onto when the running trajectory has been
+        infeasible at ``cfg.settle`` predictions in a row (one is a young track's guess): the nearest feasible one
+        to the approach's end ``q_end`` (``Follower.switch``); None to go on as planned."""
+        if misses < cfg.settle or stats.switches >= cfg.max_switches:
+            return None
+        cands: Candidates = self.read("candidates")
+        return follower.switch(T_pred, cands.indices, q_end, exclude=stats.trajectories)
 
     def _to_start(self, follower, target, q_now, q_first, cfg, stats):
         """None when the move from the arm to the re-adapted first waypoint is short and free (the reach starts
@@ -280,8 +302,7 @@ class Follow(MotionLeaf):
         if stats.switches >= cfg.max_switches:
             raise Failure("target_moved_away", f"still infeasible after {stats.switches} trajectory switches")
         q_now = self.ctx.driver.read_state().q
-        tried = set(stats.trajectories)
-        found = follower.switch(T_pred, [k for k in cands.indices if k not in tried], q_now)
+        found = follower.switch(T_pred, cands.indices, q_now, exclude=stats.trajectories)
         if found is None:
             raise Failure("target_moved_away", "no trajectory of the repertoire is feasible at the predicted pose")
         k, v = found
@@ -331,6 +352,20 @@ class Follow(MotionLeaf):
             raise Failure("driver_fault", f"{exc}") from None
         except TrajectoryError as exc:
             raise Failure("bad_trajectory", f"{exc}") from None
+
+    def _open_hand(self, synergy):
+        """The gripper's opening to ``synergy``'s pre-shape, started (it runs beside the approach)."""
+        try:
+            return self.ctx.driver.command_gripper(synergy, 0.0, blocking=False, duration=0.3)
+        except DriverError as exc:
+            raise Failure("driver_fault", f"gripper: {exc}") from None
+
+    def _hand_open(self) -> None:
+        """Before the reach: the hand's opening has ended (long since, after an approach), or the driver's fault."""
+        try:
+            self._opening.wait(5.0)
+        except DriverError as exc:
+            raise Failure("driver_fault", f"gripper: {exc}") from None
 
     def _continuation(self, point, rows, target):
         """The continuation onto ``rows``, its join checked against the object at ``target`` (and the table)."""

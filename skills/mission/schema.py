@@ -35,11 +35,24 @@ class Conveyor(Strict):
     speed: Annotated[float, Field(ge=0, le=MAX_CONVEYOR, description="m/s, 0 to 0.05")]
     direction: Annotated[float, Field(ge=-360, le=360, description="deg from the world x axis, about z")] = 0.0
     lead: Annotated[float, Field(ge=0, le=60, description="s: the object starts this long upstream of its pose")] = 0.0
+    reachable_for: Annotated[
+        float,
+        Field(ge=0, le=60, description="s: with pose random, a pose drawn where the object stays reachable this long"),
+    ] = 0.0
 
     def path(self, rng: np.random.Generator):
         from qdgrasp.sim.world import conveyor
 
         return conveyor(self.speed, math.radians(self.direction), self.lead)
+
+    def offsets(self) -> list[np.ndarray]:
+        """World xy offsets (m) from the placed pose where the object must be reachable too: where it starts and
+        where it is ``reachable_for`` s later (none without ``reachable_for``)."""
+        if self.reachable_for <= 0 or self.speed <= 0:
+            return []
+        a = math.radians(self.direction)
+        v = self.speed * np.array([math.cos(a), math.sin(a)])
+        return [v * -t for t in (self.lead,) if t > 0] + [v * (self.reachable_for - self.lead)]
 
 
 class Circle(Strict):

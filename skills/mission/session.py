@@ -4,6 +4,7 @@ camera, and the objects at their poses. Random object poses are ones the platfor
 from __future__ import annotations
 
 import contextlib
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -17,7 +18,7 @@ from qdgrasp.skills.grasp.feasibility import FeasibilityFilter
 from qdgrasp.skills.grasp.feasible import feasible_at
 from qdgrasp.skills.grasp.repertoire import find_repertoire
 from qdgrasp.skills.grasp.scene import OBJECT, collision_scene
-from qdgrasp.skills.mission.schema import Mission
+from qdgrasp.skills.mission.schema import Conveyor, Mission
 from qdgrasp.skills.mission.stop import StopRequest
 
 REACH_X, REACH_Y = 0.12, 0.15  # m around the repertoire's training pose where random poses are drawn
@@ -73,9 +74,16 @@ class Session:
 
 
 def reachable_pose(
-    platform: Platform, obj_name: str, rng: np.random.Generator, tries: int = 60, stop: StopRequest | None = None
+    platform: Platform,
+    obj_name: str,
+    rng: np.random.Generator,
+    tries: int = 60,
+    stop: StopRequest | None = None,
+    then: Sequence[Sequence[float]] = (),
 ) -> np.ndarray:
-    """A random resting pose near the repertoire's training pose at which some of its trajectories are feasible."""
+    """A random resting pose near the repertoire's training pose at which some of its trajectories are feasible;
+    ``then``: world xy offsets (m) at which the object, moved by them, must be reachable too (a conveyor's line that
+    stays in the robot's reach)."""
     from qdgrasp.objects import rest_pose
 
     rep = find_repertoire(platform, obj_name)
@@ -88,9 +96,19 @@ def reachable_pose(
         xy = rep.T_W_Osim[:2, 3] + rng.uniform([-REACH_X, -REACH_Y], [REACH_X, REACH_Y])
         base_yaw = np.arctan2(rep.T_W_Osim[1, 0], rep.T_W_Osim[0, 0])
         T = rest_pose(obj, xy=tuple(xy), yaw=float(base_yaw + rng.uniform(-np.pi, np.pi)), stance=stance)
-        if sum(v.feasible for v in feasible_at(filt, rep, T)[0]) >= MIN_FEASIBLE:
+        if all(sum(v.feasible for v in feasible_at(filt, rep, P)[0]) >= MIN_FEASIBLE for P in _moved(T, then)):
             return T
-    raise QDGraspError(f"no reachable pose for {obj_name} found in {tries} tries around the training pose")
+    also = f" (and after moves by {[list(np.round(d, 3)) for d in then]} m)" if len(then) else ""
+    raise QDGraspError(f"no reachable pose for {obj_name}{also} found in {tries} tries around the training pose")
+
+
+def _moved(T: np.ndarray, offsets: Sequence[Sequence[float]]) -> Iterator[np.ndarray]:
+    """``T``, then ``T`` translated by each world xy offset."""
+    yield T
+    for d in offsets:
+        P = T.copy()
+        P[:2, 3] += np.asarray(d, float)
+        yield P
 
 
 def mission_endpoints(platform: Platform, world) -> Platform:
@@ -231,7 +249,8 @@ def _open(
     poses = {}
     for o in w.objects:
         if o.pose == "random":
-            poses[o.name] = reachable_pose(platform, o.name, rng, stop=stop)
+            then = o.motion.offsets() if isinstance(o.motion, Conveyor) else ()
+            poses[o.name] = reachable_pose(platform, o.name, rng, stop=stop, then=then)
         else:
             x, y, yaw = o.pose
             poses[o.name] = rest_pose(load_object(o.name), xy=(x, y), yaw=yaw)
