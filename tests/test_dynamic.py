@@ -82,7 +82,6 @@ def test_the_shipped_conveyor_mission_loads():
     assert obj.motion.kind == "conveyor" and 0 < obj.motion.speed <= 0.05
 
 
-
 @pytest.mark.parametrize("platform_name", _platforms_with("mug"))
 def test_a_conveyor_that_must_stay_in_reach_places_the_object_where_it_does(platform_name):
     """``reachable_for``: where the object starts and where it is that many seconds later are both poses the
@@ -107,6 +106,7 @@ def test_a_conveyor_that_must_stay_in_reach_places_the_object_where_it_does(plat
     np.testing.assert_allclose(later, [0, -0.15], atol=1e-12)  # 4 s on: 3 s past the placed pose
     assert Conveyor(kind="conveyor", speed=0.05).offsets() == []
     belt = Conveyor(kind="conveyor", speed=0.05, direction=0, reachable_for=5.0)  # 25 cm away from the robot
+
     def shifted(T, d):
         P = T.copy()
         P[:2, 3] += d
@@ -119,6 +119,7 @@ def test_a_conveyor_that_must_stay_in_reach_places_the_object_where_it_does(plat
         T = reachable_pose(p, "mug", np.random.default_rng(seed))
         misses += not all(reachable(shifted(T, d)) for d in belt.offsets())
     assert misses > 0, "every unconstrained pose stayed in reach: the test cannot tell the option works"
+
 
 # -- the object moves as declared --------------------------------------------------------------------------------
 @pytest.fixture
