@@ -204,6 +204,28 @@ def test_on_a_known_table_the_tracked_velocity_stays_in_its_plane(world):
     assert T[2, 2] > np.cos(np.radians(0.5)) * world.object_pose("mug")[2, 2]  # still upright
 
 
+
+def test_a_mug_at_rest_reads_at_rest_and_its_noise_is_not_followed(world):
+    """The follower keeps the plan on an object at rest (the live track's noise, re-adapted to, cost grasps at 0
+    cm/s): the tracker's velocity for a still mug must read below ``rest_speed``, a push must not."""
+    from qdgrasp.perception.segment import TablePlane
+    from qdgrasp.skills.grasp.follow import FollowConfig, worth_following
+
+    cfg = FollowConfig()
+    camera = next(iter(world.platform.config.cameras))
+    tracker = Tracker("mug", world.object_pose("mug"), TablePlane(np.array([0.0, 0.0, 1.0]), 0.0, 1.0))
+    for _ in range(10):  # 2 s at 5 frames per second, nothing moving but the depth noise
+        world.step(48)
+        st = tracker.update(world.render(camera))
+    assert np.linalg.norm(st.velocity[:3]) < cfg.rest_speed
+    world.drive_object("mug", push(0.05, 0.0, 0.0, at=0.0, duration=0.3))
+    world.step(24)
+    st = tracker.update(world.render(camera))
+    assert np.linalg.norm(st.velocity[:3]) > cfg.rest_speed  # pushed: moving
+    assert not worth_following(cfg, 0.006, 0.05, 0.002)  # at rest, 6 mm and 3 deg off: the estimate's noise
+    assert worth_following(cfg, 0.02, 0.0, 0.002)  # at rest, 2 cm off: it was moved
+    assert worth_following(cfg, 0.006, 0.0, 0.03)  # on a conveyor, 6 mm: followed
+
 # -- re-adaptation spliced into the running reach ----------------------------------------------------------------
 @pytest.mark.parametrize("platform_name", _platforms_with("mug"))
 def test_a_re_adapted_reach_is_accepted_by_the_driver_and_ends_at_the_new_grasp(platform_name):

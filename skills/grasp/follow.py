@@ -31,6 +31,11 @@ class FollowConfig:
     lead: float = 0.1  # s (motion clock): a splice replaces the motion from this far ahead of the commanded state
     moved: float = 0.003  # m: re-adapt only when the predicted object moved this far from the current target ...
     turned: float = 0.035  # rad: ... or turned this far
+    # an object tracked slower than this (m/s) is at rest: what the track says of it then is the estimate's noise
+    # (the arm hides part of it), and the plan made on the confirmed pose stands until it is seen this far off
+    rest_speed: float = 0.01
+    rest_moved: float = 0.012  # m
+    rest_turned: float = 0.1  # rad
     close: float = 0.5  # s from the reach's end to the fingers on the object (settling, the gripper closing)
     freeze: float = 0.03  # m: TCP this close to the closing waypoint: the target is frozen, the hand closes on it
     jump: float = 0.3  # rad: a re-adapted path may start at most this far from the splice (an IK branch flip)
@@ -105,6 +110,15 @@ class Follower:
 
     def tcp(self, q: np.ndarray) -> np.ndarray:
         return self.kin.fk(np.asarray(q, float))
+
+
+def worth_following(cfg: FollowConfig, d: float, a: float, speed: float) -> bool:
+    """Whether a prediction ``d`` m and ``a`` rad off the current target is worth re-adapting to, for an object
+    tracked at ``speed`` m/s: any change beyond ``moved``/``turned`` of a moving object, only a clear one
+    (``rest_moved``/``rest_turned``) of one at rest."""
+    if speed < cfg.rest_speed:
+        return d >= cfg.rest_moved or a >= cfg.rest_turned
+    return d >= cfg.moved or a >= cfg.turned
 
 
 def moved(A: np.ndarray, B: np.ndarray) -> tuple[float, float]:

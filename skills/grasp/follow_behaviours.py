@@ -127,6 +127,7 @@ class Follow(MotionLeaf):
         trajectory: a switch plans an approach to another one and starts over."""
         from qdgrasp.platforms.trajectory import JointTrajectory
         from qdgrasp.skills.grasp.execution import GraspPlan
+        from qdgrasp.skills.grasp.follow import moved, worth_following
 
         drv, watch, limits, scale = self.ctx.driver, self.read("watch"), self.ctx.platform.limits, self._scale
         cands: Candidates = self.read("candidates")
@@ -134,7 +135,7 @@ class Follow(MotionLeaf):
         target = follower.pose(cands.pose)
         while True:
             done = self._drive(follower, approach, index, None, None, target, cfg, stats, progress, cancelled, reach_s)
-            index = done.index  # switched during the approach: onto another trajectory's first waypoint
+            index, target = done.index, done.target  # switched during the approach: another trajectory's first waypoint
             if done.switch_at is not None:
                 index, approach = self._switch(follower, done.switch_at, cands, stats, cfg, plan, progress)
                 target = follower.pose(done.switch_at)
@@ -142,6 +143,10 @@ class Follow(MotionLeaf):
             q_now, now = drv.read_state().q, self._clock()
             T_pred, trusted = watch.predict(now + reach_s, now)
             stats.blind += not trusted  # occluded (the hand above it, often): open loop on the last prediction
+            if not worth_following(
+                cfg, *moved(target, follower.pose(T_pred)), float(np.linalg.norm(watch.velocity[:3]))
+            ):
+                T_pred = target  # at rest where it was seen: the plan stands
             (v,) = follower.verdicts(T_pred, [index], q_now)
             if not v.feasible:
                 stats.why_infeasible.append(f"{v.reason} (at the reach's start)")
@@ -179,7 +184,7 @@ class Follow(MotionLeaf):
         end. A reach (``marks``: the kept-waypoint index of each row of its path, -1 for the start) has its rest
         re-adapted up to the freeze; an approach (``marks`` None) has its end moved to the re-adapted first waypoint."""
         from qdgrasp.platforms.continuation import JoinCollides
-        from qdgrasp.skills.grasp.follow import moved, passed_waypoint
+        from qdgrasp.skills.grasp.follow import moved, passed_waypoint, worth_following
 
         drv, watch = self.ctx.driver, self.read("watch")
         reach = marks is not None
@@ -207,7 +212,7 @@ class Follow(MotionLeaf):
                 stats.blind += 1
                 continue
             d, a = moved(target, follower.pose(T_pred))
-            if d < cfg.moved and a < cfg.turned:
+            if not worth_following(cfg, d, a, float(np.linalg.norm(watch.velocity[:3]))):
                 continue
             passed = passed_waypoint(path, marks, point.q) if reach else -1
             (v,) = follower.verdicts(T_pred, [index], point.q if reach else path[-1])
