@@ -9,7 +9,9 @@ The velocity (linear m/s, angular rad/s about the object's origin, in the world)
 measured poses, on the frames' clock (``Frame.stamp``; frames without increasing stamps count one time unit each):
 ``predict(t)`` extrapolates the last measured pose to any time on that clock, e.g. to now (the latency since the
 frame) or to when the hand closes. While the track is failing, predictions coast on the last velocity for at most
-``COAST`` s, so an object occluded on a conveyor is searched for where it went. With the table known, the velocity
+``COAST`` s, so an object occluded on a conveyor is searched for where it went. A tracker made with ``reacquire``
+looks farther, on a frame the prediction does not fit, for an object pushed farther than ICP reaches in one frame
+(the model re-centred on the depth points around it); such a jump restarts the velocity from rest. With the table known, the velocity
 is that of an object resting on it: along the table and about its normal.
 """
 
@@ -58,13 +60,17 @@ class Tracker:
         high: float = 0.45,
         lost_after: int = 3,
         max_points: int = 600,
+        reacquire: float = 0.0,
     ):
+        """``reacquire`` (m): on a frame the prediction does not fit, look for the object this much farther around
+        it (the object pushed further between two frames than ICP's first gate reaches); 0: never."""
         self.geom = model_geometry(name)
         self.T = np.array(T_W_O, float)
         self.v = np.zeros(6)  # linear m/s, angular rad/s (world frame, about the object origin)
         self.stamp: float | None = None  # of the last good frame
         self.table = table
         self.low, self.high, self.lost_after, self.max_points = low, high, lost_after, max_points
+        self.reacquire = reacquire
         self.frames_low = 0
         self.lost = False
         self.rng = np.random.default_rng(0)
@@ -73,27 +79,21 @@ class Tracker:
     def update(self, frame: Frame) -> TrackState:
         start = time.perf_counter()
         frame.check()
-        g = self.geom
         dt = self._dt(frame.stamp)
         predicted = self._extrapolate(dt)
-        roi, (u, v, pts) = self._pixels_near(frame, predicted)
-        score, visible = 0.0, 0.0
-        T = predicted
-        if len(pts) >= 30:
-            sub = self.rng.choice(len(pts), min(len(pts), self.max_points), replace=False)
-            T = icp(g, pts[sub], predicted[None], frame.T_W_C[:3, 3], TRACK_GATES)[0][0]
-            on_model = np.isfinite(g.tree.query((pts - T[:3, 3]) @ T[:3, :3], distance_upper_bound=0.01)[0])
-            mask = np.zeros(frame.shape, bool)
-            mask[v[on_model], u[on_model]] = True
-            mask = _fill(mask, roi[5])
-            sparse = g.sparse[:1500]
-            s, vis = DepthAgreement(frame, roi[:4], roi[4], mask=mask)(T[None], g.points[sparse], g.normals[sparse])
-            score, visible = float(s[0]), float(vis[0])
+        T, score, visible = self._fit(frame, predicted)
         good = score >= (self.high if self.lost else self.low) and visible >= 0.3
+        jumped = False
+        if not good and self.reacquire > 0:
+            start = self._recentred(frame, predicted)
+            if start is not None:
+                T2, score2, visible2 = self._fit(frame, start)
+                if score2 >= (self.high if self.lost else self.low) and visible2 >= 0.3:
+                    T, score, visible, good, jumped = T2, score2, visible2, True, True
         with self._lock:  # predict() may run in another thread: it sees the state before or after, never between
             if good:
-                if self.lost or self.stamp is None:
-                    self.v = np.zeros(6)  # a regained track starts from rest: its last velocity is stale
+                if self.lost or self.stamp is None or jumped:
+                    self.v = np.zeros(6)  # a regained track starts from rest; a jump is a push, not a velocity
                 elif dt > 0:
                     self.v = self._on_table(self.v + VELOCITY_GAIN * _twist(predicted, T) / dt)
                 self.T, self.stamp, self.frames_low, self.lost = T, float(frame.stamp), 0, False
@@ -145,9 +145,43 @@ class Tracker:
         return T
 
     # -- helpers -------------------------------------------------------------------------------------------------
-    def _pixels_near(self, frame: Frame, T: np.ndarray) -> tuple[tuple, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    def _fit(self, frame: Frame, start: np.ndarray) -> tuple[np.ndarray, float, float]:
+        """(pose, score, visible fraction): exact ICP of the depth points around the model at ``start``, scored by
+        the rendered-depth agreement; ``start`` with a zero score where too few points are there."""
+        g = self.geom
+        roi, (u, v, pts) = self._pixels_near(frame, start)
+        if len(pts) < 30:
+            return start, 0.0, 0.0
+        sub = self.rng.choice(len(pts), min(len(pts), self.max_points), replace=False)
+        T = icp(g, pts[sub], start[None], frame.T_W_C[:3, 3], TRACK_GATES)[0][0]
+        on_model = np.isfinite(g.tree.query((pts - T[:3, 3]) @ T[:3, :3], distance_upper_bound=0.01)[0])
+        mask = np.zeros(frame.shape, bool)
+        mask[v[on_model], u[on_model]] = True
+        mask = _fill(mask, roi[5])
+        sparse = g.sparse[:1500]
+        s, vis = DepthAgreement(frame, roi[:4], roi[4], mask=mask)(T[None], g.points[sparse], g.normals[sparse])
+        return T, float(s[0]), float(vis[0])
+
+    def _recentred(self, frame: Frame, T: np.ndarray) -> np.ndarray | None:
+        """``T`` moved (along the table, when known) so that the model's centre sits on the centroid of the depth
+        points within ``reacquire`` m more around it: where a pushed object went; None if nothing is there."""
+        _, (_, _, pts) = self._pixels_near(frame, T, extra=self.reacquire)
+        if len(pts) < 30:
+            return None
+        centre = T[:3, :3] @ self.geom.model.mesh.bounding_sphere.primitive.center + T[:3, 3]
+        shift = pts.mean(axis=0) - centre
+        if self.table is not None:
+            n = np.asarray(self.table.normal, float)
+            shift -= (shift @ n) * n
+        out = T.copy()
+        out[:3, 3] += shift
+        return out
+
+    def _pixels_near(
+        self, frame: Frame, T: np.ndarray, extra: float = 0.0
+    ) -> tuple[tuple, tuple[np.ndarray, np.ndarray, np.ndarray]]:
         """The image region around the model at T (x0, y0, x1, y1, cell, stride) and, on a pixel grid of that
-        stride, the valid depth points within reach of the model (above the table)."""
+        stride, the valid depth points within reach of the model (above the table); ``extra`` m farther out."""
         g = self.geom
         model = g.points[g.sparse[:400]] @ T[:3, :3].T + T[:3, 3]
         uv, z = project(model, frame.K, frame.T_W_C)
@@ -158,7 +192,7 @@ class Tracker:
         f = float(frame.K[0, 0])
         cell = max(1, int(np.ceil(1.6 * g.spacing * np.sqrt(len(g.points) / 1500) * f / zc)))
         stride = max(1, cell // 2)
-        margin = 0.25 * g.diameter * f / zc
+        margin = (0.25 * g.diameter + extra) * f / zc
         x0, y0 = np.floor(uv.min(axis=0) - margin).astype(int)
         x1, y1 = np.ceil(uv.max(axis=0) + margin).astype(int)
         x0, y0, x1, y1 = max(0, x0), max(0, y0), min(W, x1), min(H, y1)
@@ -171,7 +205,7 @@ class Tracker:
         u, v = uu[ok], vv[ok]
         pts = pixels_to_world(u, v, depth[ok], frame.K, frame.T_W_C)
         centre = T[:3, :3] @ g.model.mesh.bounding_sphere.primitive.center + T[:3, 3]
-        near = np.linalg.norm(pts - centre, axis=1) < 0.5 * g.diameter + 0.03
+        near = np.linalg.norm(pts - centre, axis=1) < 0.5 * g.diameter + 0.03 + extra
         if self.table is not None:
             near &= self.table.height(pts) > 0.006
         return (x0, y0, x1, y1, cell, stride), (u[near], v[near], pts[near])

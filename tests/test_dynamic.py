@@ -205,6 +205,32 @@ def test_on_a_known_table_the_tracked_velocity_stays_in_its_plane(world):
 
 
 
+@pytest.mark.parametrize("reacquire", [0.0, 0.08])
+def test_a_push_further_than_a_frame_reaches_is_found_again_by_a_reacquiring_track(world, reacquire):
+    """A 5 cm push between two frames (4 per second) leaves ICP's first gate behind: the live track (``Watch``'s
+    ``reacquire``) finds the mug where it went and restarts from rest; a plain tracker loses it."""
+    from qdgrasp.perception.segment import TablePlane
+
+    camera = next(iter(world.platform.config.cameras))
+    table = TablePlane(np.array([0.0, 0.0, 1.0]), 0.0, 1.0)
+    tracker = Tracker("mug", world.object_pose("mug"), table, reacquire=reacquire)
+    for _ in range(3):
+        world.step(60)
+        assert not tracker.update(world.render(camera)).lost
+    world.drive_object("mug", push(0.05, np.radians(20), np.radians(-60), at=0.0, duration=0.2))
+    states = []
+    for _ in range(4):
+        world.step(60)  # 0.25 s: the whole push between two frames
+        states.append(tracker.update(world.render(camera)))
+    truth = world.object_pose("mug")
+    if reacquire:
+        assert not states[-1].lost and states[0].frames_low == 0  # found on the first frame after the push
+        assert np.linalg.norm(states[-1].T_W_O[:3, 3] - truth[:3, 3]) < 0.006
+        assert np.linalg.norm(states[0].velocity) == 0.0  # a jump, not a velocity
+    else:
+        assert states[-1].lost
+
+
 def test_a_mug_at_rest_reads_at_rest_and_its_noise_is_not_followed(world):
     """The follower keeps the plan on an object at rest (the live track's noise, re-adapted to, cost grasps at 0
     cm/s): the tracker's velocity for a still mug must read below ``rest_speed``, a push must not."""

@@ -18,6 +18,7 @@ from qdgrasp.perception.track import Tracker, TrackState
 from qdgrasp.platforms.camera import Frame
 
 LOST_FOR = 1.0  # s (the frames' clock) without a good frame: the prediction is not trusted any more
+REACQUIRE = 0.08  # m: how much farther a failing live track looks for the object (a push moves it centimetres a frame)
 
 
 @dataclass(frozen=True)
@@ -39,7 +40,7 @@ class Watch:
 
     def __init__(self, name: str, T_W_O: np.ndarray, table: TablePlane | None = None):
         self.name = name
-        self._tracker = Tracker(name, T_W_O, table)
+        self._tracker = Tracker(name, T_W_O, table, reacquire=REACQUIRE)
         self._lock = threading.Lock()
         self._state: TrackState | None = None
         self._last_good: float | None = None  # stamp
