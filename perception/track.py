@@ -85,9 +85,9 @@ class Tracker:
         good = score >= (self.high if self.lost else self.low) and visible >= 0.3
         jumped = False
         if not good and self.reacquire > 0:
-            start = self._recentred(frame, predicted)
-            if start is not None:
-                T2, score2, visible2 = self._fit(frame, start)
+            there = self._recentred(frame, predicted)
+            if there is not None:
+                T2, score2, visible2 = self._fit(frame, there)
                 if score2 >= (self.high if self.lost else self.low) and visible2 >= 0.3:
                     T, score, visible, good, jumped = T2, score2, visible2, True, True
         with self._lock:  # predict() may run in another thread: it sees the state before or after, never between

@@ -229,6 +229,7 @@ def test_a_push_further_than_a_frame_reaches_is_found_again_by_a_reacquiring_tra
         assert np.linalg.norm(states[0].velocity) == 0.0  # a jump, not a velocity
     else:
         assert states[-1].lost
+    assert all(isinstance(st.runtime, float) and 0 < st.runtime < 5 for st in states)  # what Watch's rate sums
 
 
 def test_a_mug_at_rest_reads_at_rest_and_its_noise_is_not_followed(world):
@@ -313,7 +314,7 @@ def test_a_continuation_whose_join_runs_into_something_is_refused(platform_name)
     point = SplicePoint(0.0, q0, np.zeros_like(q0), np.zeros_like(q0))
 
     def collides(scene):
-        return lambda Q: None if (q := find_collision(scene, Q)) is None else scene.check(q).reason
+        return lambda Q, ts: None if (q := find_collision(scene, Q)) is None else scene.check(q).reason
 
     free = p.collision()
     np.testing.assert_allclose(continuation(p, point, [q1], collides=collides(free)).q[-1], q1)
@@ -323,6 +324,32 @@ def test_a_continuation_whose_join_runs_into_something_is_refused(platform_name)
     blocked.add_box("box", (0.12, 0.12, 0.12), T)
     with pytest.raises(JoinCollides, match="hits box"):
         continuation(p, point, [q1], collides=collides(blocked))
+
+    # a moving object: asked with the join's times, a box that comes where the hand passes once it has passed is no
+    # collision, one that comes before is
+    q2, half = q0.copy(), q0.copy()
+    q2[0] += 1.6
+    half[0] += 0.8
+    T[:3, 3] = p.kinematics().fk(half)[:3, 3]
+    moving = p.collision()
+    moving.add_box("box", (0.06, 0.06, 0.06), T)
+    away = np.eye(4)
+    away[:3, 3] = (5.0, 5.0, 5.0)
+    duration = continuation(p, point, [q2]).duration
+
+    def arriving(at):
+        def check(Q, ts):
+            for i in range(1, len(Q)):
+                moving.move("box", T if ts[i] >= at else away)
+                if (q := find_collision(moving, Q[i - 1 : i + 1])) is not None:
+                    return moving.check(q).reason
+            return None
+
+        return check
+
+    np.testing.assert_allclose(continuation(p, point, [q2], collides=arriving(0.9 * duration)).q[-1], q2)
+    with pytest.raises(JoinCollides, match="hits box"):
+        continuation(p, point, [q2], collides=arriving(0.2 * duration))
 
 
 # -- the reactive tree end to end --------------------------------------------------------------------------------

@@ -198,9 +198,9 @@ class Follow(MotionLeaf):
             cancelled.wait(cfg.period)
             if motion.done or (reach and stats.frozen):
                 continue
-            asked = self._clock()
+            asked, lead = self._clock(), self._lead
             try:
-                point = drv.splice_point(self._lead)
+                point = drv.splice_point(lead)
             except DriverError:  # the motion ended (or is about to): nothing left to replace
                 continue
             if reach and np.linalg.norm(follower.tcp(point.q)[:3, 3] - follower.tcp(path[-1])[:3, 3]) < cfg.freeze:
@@ -240,7 +240,7 @@ class Follow(MotionLeaf):
                 continue
             new_target = follower.pose(T_pred)
             try:
-                cont = self._continuation(point, rows, new_target)
+                cont = self._continuation(point, rows, asked + lead)
                 motion = drv.splice(point, cont)
             except (DriverError, ValueError, JoinCollides) as exc:  # refused: the running motion goes on untouched
                 stats.refused += 1
@@ -372,16 +372,22 @@ class Follow(MotionLeaf):
         except DriverError as exc:
             raise Failure("driver_fault", f"gripper: {exc}") from None
 
-    def _continuation(self, point, rows, target):
-        """The continuation onto ``rows``, its join checked against the object at ``target`` (and the table)."""
+    def _continuation(self, point, rows, at):
+        """The continuation onto ``rows``, its join checked against the table and the object where the track
+        predicts it at each moment of the join (``at``: the splice point's time on the frames' clock): the hand
+        may pass where the object will be once it has passed, not where it is then."""
         from qdgrasp.platforms.continuation import continuation
         from qdgrasp.skills.grasp.plan import find_collision
 
-        scene = self._at(target)
+        watch, now = self.read("watch"), self._clock()
 
-        def collides(Q):
-            q = find_collision(scene, Q)
-            return None if q is None else scene.check(q).reason
+        def collides(Q, ts):
+            for i in range(1, len(Q)):
+                scene = self._at(watch.predict(at + float(ts[i]), now)[0])
+                q = find_collision(scene, Q[i - 1 : i + 1])
+                if q is not None:
+                    return scene.check(q).reason
+            return None
 
         return continuation(self.ctx.platform, point, rows, scale=self._scale, collides=collides)
 
