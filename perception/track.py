@@ -11,8 +11,8 @@ measured poses, on the frames' clock (``Frame.stamp``; frames without increasing
 frame) or to when the hand closes. While the track is failing, predictions coast on the last velocity for at most
 ``COAST`` s, so an object occluded on a conveyor is searched for where it went. A tracker made with ``reacquire``
 looks farther, on a frame the prediction does not fit, for an object pushed farther than ICP reaches in one frame
-(the model re-centred on the depth points around it); such a jump restarts the velocity from rest. With the table known, the velocity
-is that of an object resting on it: along the table and about its normal.
+(the model re-centred on the depth points around it); such a jump restarts the velocity from rest. With the table
+known, the velocity is that of an object resting on it: along the table and about its normal.
 """
 
 from __future__ import annotations
