@@ -97,7 +97,8 @@ class Follower:
         ``exclude``; None if none is feasible."""
         skip = set(exclude)
         ranked = [k for k in candidates if k not in skip]
-        rest = [k for k in range(len(self.rep)) if k not in skip and k not in set(candidates)]
+        skip |= set(candidates)
+        rest = [k for k in range(len(self.rep)) if k not in skip]
         for tier in (ranked, rest):
             if not tier:
                 continue

@@ -143,9 +143,7 @@ class Follow(MotionLeaf):
             q_now, now = drv.read_state().q, self._clock()
             T_pred, trusted = watch.predict(now + reach_s, now)
             stats.blind += not trusted  # occluded (the hand above it, often): open loop on the last prediction
-            if not worth_following(
-                cfg, *moved(target, follower.pose(T_pred)), float(np.linalg.norm(watch.velocity[:3]))
-            ):
+            if not worth_following(cfg, *moved(target, follower.pose(T_pred)), watch.speed):
                 T_pred = target  # at rest where it was seen: the plan stands
             (v,) = follower.verdicts(T_pred, [index], q_now)
             if not v.feasible:
@@ -212,7 +210,7 @@ class Follow(MotionLeaf):
                 stats.blind += 1
                 continue
             d, a = moved(target, follower.pose(T_pred))
-            if not worth_following(cfg, d, a, float(np.linalg.norm(watch.velocity[:3]))):
+            if not worth_following(cfg, d, a, watch.speed):
                 continue
             passed = passed_waypoint(path, marks, point.q) if reach else -1
             (v,) = follower.verdicts(T_pred, [index], point.q if reach else path[-1])

@@ -82,6 +82,11 @@ class Watch:
         with self._lock:
             return np.zeros(6) if self._state is None else self._state.velocity.copy()
 
+    @property
+    def speed(self) -> float:
+        """m/s: the filtered linear speed after the last frame."""
+        return float(np.linalg.norm(self.velocity[:3]))
+
     def stats(self) -> WatchStats:
         with self._lock:
             n = len(self._track_s)
