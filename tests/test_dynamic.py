@@ -204,7 +204,6 @@ def test_on_a_known_table_the_tracked_velocity_stays_in_its_plane(world):
     assert T[2, 2] > np.cos(np.radians(0.5)) * world.object_pose("mug")[2, 2]  # still upright
 
 
-
 @pytest.mark.parametrize("reacquire", [0.0, 0.08])
 def test_a_push_further_than_a_frame_reaches_is_found_again_by_a_reacquiring_track(world, reacquire):
     """A 5 cm push between two frames (4 per second) leaves ICP's first gate behind: the live track (``Watch``'s
@@ -253,7 +252,32 @@ def test_a_mug_at_rest_reads_at_rest_and_its_noise_is_not_followed(world):
     assert worth_following(cfg, 0.02, 0.0, 0.002)  # at rest, 2 cm off: it was moved
     assert worth_following(cfg, 0.006, 0.0, 0.03)  # on a conveyor, 6 mm: followed
 
+
 # -- re-adaptation spliced into the running reach ----------------------------------------------------------------
+@pytest.mark.parametrize("platform_name", _platforms_with("mug"))
+def test_a_switch_takes_the_nearest_feasible_candidate_else_the_rest_of_the_repertoire(platform_name):
+    from qdgrasp.skills.grasp.follow import Follower
+    from qdgrasp.skills.grasp.repertoire import find_repertoire
+    from qdgrasp.skills.mission.session import reachable_pose
+
+    p = load_platform(platform_name)
+    rep = find_repertoire(p, "mug")
+    follower = Follower(p, rep)
+    T = reachable_pose(p, "mug", np.random.default_rng(3))
+    q = np.asarray(p.home, float)
+    verdicts = follower.verdicts(T, range(len(rep)), q)
+    ok = [k for k, v in enumerate(verdicts) if v.feasible]
+    bad = [k for k, v in enumerate(verdicts) if not v.feasible]
+    assert len(ok) >= 3 and bad
+    k, v = follower.switch(T, ok, q)  # proximity among the candidates
+    assert k == min(ok, key=lambda j: np.abs(verdicts[j].q[0] - q).max()) and v.feasible
+    k, v = follower.switch(T, ok, q, exclude=[k])  # never one tried already
+    assert k in ok and k != min(ok, key=lambda j: np.abs(verdicts[j].q[0] - q).max())
+    k, v = follower.switch(T, bad, q)  # the candidates infeasible here: the rest of the repertoire
+    assert k in ok and v.feasible
+    assert follower.switch(T, bad, q, exclude=ok) is None
+
+
 @pytest.mark.parametrize("platform_name", _platforms_with("mug"))
 def test_a_re_adapted_reach_is_accepted_by_the_driver_and_ends_at_the_new_grasp(platform_name):
     from qdgrasp.platforms.continuation import continuation
