@@ -152,13 +152,12 @@ class Follow(MotionLeaf):
                 target = follower.pose(T_pred)
                 continue
             rows, target = v.q[: v.closing + 1], follower.pose(T_pred)
-            lead_in = self._to_start(follower, target, q_now, rows[0], cfg, stats)
+            reach = JointTrajectory.through(np.vstack([q_now, rows]), limits, scale)
+            lead_in = self._to_start(target, reach, now, cfg, stats)
             if lead_in is not None:  # planned to the re-adapted first waypoint: followed as an approach
                 approach = lead_in
                 continue
             self._hand_open()
-            path = np.vstack([q_now, rows])
-            reach = JointTrajectory.through(path, limits, scale)
             done = self._drive(
                 follower, reach, index, [-1, *range(len(rows))], v, target, cfg, stats, progress, cancelled, cfg.close
             )
@@ -286,18 +285,41 @@ class Follow(MotionLeaf):
         cands: Candidates = self.read("candidates")
         return follower.switch(T_pred, cands.indices, q_end, exclude=stats.trajectories)
 
-    def _to_start(self, follower, target, q_now, q_first, cfg, stats):
-        """None when the move from the arm to the re-adapted first waypoint is short and free (the reach starts
-        with it), else an approach planned to it (OMPL: a replan)."""
-        from qdgrasp.skills.grasp.plan import find_collision
+    def _to_start(self, target, reach, now, cfg, stats):
+        """None when ``reach``'s first move (from the arm, ``now``, to the re-adapted first waypoint) is short and
+        free of the object where it will be during that move (the reach starts with it), else an approach planned
+        to the first waypoint (OMPL: a replan)."""
+        from qdgrasp.platforms.continuation import JOIN_STEP
 
-        scene = self._at(target)
-        if np.abs(q_first - q_now).max() <= cfg.jump and find_collision(scene, np.vstack([q_now, q_first])) is None:
-            return None
+        q_now, q_first = reach.q[0], reach.q[1]
+        jump = float(np.abs(q_first - q_now).max())
+        hit = None
+        if jump <= cfg.jump:
+            ts = np.r_[np.arange(0.0, reach.t[1], JOIN_STEP), reach.t[1]]
+            hit = self._hits_moving(np.array([reach.sample(float(t))[0] for t in ts]), ts, now, now)
+            if hit is None:
+                return None
+        stats.why_infeasible.append(
+            f"the reach's start: {jump:.2f} rad to its first waypoint" + ("" if hit is None else f", hits: {hit}")
+        )
         if stats.replans >= cfg.max_replans:
             raise Failure("target_moved_away", f"the object kept moving away from {stats.replans} replanned approaches")
         stats.replans += 1
         return self._plan(target, q_now, q_first, "to the re-adapted first waypoint")
+
+    def _hits_moving(self, Q, ts, at, now) -> str | None:
+        """What the arm at configurations ``Q`` (each ``ts`` s after ``at``, the frames' clock) runs into, the object
+        where the track predicts it at each of those moments (and the table): the hand may pass where the object
+        will be once it has passed, not where it is then; None if nothing."""
+        from qdgrasp.skills.grasp.plan import find_collision
+
+        watch = self.read("watch")
+        for i in range(1, len(Q)):
+            scene = self._at(watch.predict(at + float(ts[i]), now)[0])
+            q = find_collision(scene, Q[i - 1 : i + 1])
+            if q is not None:
+                return scene.check(q).reason
+        return None
 
     def _switch(self, follower, T_pred, cands, stats, cfg, plan, progress):
         """Another feasible trajectory at the predicted pose, the nearest in joint space, and an approach planned to
@@ -371,23 +393,14 @@ class Follow(MotionLeaf):
             raise Failure("driver_fault", f"gripper: {exc}") from None
 
     def _continuation(self, point, rows, at):
-        """The continuation onto ``rows``, its join checked against the table and the object where the track
-        predicts it at each moment of the join (``at``: the splice point's time on the frames' clock): the hand
-        may pass where the object will be once it has passed, not where it is then."""
+        """The continuation onto ``rows``, its join checked against the table and the moving object
+        (``_hits_moving``; ``at``: the splice point's time on the frames' clock)."""
         from qdgrasp.platforms.continuation import continuation
-        from qdgrasp.skills.grasp.plan import find_collision
 
-        watch, now = self.read("watch"), self._clock()
-
-        def collides(Q, ts):
-            for i in range(1, len(Q)):
-                scene = self._at(watch.predict(at + float(ts[i]), now)[0])
-                q = find_collision(scene, Q[i - 1 : i + 1])
-                if q is not None:
-                    return scene.check(q).reason
-            return None
-
-        return continuation(self.ctx.platform, point, rows, scale=self._scale, collides=collides)
+        now = self._clock()
+        return continuation(
+            self.ctx.platform, point, rows, scale=self._scale, collides=lambda Q, ts: self._hits_moving(Q, ts, at, now)
+        )
 
     def _paced(self, traj):
         """The plan's approach (timed at the context's scale) run faster in time, uniformly, to the follow's scale
