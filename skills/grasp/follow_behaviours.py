@@ -131,7 +131,8 @@ class Follow(MotionLeaf):
 
         drv, watch, limits, scale = self.ctx.driver, self.read("watch"), self.ctx.platform.limits, self._scale
         cands: Candidates = self.read("candidates")
-        index, approach, reach_s = self.read("choice"), self._approach(plan), plan.reach.duration + cfg.close
+        index, approach = self.read("choice"), self._approach(plan)
+        reach_s = JointTrajectory.through(plan.reach.q, limits, scale).duration + cfg.close  # at the follow's pace
         target = follower.pose(cands.pose)
         while True:
             done = self._drive(follower, approach, index, None, None, target, cfg, stats, progress, cancelled, reach_s)
