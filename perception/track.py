@@ -82,13 +82,12 @@ class Tracker:
         dt = self._dt(frame.stamp)
         predicted = self._extrapolate(dt)
         T, score, visible = self._fit(frame, predicted)
-        good = score >= (self.high if self.lost else self.low) and visible >= 0.3
-        jumped = False
+        good, jumped = self._good(score, visible), False
         if not good and self.reacquire > 0:
             there = self._recentred(frame, predicted)
             if there is not None:
                 T2, score2, visible2 = self._fit(frame, there)
-                if score2 >= (self.high if self.lost else self.low) and visible2 >= 0.3:
+                if self._good(score2, visible2):
                     T, score, visible, good, jumped = T2, score2, visible2, True, True
         with self._lock:  # predict() may run in another thread: it sees the state before or after, never between
             if good:
@@ -145,6 +144,10 @@ class Tracker:
         return T
 
     # -- helpers -------------------------------------------------------------------------------------------------
+    def _good(self, score: float, visible: float) -> bool:
+        """A fit the track accepts: above ``low``, or ``high`` to regain a lost track, with the model mostly seen."""
+        return score >= (self.high if self.lost else self.low) and visible >= 0.3
+
     def _fit(self, frame: Frame, start: np.ndarray) -> tuple[np.ndarray, float, float]:
         """(pose, score, visible fraction): exact ICP of the depth points around the model at ``start``, scored by
         the rendered-depth agreement; ``start`` with a zero score where too few points are there."""

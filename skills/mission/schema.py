@@ -52,7 +52,7 @@ class Conveyor(Strict):
             return []
         a = math.radians(self.direction)
         v = self.speed * np.array([math.cos(a), math.sin(a)])
-        return [v * -t for t in (self.lead,) if t > 0] + [v * (self.reachable_for - self.lead)]
+        return ([-v * self.lead] if self.lead > 0 else []) + [v * (self.reachable_for - self.lead)]
 
 
 class Circle(Strict):
