@@ -4,7 +4,7 @@ pipeline (trees/grasp.yaml) on the same seeds in the same run; grasp time, traje
 tracking rate achieved.
 
     python bench/dynamic.py --runs 30 [--platforms fr3,ur5_sih] [--objects mug,tomato_soup_can] \\
-        [--speeds 0,1,2,3,5] [--pushes 3,5,8] [--lead 0] [--reachable-for 0] [--out FILE.json]
+        [--speeds 0,1,2,3,5] [--pushes 3,5,8] [--lead 0] [--reachable-for 0] [--decimate 2] [--out FILE.json]
 
 Speeds in cm/s along a direction drawn per seed; pushes in cm, turned by up to 45 deg, at a moment drawn in the first
 seconds of motion (the world's clock runs while the robot moves). Each run gets its own folder under runs/bench/.
@@ -52,12 +52,12 @@ def scenario(kind: str, size: float, seed: int, lead: float = 0.0, reachable_for
     }
 
 
-def mission(platform: str, obj: str, tree: str, motion: dict) -> Mission:
+def mission(platform: str, obj: str, tree: str, motion: dict, params: dict | None = None) -> Mission:
     return Mission.model_validate(
         {
             "platform": platform,
             "world": {"kind": "sim", "objects": [{"name": obj, "pose": "random", "motion": motion}]},
-            "tasks": [{"tree": tree, "params": {"object": obj}, "timeout": 600}],
+            "tasks": [{"tree": tree, "params": {"object": obj, **(params or {})}, "timeout": 600}],
         }
     )
 
@@ -72,9 +72,11 @@ def one(
     runs_dir: Path,
     lead: float = 0.0,
     reachable_for: float = 0.0,
+    decimate: int = 2,
 ) -> dict:
+    params = {"decimate": decimate} if pipeline == "closed_loop" else {}
     ex = Executive(
-        mission(platform, obj, PIPELINES[pipeline], scenario(kind, size, seed, lead, reachable_for)),
+        mission(platform, obj, PIPELINES[pipeline], scenario(kind, size, seed, lead, reachable_for), params),
         f"dyn-{pipeline}",
         seed=seed,
         runs=runs_dir,
@@ -141,6 +143,9 @@ def main(argv: list[str] | None = None) -> dict:
         default=0.0,
         help="s: a conveyor's object is placed where it stays in the robot's reach this long (0: anywhere reachable)",
     )
+    ap.add_argument(
+        "--decimate", type=int, default=2, help="the closed loop's live track reads every so many pixels (1: 640x480)"
+    )
     ap.add_argument("--runs", type=int, default=30, help="runs per cell (seeds 0..runs-1, the same for each pipeline)")
     ap.add_argument("--out", help="results file (default: results.json in this run's own folder under runs/bench/)")
     args = ap.parse_args(argv)
@@ -151,6 +156,7 @@ def main(argv: list[str] | None = None) -> dict:
     out = {
         "machine": f"{host.node()} ({cpu_model()}), {host.python_version()}, load {os.getloadavg()[0]:.1f}",
         "date": time.strftime("%Y-%m-%d"),
+        "decimate": args.decimate,
         "command": "python bench/dynamic.py " + " ".join(sys.argv[1:] if argv is None else argv),
         "results": [],
     }
@@ -160,7 +166,8 @@ def main(argv: list[str] | None = None) -> dict:
                 for pipeline in args.pipelines.split(","):
                     rs = []
                     for seed in range(args.runs):
-                        rs.append(one(p, obj, pipeline, kind, size, seed, run_dir, args.lead, args.reachable_for))
+                        extra = (args.lead, args.reachable_for, args.decimate)
+                        rs.append(one(p, obj, pipeline, kind, size, seed, run_dir, *extra))
                         x = rs[-1]
                         print(
                             f"  {p} {obj} {kind} {size:g} {pipeline} seed {seed}: "

@@ -38,14 +38,16 @@ class FreshFrames:
         self._first = True
         self.stale = 0  # stale frames dropped so far
 
-    def read(self) -> Frame:
+    def read(self, decimate: int = 1) -> Frame:
+        """A fresh frame, every ``decimate``-th pixel (asked of the source only when > 1: any source reads whole)."""
+        kw = {} if decimate == 1 else {"decimate": decimate}
         limit = self.first_timeout if self._first else self.timeout
         deadline = time.monotonic() + limit
         newest_age = None
         while (left := deadline - time.monotonic()) > 0:
             asked = self.now()
             try:
-                frame = self.source.read(timeout=left)
+                frame = self.source.read(timeout=left, **kw)
             except CameraLostError:
                 if newest_age is None:
                     raise

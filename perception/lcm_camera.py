@@ -92,9 +92,10 @@ class LcmCamera:
             self._new.notify_all()
         return True
 
-    def read(self, timeout: float | None = None) -> Frame:
+    def read(self, timeout: float | None = None, decimate: int = 1) -> Frame:
         """The next frame: newer than the last one returned, within ``timeout`` s (default: ``wait`` for the first,
-        ``stale`` for each next one; see the module docstring). Its age is ``perception.freshness``'s to judge."""
+        ``stale`` for each next one; see the module docstring), every ``decimate``-th pixel. Its age is
+        ``perception.freshness``'s to judge."""
         while True:
             with self._new:
                 first = self._returned == 0
@@ -112,7 +113,7 @@ class LcmCamera:
             except DriverError:  # malformed pixels behind a plausible header: counted, and the next one awaited
                 self.bus.rejected[self.channel] += 1
                 continue
-            return Frame(images.rgb, images.depth, self.K, T_W_C, images.stamp)
+            return Frame(images.rgb, images.depth, self.K, T_W_C, images.stamp).decimated(decimate)
 
     def close(self) -> None:
         self.bus.close()

@@ -39,8 +39,9 @@ class RealSenseCamera:
         # the SDK's principal point is in the pixel-corner convention that Frame uses (pixel u spans [u, u+1))
         self.K = np.array([[intr.fx, 0.0, intr.ppx + 0.5], [0.0, intr.fy, intr.ppy + 0.5], [0.0, 0.0, 1.0]])
 
-    def read(self, timeout: float | None = None) -> Frame:
-        """The next frame within ``timeout`` s (default 1 s), stamped on arrival (wall clock)."""
+    def read(self, timeout: float | None = None, decimate: int = 1) -> Frame:
+        """The next frame within ``timeout`` s (default 1 s), stamped on arrival (wall clock), every
+        ``decimate``-th pixel."""
         timeout_ms = max(1, round(1000 * (1.0 if timeout is None else timeout)))
         try:
             frames = self.align.process(self.pipeline.wait_for_frames(timeout_ms))
@@ -49,7 +50,7 @@ class RealSenseCamera:
         depth = np.asanyarray(frames.get_depth_frame().get_data()).astype(np.float32) * self.scale
         depth[depth <= 0] = np.nan
         rgb = np.asanyarray(frames.get_color_frame().get_data()).copy()
-        return Frame(rgb, depth, self.K, self.T_W_C, stamp=time.time())
+        return Frame(rgb, depth, self.K, self.T_W_C, stamp=time.time()).decimated(decimate)
 
     def close(self) -> None:
         self.pipeline.stop()

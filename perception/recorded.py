@@ -48,8 +48,10 @@ class FrameRecorder:
         self.source, self.folder, self.limit = source, Path(folder), limit
         self.count = 0
 
-    def read(self, timeout: float | None = None) -> Frame:
-        frame = self.source.read() if timeout is None else self.source.read(timeout=timeout)
+    def read(self, timeout: float | None = None, decimate: int = 1) -> Frame:
+        """The source's next frame, recorded as read (a decimated one with its own intrinsics)."""
+        kw = ({} if timeout is None else {"timeout": timeout}) | ({} if decimate == 1 else {"decimate": decimate})
+        frame = self.source.read(**kw)
         if self.count < self.limit:
             write_frame(self.folder, self.count, frame)
             self.count += 1
@@ -86,8 +88,8 @@ class RecordedCamera:
     def __len__(self) -> int:
         return len(self.records)
 
-    def read(self, timeout: float | None = None) -> Frame:
-        """The next frame, when it is due (waiting at most ``timeout`` s for it)."""
+    def read(self, timeout: float | None = None, decimate: int = 1) -> Frame:
+        """The next frame, when it is due (waiting at most ``timeout`` s for it), every ``decimate``-th pixel."""
         if self.position >= len(self.records):
             if not self.loop:
                 raise CameraLostError(f"{self.folder}: the recording ended after {len(self.records)} frames")
@@ -101,7 +103,7 @@ class RecordedCamera:
         if bgr is None or mm is None or mm.dtype != np.uint16:
             raise PerceptionError(f"{stem}_rgb.png / _depth.png: missing or not 8-bit colour and 16-bit depth")
         depth = np.where(mm > 0, mm.astype(np.float32) / 1000.0, np.nan).astype(np.float32)
-        return Frame(bgr[..., ::-1].copy(), depth, np.array(r["K"]), np.array(r["T_W_C"]), stamp)
+        return Frame(bgr[..., ::-1].copy(), depth, np.array(r["K"]), np.array(r["T_W_C"]), stamp).decimated(decimate)
 
     def _due(self, recorded: float, timeout: float | None) -> float:
         """Wait until the frame recorded at ``recorded`` is due; its stamp on the replay's clock."""

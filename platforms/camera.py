@@ -46,6 +46,16 @@ class Frame:
     def shape(self) -> tuple[int, int]:
         return self.depth.shape  # type: ignore[return-value]
 
+    def decimated(self, k: int) -> Frame:
+        """Every ``k``-th pixel of each row and column (pixel (k u, k v) becomes (u, v)), with its intrinsics: a
+        smaller frame for work that needs speed more than detail (a live track). Depth is sampled, not averaged, so
+        no pixel mixes an edge's two surfaces."""
+        K = decimated_intrinsics(self.K, k)
+        if k == 1:
+            return self
+        seg = None if self.segmentation is None else self.segmentation[::k, ::k]
+        return Frame(self.rgb[::k, ::k], self.depth[::k, ::k], K, self.T_W_C, self.stamp, seg)
+
     def check(self) -> Frame:
         """Raise a PerceptionError naming what is wrong with the frame; return it unchanged when it is usable."""
         d = np.asarray(self.depth)
@@ -76,11 +86,29 @@ class FrameSource(Protocol):
 
     ``read`` waits at most ``timeout`` s (None: the source's own limit) and raises ``CameraLostError`` when no
     frame comes; each frame's ``stamp`` is its capture time, in wall-clock seconds unless the source has a ``now()``
-    giving its clock (a simulation's time). ``qdgrasp.perception.freshness`` judges the frames' age."""
+    giving its clock (a simulation's time). ``qdgrasp.perception.freshness`` judges the frames' age. ``decimate``
+    asks for every ``decimate``-th pixel (``Frame.decimated``); a source that can capture the smaller image directly
+    (a simulated camera renders it) does, which is where the time goes."""
 
-    def read(self, timeout: float | None = None) -> Frame: ...
+    def read(self, timeout: float | None = None, decimate: int = 1) -> Frame: ...
 
     def close(self) -> None: ...
+
+
+def decimated_intrinsics(K: np.ndarray, k: int) -> np.ndarray:
+    """The intrinsics of every ``k``-th pixel of an image with intrinsics ``K``: the same rays through the kept
+    pixels' centres (pixel k u's centre, k u + 0.5, is the new pixel u's, u + 0.5)."""
+    if int(k) != k or k < 1:
+        raise ValueError(f"decimation must be a whole number >= 1; found {k}")
+    out = np.array(K, float)
+    out[:2, :2] /= k
+    out[:2, 2] = (out[:2, 2] - 0.5) / k + 0.5
+    return out
+
+
+def decimated_size(width: int, height: int, k: int) -> tuple[int, int]:
+    """(width, height) of every ``k``-th pixel of a width x height image."""
+    return -(-width // k), -(-height // k)
 
 
 def world_image(frame: Frame) -> np.ndarray:

@@ -15,8 +15,9 @@ fraction of the limits if it fails (near a position limit ruckig, which knows no
 
 The join is the one part of a continuation nobody else checked for collisions (the path's waypoints come from the
 caller's filter): ``collides``, given, is asked about the join's configurations (sampled every ``JOIN_STEP`` s, its
-end excluded) and their times after the splice point (a moving object is somewhere else at each), and a join it
-names a collision for is refused with ``JoinCollides``.
+end excluded), their times after the splice point (a moving object is somewhere else at each) and the row of the
+path the join ends on (the caller's filter may allow contact there: the fingers on the object at the closing
+waypoint), and a join it names a collision for is refused with ``JoinCollides``.
 """
 
 from __future__ import annotations
@@ -47,13 +48,13 @@ def continuation(
     point: SplicePoint,
     path,
     scale: float = 0.5,
-    collides: Callable[[np.ndarray, np.ndarray], str | None] | None = None,
+    collides: Callable[[np.ndarray, np.ndarray, int], str | None] | None = None,
 ) -> JointTrajectory:
     """A trajectory from ``point`` (t = 0 there) through the rows of ``path`` to rest at its last row, within
     ``scale`` of the platform's limits (ruckig also within ``scale`` of the jerk limits), that ``Driver.splice``
     accepts at ``point``; TrajectoryError if none is found within 4 tries at ever smaller fractions, JoinCollides if
-    ``collides`` (configurations (N, n), their times (N,) s after ``point`` -> what one hits, or None) names a
-    collision on the join."""
+    ``collides`` (configurations (N, n), their times (N,) s after ``point``, the row of ``path`` the join ends on ->
+    what one hits, or None) names a collision on the join."""
     names, limits = platform.arm_joints, platform.limits
     period = 1.0 / float(platform.config.driver.command_rate)
     path = np.atleast_2d(np.asarray(path, float))
@@ -102,7 +103,7 @@ def _build(point: SplicePoint, path: np.ndarray, limits, scale: float, collides=
     _, k, traj = best
     if collides is not None:
         ts = np.arange(0.0, traj.duration, JOIN_STEP)
-        hit = collides(np.array([traj.at_time(float(s))[0] for s in ts]), ts)
+        hit = collides(np.array([traj.at_time(float(s))[0] for s in ts]), ts, min(k, len(path) - 1))
         if hit:
             raise JoinCollides(f"the join onto waypoint {k} of the path collides: {hit}")
     t, q, dq = _hermite_knots(traj, point, rest.q[k], rest.dq[k])

@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 import pybullet as pb
 
-from qdgrasp.platforms.camera import Frame
+from qdgrasp.platforms.camera import Frame, decimated_intrinsics, decimated_size
 from qdgrasp.platforms.config import Camera
 from qdgrasp.platforms.depth_noise import add_depth_noise
 
@@ -29,6 +29,19 @@ def as_configured(cam: Camera) -> Camera:
     """The camera to render so that the image's principal point is the configured (cx, cy): for frames whose
     receiver knows only the configuration (a camera driver's images on LCM carry no intrinsics)."""
     return cam.model_copy(update={"cx": cam.cx - RASTER_OFFSET[0], "cy": cam.cy - RASTER_OFFSET[1]})
+
+
+def decimated_camera(cam: Camera, k: int) -> Camera:
+    """``cam`` rendering only every ``k``-th pixel: ``render`` of it gives ``render(cam).decimated(k)``'s rays (the
+    kept pixels' centres) at a fraction of the rasteriser's cost."""
+    K = intrinsic_matrix(cam)
+    K[:2, 2] += RASTER_OFFSET
+    K = decimated_intrinsics(K, k)
+    if k == 1:
+        return cam
+    w, h = decimated_size(cam.width, cam.height, k)
+    cx, cy = K[:2, 2] - RASTER_OFFSET
+    return cam.model_copy(update={"width": w, "height": h, "fx": K[0, 0], "fy": K[1, 1], "cx": cx, "cy": cy})
 
 
 def projection_matrix(cam: Camera, near: float = NEAR, far: float = FAR) -> list[float]:
@@ -56,9 +69,12 @@ def render(
     noise: str | None = None,
     rng: np.random.Generator | None = None,
     stamp: float = 0.0,
+    decimate: int = 1,
 ) -> Frame:
     """Render a frame from ``cam`` at ``T_W_C`` (default: a world-fixed camera's configured pose; a wrist camera's
-    is its link's pose at capture, ``cam.pose(world.link_pose)``) with the camera's noise model."""
+    is its link's pose at capture, ``cam.pose(world.link_pose)``) with the camera's noise model; ``decimate``: only
+    every so many pixels (``decimated_camera``)."""
+    cam = decimated_camera(cam, decimate)
     T = cam.pose() if T_W_C is None else np.asarray(T_W_C, float)
     _, _, rgba, zbuf, seg = pb.getCameraImage(
         cam.width,
@@ -90,9 +106,10 @@ class SimCamera:
         self.world, self.name, self.noise = world, name, noise
         world.render(name, noise="none")  # fail now, naming the cameras, if there is no such camera
 
-    def read(self, timeout: float | None = None) -> Frame:
-        """A frame rendered now (never waits: ``timeout`` is for sources that do), stamped with the simulation time."""
-        return self.world.render(self.name, noise=self.noise)
+    def read(self, timeout: float | None = None, decimate: int = 1) -> Frame:
+        """A frame rendered now (never waits: ``timeout`` is for sources that do), stamped with the simulation time;
+        ``decimate``: rendered at that fraction of the resolution."""
+        return self.world.render(self.name, noise=self.noise, decimate=decimate)
 
     def now(self) -> float:
         """The clock of this camera's stamps: the simulation's time."""

@@ -242,6 +242,7 @@ class SimServer:
         for _ in range(3):
             self._sim_now = time.monotonic() - self._origin  # the clock goes on: these are new statuses
             self.arm.publish(q, dq, self.q_des, self.dq_des, False, healthy=False, stopping=True)
+            self.stats["status_sent"] += 1  # counted: a listener receives these too
             if self.hand is not None:
                 self._publish_hand(healthy=False)
                 if hasattr(self.hand, "publish_heartbeat"):

@@ -341,10 +341,13 @@ class World:
         pb.restoreState(stateId=state, physicsClientId=self.client)
 
     # -- cameras ------------------------------------------------------------------------------------------------
-    def render(self, camera: str, noise: str | None = None) -> Frame:
-        """An RGB-D frame from one of the platform's cameras (seeded noise: reproducible per world seed)."""
+    def render(self, camera: str, noise: str | None = None, decimate: int = 1) -> Frame:
+        """An RGB-D frame from one of the platform's cameras (seeded noise: reproducible per world seed); every
+        ``decimate``-th pixel (``sim.camera.decimated_camera``)."""
         cams = self.platform.config.cameras
         if camera not in cams:
             raise NotFoundError(f"platform '{self.platform.name}' has no camera '{camera}'; cameras: {sorted(cams)}")
         cam = cams[camera]  # a wrist camera renders from its link's pose now
-        return render(self.client, cam, cam.pose(self.link_pose), noise=noise, rng=self.rng, stamp=self.time)
+        return render(
+            self.client, cam, cam.pose(self.link_pose), noise=noise, rng=self.rng, stamp=self.time, decimate=decimate
+        )

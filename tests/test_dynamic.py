@@ -171,13 +171,14 @@ def test_a_released_object_is_no_longer_driven(world):
 
 
 # -- tracking a moving object ------------------------------------------------------------------------------------
-def test_the_tracker_follows_a_conveyor_and_predicts_ahead(world):
+@pytest.mark.parametrize("decimate", [1, 2])  # 2: the live track's 320x240 (TrackObject's default)
+def test_the_tracker_follows_a_conveyor_and_predicts_ahead(world, decimate):
     camera = next(iter(world.platform.config.cameras))
     tracker = Tracker("mug", world.object_pose("mug"), None)
     world.drive_object("mug", conveyor(0.05, np.radians(90)))
     for _ in range(12):  # 15 frames per second of the world's clock
         world.step(16)
-        st = tracker.update(world.render(camera))
+        st = tracker.update(world.render(camera, decimate=decimate))
         assert not st.lost
         assert np.linalg.norm(st.T_W_O[:3, 3] - world.object_pose("mug")[:3, 3]) < 0.006
     np.testing.assert_allclose(st.velocity[:3], [0.0, 0.05, 0.0], atol=0.01)
@@ -204,8 +205,8 @@ def test_on_a_known_table_the_tracked_velocity_stays_in_its_plane(world):
     assert T[2, 2] > np.cos(np.radians(0.5)) * world.object_pose("mug")[2, 2]  # still upright
 
 
-@pytest.mark.parametrize("reacquire", [0.0, 0.08])
-def test_a_push_further_than_a_frame_reaches_is_found_again_by_a_reacquiring_track(world, reacquire):
+@pytest.mark.parametrize(("reacquire", "decimate"), [(0.0, 1), (0.08, 1), (0.08, 2)])
+def test_a_push_further_than_a_frame_reaches_is_found_again_by_a_reacquiring_track(world, reacquire, decimate):
     """A 5 cm push between two frames (4 per second) leaves ICP's first gate behind: the live track (``Watch``'s
     ``reacquire``) finds the mug where it went and restarts from rest; a plain tracker loses it."""
     from qdgrasp.perception.segment import TablePlane
@@ -215,12 +216,12 @@ def test_a_push_further_than_a_frame_reaches_is_found_again_by_a_reacquiring_tra
     tracker = Tracker("mug", world.object_pose("mug"), table, reacquire=reacquire)
     for _ in range(3):
         world.step(60)
-        assert not tracker.update(world.render(camera)).lost
+        assert not tracker.update(world.render(camera, decimate=decimate)).lost
     world.drive_object("mug", push(0.05, np.radians(20), np.radians(-60), at=0.0, duration=0.2))
     states = []
     for _ in range(4):
         world.step(60)  # 0.25 s: the whole push between two frames
-        states.append(tracker.update(world.render(camera)))
+        states.append(tracker.update(world.render(camera, decimate=decimate)))
     truth = world.object_pose("mug")
     if reacquire:
         assert not states[-1].lost and states[0].frames_low == 0  # found on the first frame after the push
@@ -231,7 +232,8 @@ def test_a_push_further_than_a_frame_reaches_is_found_again_by_a_reacquiring_tra
     assert all(isinstance(st.runtime, float) and 0 < st.runtime < 5 for st in states)  # what Watch's rate sums
 
 
-def test_a_mug_at_rest_reads_at_rest_and_its_noise_is_not_followed(world):
+@pytest.mark.parametrize("decimate", [1, 2])
+def test_a_mug_at_rest_reads_at_rest_and_its_noise_is_not_followed(world, decimate):
     """The follower keeps the plan on an object at rest (the live track's noise, re-adapted to, cost grasps at 0
     cm/s): the tracker's velocity for a still mug must read below ``rest_speed``, a push must not."""
     from qdgrasp.perception.segment import TablePlane
@@ -242,11 +244,11 @@ def test_a_mug_at_rest_reads_at_rest_and_its_noise_is_not_followed(world):
     tracker = Tracker("mug", world.object_pose("mug"), TablePlane(np.array([0.0, 0.0, 1.0]), 0.0, 1.0))
     for _ in range(10):  # 2 s at 5 frames per second, nothing moving but the depth noise
         world.step(48)
-        st = tracker.update(world.render(camera))
+        st = tracker.update(world.render(camera, decimate=decimate))
     assert np.linalg.norm(st.velocity[:3]) < cfg.rest_speed
     world.drive_object("mug", push(0.05, 0.0, 0.0, at=0.0, duration=0.3))
     world.step(24)
-    st = tracker.update(world.render(camera))
+    st = tracker.update(world.render(camera, decimate=decimate))
     assert np.linalg.norm(st.velocity[:3]) > cfg.rest_speed  # pushed: moving
     assert not worth_following(cfg, 0.006, 0.05, 0.002)  # at rest, 6 mm and 3 deg off: the estimate's noise
     assert worth_following(cfg, 0.02, 0.0, 0.002)  # at rest, 2 cm off: it was moved
@@ -338,10 +340,14 @@ def test_a_continuation_whose_join_runs_into_something_is_refused(platform_name)
     point = SplicePoint(0.0, q0, np.zeros_like(q0), np.zeros_like(q0))
 
     def collides(scene):
-        return lambda Q, ts: None if (q := find_collision(scene, Q)) is None else scene.check(q).reason
+        return lambda Q, ts, k: None if (q := find_collision(scene, Q)) is None else scene.check(q).reason
 
     free = p.collision()
     np.testing.assert_allclose(continuation(p, point, [q1], collides=collides(free)).q[-1], q1)
+    ends = []  # the path's row each join ends on (the caller may allow contact there: the closing waypoint)
+    for path in ([q1], [mid, q1]):
+        continuation(p, point, path, collides=lambda Q, ts, k: ends.append(k))
+    assert ends == [0, 1]
     blocked = p.collision()
     T = np.eye(4)
     T[:3, 3] = p.kinematics().fk(mid)[:3, 3]  # a box where the hand passes halfway
@@ -362,7 +368,7 @@ def test_a_continuation_whose_join_runs_into_something_is_refused(platform_name)
     duration = continuation(p, point, [q2]).duration
 
     def arriving(at):
-        def check(Q, ts):
+        def check(Q, ts, k):
             for i in range(1, len(Q)):
                 moving.move("box", T if ts[i] >= at else away)
                 if (q := find_collision(moving, Q[i - 1 : i + 1])) is not None:

@@ -14,6 +14,7 @@ params:
   freeze: {type: float, default: 0.03, doc: "m: the target is frozen this close to the closing waypoint"}
   period: {type: float, default: 0.1, doc: "s between re-adaptations"}
   scale: {type: float, default: 0.8, doc: "fraction of the joint limits for the approach and the reach"}
+  decimate: {type: int, default: 2, doc: "the live track reads every so many pixels (2: 320x240 of 640x480)"}
 
 subtrees:
   perceive:
@@ -94,7 +95,7 @@ tree:
                               children:
                                 - behaviour: TrackObject
                                   name: track_live
-                                  inputs: {watch: "{watch}"}
+                                  inputs: {watch: "{watch}", decimate: "${decimate}"}
                                 - behaviour: Follow
                                   name: follow
                                   inputs: {plan: "{plan}", choice: "{choice}", repertoire: "{repertoire}",

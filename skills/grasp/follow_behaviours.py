@@ -47,13 +47,21 @@ class TrackObject(SkillLeaf):
     """Track the watched object on every frame the camera gives, until halted (never succeeds on its own: it runs
     beside the motion). A lost track is recorded on the watch (``Follow`` then goes on open loop), not a failure."""
 
-    inputs: ClassVar = {"watch": Port(WATCH, required=True)}
+    inputs: ClassVar = {
+        "watch": Port(WATCH, required=True),
+        "decimate": Port(
+            int, default=2, doc="every so many pixels of the camera's image (2: 320x240 of 640x480, ~3x the rate)"
+        ),
+    }
 
     def work(self, progress, cancelled):
         watch: Watch = self.read("watch")
+        decimate = self.read("decimate")
+        if decimate < 1:
+            raise Failure("bad_input", f"decimate must be >= 1 (every so many pixels); found {decimate}")
         while not cancelled.is_set():
             with self.ctx.lock:
-                frame = self.ctx.camera.read()
+                frame = self.ctx.camera.read(decimate=decimate)
             state = watch.update(frame, now=self._now(frame.stamp))
             progress(f"{'lost' if state.lost else 'tracking'}: agreement {state.score:.2f}")
         raise Failure("halted", "tracking stopped")
@@ -110,6 +118,7 @@ class Follow(MotionLeaf):
             follower = Follower(self.ctx.platform, self.read("repertoire"), self.ctx.table_height)
             pose = follower.pose(self.read("candidates").pose)
             self._scene = mission_scene(self.ctx, follower.rep.object, pose, plan.synergy)
+            self._hand = self._scene.gripper_links()  # the links that may touch the object closing on it
             self._lead, self._scale = cfg.lead, max(self.ctx.scale, min(1.0, self.read("scale")))
             self._opening = self._open_hand(plan.synergy)  # during the approach: 0.3 s sooner at the object
             out = self._follow(follower, plan, cfg, stats, progress, cancelled)
@@ -238,7 +247,7 @@ class Follow(MotionLeaf):
                 continue
             new_target = follower.pose(T_pred)
             try:
-                cont = self._continuation(point, rows, asked + lead)
+                cont = self._continuation(point, rows, asked + lead, touch=reach)
                 motion = drv.splice(point, cont)
             except (DriverError, ValueError, JoinCollides) as exc:  # refused: the running motion goes on untouched
                 stats.refused += 1
@@ -308,19 +317,24 @@ class Follow(MotionLeaf):
         stats.replans += 1
         return self._plan(target, q_now, q_first, "to the re-adapted first waypoint")
 
-    def _hits_moving(self, Q, ts, at, now) -> str | None:
+    def _hits_moving(self, Q, ts, at, now, touch: bool = False) -> str | None:
         """What the arm at configurations ``Q`` (each ``ts`` s after ``at``, the frames' clock) runs into, the object
         where the track predicts it at each of those moments (and the table): the hand may pass where the object
-        will be once it has passed, not where it is then; None if nothing."""
+        will be once it has passed, not where it is then; None if nothing. ``touch``: the fingers may touch the
+        object (the motion into the closing waypoint, where the filter allows it too)."""
         from qdgrasp.skills.grasp.plan import find_collision
 
-        watch = self.read("watch")
-        for i in range(1, len(Q)):
-            scene = self._at(watch.predict(at + float(ts[i]), now)[0])
-            q = find_collision(scene, Q[i - 1 : i + 1])
-            if q is not None:
-                return scene.check(q).reason
-        return None
+        watch, hand = self.read("watch"), self._hand
+        self._scene.allow_contact(OBJECT, hand, allowed=touch)
+        try:
+            for i in range(1, len(Q)):
+                scene = self._at(watch.predict(at + float(ts[i]), now)[0])
+                q = find_collision(scene, Q[i - 1 : i + 1])
+                if q is not None:
+                    return scene.check(q).reason
+            return None
+        finally:
+            self._scene.allow_contact(OBJECT, hand, allowed=False)
 
     def _switch(self, follower, T_pred, cands, stats, cfg, plan, progress):
         """Another feasible trajectory at the predicted pose, the nearest in joint space, and an approach planned to
@@ -393,15 +407,18 @@ class Follow(MotionLeaf):
         except DriverError as exc:
             raise Failure("driver_fault", f"gripper: {exc}") from None
 
-    def _continuation(self, point, rows, at):
+    def _continuation(self, point, rows, at, touch: bool = False):
         """The continuation onto ``rows``, its join checked against the table and the moving object
-        (``_hits_moving``; ``at``: the splice point's time on the frames' clock)."""
+        (``_hits_moving``; ``at``: the splice point's time on the frames' clock); ``touch``: ``rows`` end on the
+        closing waypoint, and a join onto it may have the fingers on the object, as the filter allows."""
         from qdgrasp.platforms.continuation import continuation
 
-        now = self._clock()
-        return continuation(
-            self.ctx.platform, point, rows, scale=self._scale, collides=lambda Q, ts: self._hits_moving(Q, ts, at, now)
-        )
+        now, last = self._clock(), len(rows) - 1
+
+        def collides(Q, ts, k):
+            return self._hits_moving(Q, ts, at, now, touch=touch and k == last)
+
+        return continuation(self.ctx.platform, point, rows, scale=self._scale, collides=collides)
 
     def _paced(self, traj):
         """The plan's approach (timed at the context's scale) run faster in time, uniformly, to the follow's scale
