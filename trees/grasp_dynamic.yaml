@@ -2,7 +2,7 @@ description: >
   The reactive grasp: the pipeline of trees/grasp.yaml, but the object is tracked on the live camera in parallel
   with the approach, and the rest of the reach is re-adapted to the object's predicted pose and spliced into the
   running motion (another feasible trajectory when this one stops fitting; the target frozen in the last
-  centimetres). An object that moved out of every trajectory's reach (target_moved_away) or a track lost when the
+  centimetres); the hand closes moving with the object. An object that moved out of every trajectory's reach (target_moved_away) or a track lost when the
   reach starts gets a fresh look and a new plan, as a grasp that closed on nothing does.
 
 params:
@@ -101,9 +101,7 @@ tree:
                                   inputs: {plan: "{plan}", choice: "{choice}", repertoire: "{repertoire}",
                                            candidates: "{candidates}", watch: "{watch}", freeze: "${freeze}",
                                            period: "${period}", scale: "${scale}"}
-                                  outputs: {followed: "{followed}", pose: "{grasped}"}
-                          - behaviour: CloseGripper
-                            inputs: {plan: "{followed}"}
+                                  outputs: {followed: "{followed}", pose: "{grasped}"}  # closed on it
                           - behaviour: Lift
                             inputs: {plan: "{followed}"}
                           - behaviour: VerifyGrasp

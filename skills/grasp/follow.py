@@ -36,7 +36,7 @@ class FollowConfig:
     rest_speed: float = 0.01
     rest_moved: float = 0.012  # m
     rest_turned: float = 0.1  # rad
-    close: float = 0.5  # s from the reach's end to the fingers on the object (settling, the gripper closing)
+    close: float = 0.5  # s the hand moves with a moving object while the fingers close on it (to their contact)
     freeze: float = 0.03  # m: TCP this close to the closing waypoint: the target is frozen, the hand closes on it
     jump: float = 0.3  # rad: a re-adapted path may start at most this far from the splice (an IK branch flip)
     settle: int = 3  # predictions in a row at which the trajectory is infeasible before the approach switches
@@ -56,6 +56,7 @@ class FollowStats:
     replans: int = 0
     blind: int = 0
     frozen: bool = False
+    carried: bool = False  # the hand moved with the object while the fingers closed
     trajectories: list[int] = field(default_factory=list)
     refusals: list[str] = field(default_factory=list)
     why_infeasible: list[str] = field(default_factory=list)  # the filter's first few reasons, with the prediction

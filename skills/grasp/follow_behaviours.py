@@ -87,11 +87,11 @@ class _Pass:
 
 @register("Follow")
 class Follow(MotionLeaf):
-    """Open the gripper, approach, and reach to the closing waypoint while the object moves: the approach's end and
-    the rest of the reach re-adapted to the object's predicted pose (when the hand will close) and spliced into the
-    running motion, each join checked for collisions; the target frozen in the last ``freeze`` m; another feasible
-    trajectory when this one stops being feasible. Outputs the plan as executed (its lift re-adapted too) and the
-    object pose the hand closed on."""
+    """Open the gripper, approach, reach to the closing waypoint and close the hand while the object moves: the
+    approach's end and the rest of the reach re-adapted to the object's predicted pose (when the hand arrives) and
+    spliced into the running motion, each join checked for collisions; the target frozen in the last ``freeze`` m;
+    another feasible trajectory when this one stops being feasible; the hand moving with a moving object while the
+    fingers close. Outputs the plan as executed (its lift re-adapted too) and the object pose the hand closed on."""
 
     inputs: ClassVar = {
         "plan": Port(GRASP_PLAN, required=True),
@@ -102,6 +102,7 @@ class Follow(MotionLeaf):
         "freeze": Port(float, default=0.03, doc="m: the target is frozen this close to the closing waypoint"),
         "period": Port(float, default=0.1, doc="s between re-adaptations"),
         "scale": Port(float, default=0.8, doc="fraction of the joint limits for the approach and the reach"),
+        "close": Port(float, default=0.8, doc="s: the gripper's closing (CloseGripper's default)"),
     }
     outputs: ClassVar = {
         "followed": Port(GRASP_PLAN, required=True, doc="the plan as executed: reach and lift re-adapted"),
@@ -141,7 +142,7 @@ class Follow(MotionLeaf):
         drv, watch, limits, scale = self.ctx.driver, self.read("watch"), self.ctx.platform.limits, self._scale
         cands: Candidates = self.read("candidates")
         index, approach = self.read("choice"), self._approach(plan)
-        reach_s = JointTrajectory.through(plan.reach.q, limits, scale).duration + cfg.close  # at the follow's pace
+        reach_s = JointTrajectory.through(plan.reach.q, limits, scale).duration  # at the follow's pace
         target = follower.pose(cands.pose)
         while True:
             done = self._drive(follower, approach, index, None, None, target, cfg, stats, progress, cancelled, reach_s)
@@ -169,13 +170,14 @@ class Follow(MotionLeaf):
                 continue
             self._hand_open()
             done = self._drive(
-                follower, reach, index, [-1, *range(len(rows))], v, target, cfg, stats, progress, cancelled, cfg.close
+                follower, reach, index, [-1, *range(len(rows))], v, target, cfg, stats, progress, cancelled
             )
             if done.switch_at is not None:
                 index, approach = self._switch(follower, done.switch_at, cands, stats, cfg, plan, progress)
                 target = follower.pose(done.switch_at)
                 continue
             break
+        done = self._close_moving(follower, done, plan.synergy, cfg, stats, progress, cancelled)
         verdict, c = done.verdict, done.verdict.closing
         lift = JointTrajectory.through(verdict.q[c:], limits, self.ctx.scale)  # carrying: the plan's pace
         q_close = verdict.q[c]
@@ -272,6 +274,47 @@ class Follow(MotionLeaf):
         except DriverError as exc:
             raise Failure("driver_fault", f"{'reach' if reach else 'approach'}: {exc}") from None
         return _Pass(traj, verdict, target, index)
+
+    def _close_moving(self, follower, done, synergy, cfg, stats, progress, cancelled) -> _Pass:
+        """Close the hand; an object still moving is followed for ``cfg.close`` s while the fingers close (the closing
+        waypoint re-adapted to where it will be then): the hand keeps the grasp's geometry, where a hand at rest has
+        the object run on into a finger. The pass as closed on (the carried verdict and pose)."""
+        from qdgrasp.platforms.trajectory import JointTrajectory
+        from qdgrasp.skills.grasp.follow import moved, worth_following
+
+        watch, drv = self.read("watch"), self.ctx.driver
+        q_now, now = drv.read_state().q, self._clock()
+        try:
+            closing = drv.command_gripper(synergy, 1.0, blocking=False, duration=self.read("close"))
+        except DriverError as exc:
+            raise Failure("driver_fault", f"gripper: {exc}") from None
+        T, trusted = watch.predict(now + cfg.close, now)
+        motion = None
+        if trusted and worth_following(cfg, *moved(done.target, follower.pose(T)), watch.speed):
+            (v,) = follower.verdicts(T, [done.index], q_now)
+            q_to = v.q[v.closing] if v.feasible else None
+            if q_to is not None and np.abs(q_to - q_now).max() <= cfg.jump:
+                carry = JointTrajectory.through(np.vstack([q_now, q_to]), self.ctx.platform.limits, self._scale)
+                f = cfg.close / carry.duration  # at the object's pace: slower than the limits allow
+                if f > 1.0:
+                    carry = JointTrajectory(carry.t * f, carry.q, carry.dq / f)
+                motion = self._start(carry)
+                stats.carried = True
+                done = _Pass(done.traj, v, follower.pose(T), done.index)
+            else:
+                stats.why_infeasible.append(f"the close, moving with the object: {v.reason or 'a branch jump'}")
+        progress("closing" + (", moving with the object" if motion is not None else ""))
+        for m in [x for x in (motion, closing) if x is not None]:
+            while not m.done:
+                if cancelled.is_set():
+                    m.cancel()
+                    raise Failure("halted", "the close cancelled")
+                cancelled.wait(0.02)
+            try:
+                m.wait(1.0)
+            except DriverError as exc:
+                raise Failure("driver_fault", f"the close: {exc}") from None
+        return done
 
     def _approach(self, plan):
         """The plan's approach, planned again from where the arm is when it is too far from its start."""
