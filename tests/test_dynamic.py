@@ -281,6 +281,36 @@ def test_a_switch_takes_the_nearest_feasible_candidate_else_the_rest_of_the_repe
 
 
 @pytest.mark.parametrize("platform_name", _platforms_with("mug"))
+def test_the_close_moving_with_the_object_starts_where_the_hand_arrived(platform_name):
+    """``Follower.from_closing``: the close and the lift re-adapted to where the object will be while the fingers
+    close, solved from the arm at the closing waypoint: the same configuration for the same pose, a short move for
+    the 2.5 cm a 5 cm/s conveyor takes in 0.5 s, and the lift from there."""
+    from qdgrasp.skills.grasp.follow import FollowConfig, Follower
+    from qdgrasp.skills.grasp.repertoire import find_repertoire
+    from qdgrasp.skills.mission.session import reachable_pose
+
+    p = load_platform(platform_name)
+    rep = find_repertoire(p, "mug")
+    follower = Follower(p, rep)
+    T = reachable_pose(p, "mug", np.random.default_rng(3))
+    verdicts = follower.verdicts(T, range(len(rep)), np.asarray(p.home, float))
+    k, full = next((k, v) for k, v in enumerate(verdicts) if v.feasible)
+    q_close = full.q[full.closing]
+    same = follower.from_closing(T, k, q_close)
+    assert same.feasible and same.closing == 0
+    np.testing.assert_allclose(same.q[0], q_close, atol=2e-3)
+    assert len(same.q) == len(full.q) - full.closing  # the lift's waypoints follow
+    on = T.copy()
+    on[:2, 3] += [0.025, 0.0]
+    carried = follower.from_closing(on, k, q_close)
+    assert carried.feasible
+    step = np.abs(carried.q[0] - q_close).max()
+    assert 0.0 < step <= FollowConfig().jump
+    tcp = follower.tcp(carried.q[0])[:3, 3] - follower.tcp(q_close)[:3, 3]
+    np.testing.assert_allclose(tcp, [0.025, 0.0, 0.0], atol=2e-3)
+
+
+@pytest.mark.parametrize("platform_name", _platforms_with("mug"))
 def test_a_re_adapted_reach_is_accepted_by_the_driver_and_ends_at_the_new_grasp(platform_name):
     from qdgrasp.platforms.continuation import continuation
     from qdgrasp.platforms.driver import SpliceRefused

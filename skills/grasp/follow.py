@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from qdgrasp.objects import load_object
-from qdgrasp.skills.grasp.adapt import nearest_symmetric
+from qdgrasp.skills.grasp.adapt import adapt, nearest_symmetric
 from qdgrasp.skills.grasp.feasibility import FeasibilityFilter, Verdict
 from qdgrasp.skills.grasp.feasible import feasible_at
 from qdgrasp.skills.grasp.repertoire import Repertoire
@@ -80,6 +80,17 @@ class Follower:
         """The filter's verdicts for trajectories ``indices`` adapted to ``T_W_O`` (its symmetric equivalent nearest
         the training pose), the IK warm-started from ``q_seed``."""
         return feasible_at(self.filt, self.rep, self.pose(T_W_O), list(indices), q_seed=np.asarray(q_seed, float))[0]
+
+    def from_closing(self, T_W_O: np.ndarray, index: int, q_seed: np.ndarray) -> Verdict:
+        """The filter's verdict on trajectory ``index`` from its closing waypoint on (the close and the lift) adapted
+        to ``T_W_O``, the IK warm-started from ``q_seed`` (the arm at the closing waypoint); closing index 0."""
+        t = self.rep.trajectories[index]
+        pose = self.pose(T_W_O)
+        tcp = adapt(t.tcp_poses, self.rep.T_W_Osim, pose)[t.closing_index :]
+        (v,) = self.filt.filter_batch(
+            [tcp], [0], [t.synergy], q_seed=np.asarray(q_seed, float), object_poses=pose[None]
+        )
+        return v
 
     def remaining(self, verdict: Verdict, passed: int, q_from: np.ndarray, jump: float) -> np.ndarray | None:
         """The re-adapted joint path ahead of the arm: kept waypoints ``passed + 1`` up to the closing one, or None

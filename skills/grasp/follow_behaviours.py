@@ -291,8 +291,8 @@ class Follow(MotionLeaf):
         T, trusted = watch.predict(now + cfg.close, now)
         motion = None
         if trusted and worth_following(cfg, *moved(done.target, follower.pose(T)), watch.speed):
-            (v,) = follower.verdicts(T, [done.index], q_now)
-            q_to = v.q[v.closing] if v.feasible else None
+            v = follower.from_closing(T, done.index, q_now)
+            q_to = v.q[0] if v.feasible else None
             if q_to is not None and np.abs(q_to - q_now).max() <= cfg.jump:
                 carry = JointTrajectory.through(np.vstack([q_now, q_to]), self.ctx.platform.limits, self._scale)
                 f = cfg.close / carry.duration  # at the object's pace: slower than the limits allow
