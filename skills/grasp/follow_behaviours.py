@@ -3,10 +3,10 @@
 ``WatchObject`` starts a live track from the confirmed pose; ``TrackObject`` feeds it frames until halted (it runs
 beside ``Follow`` under a parallel); ``Follow`` executes the plan's approach and then the reach, re-adapting the rest
 of the reach to the predicted object pose and splicing it into the running motion (skills/grasp/follow.py), switching
-to another feasible trajectory when its own stops being feasible; without a trusted prediction (the track lost, the
-object occluded) it goes on open loop with the last one. A halt stops the arm (``MotionLeaf``). Code:
-``target_moved_away`` (no trajectory of the repertoire is feasible at the predicted pose: the tree takes a fresh look
-and plans again).
+to another feasible trajectory when its own stops being feasible, and closes the hand moving with the object;
+without a trusted prediction (the track lost, the object occluded) it goes on open loop with the last one. A halt
+stops the arm (``MotionLeaf``). Code: ``target_moved_away`` (no trajectory of the repertoire is feasible at the
+predicted pose: the tree takes a fresh look and plans again).
 """
 
 from __future__ import annotations
