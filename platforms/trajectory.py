@@ -84,6 +84,10 @@ class JointTrajectory:
         a3, b2 = 2 * (q0 - q1) + m0 + m1, 3 * (q1 - q0) - 2 * m0 - m1
         return (6 * a3 * u + 2 * b2) / h**2
 
+    def stretched(self, f: float) -> JointTrajectory:
+        """The same path run ``f`` times slower (``f`` < 1: faster): velocities / f, accelerations / f^2."""
+        return JointTrajectory(self.t * f, self.q, None if self.dq is None else self.dq / f)
+
     def dense(self, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Samples every ``dt`` (and the end): times, positions, velocities."""
         times = np.append(np.arange(0.0, self.duration, dt), self.duration)
@@ -151,9 +155,7 @@ class JointTrajectory:
             over_a = float(np.max(b.a / np.asarray(acceleration_limits)))
             if over_v <= 1.0 and over_a <= 1.0:
                 break
-            stretch = max(over_v, np.sqrt(over_a), 1.0) * (1 + 1e-9)
-            dq = None if traj.dq is None else traj.dq / stretch
-            traj = JointTrajectory(traj.t * stretch, traj.q, dq)
+            traj = traj.stretched(max(over_v, np.sqrt(over_a), 1.0) * (1 + 1e-9))
         return traj
 
 

@@ -295,9 +295,7 @@ class Follow(MotionLeaf):
             q_to = v.q[0] if v.feasible else None
             if q_to is not None and np.abs(q_to - q_now).max() <= cfg.jump:
                 carry = JointTrajectory.through(np.vstack([q_now, q_to]), self.ctx.platform.limits, self._scale)
-                f = cfg.close / carry.duration  # at the object's pace: slower than the limits allow
-                if f > 1.0:
-                    carry = JointTrajectory(carry.t * f, carry.q, carry.dq / f)
+                carry = carry.stretched(max(1.0, cfg.close / carry.duration))  # the object's pace, not the limits'
                 motion = self._start(carry)
                 stats.carried = True
                 done = _Pass(done.traj, v, follower.pose(T), done.index)
@@ -467,12 +465,12 @@ class Follow(MotionLeaf):
         """The plan's approach (timed at the context's scale) run faster in time, uniformly, to the follow's scale
         (velocity x f, acceleration x f^2: the same path, every limit kept at ``scale``); as planned if the faster one
         fails the driver's check (it cannot, barring rounding: then the plan's is kept)."""
-        from qdgrasp.platforms.trajectory import JointTrajectory, TrajectoryError, check_trajectory
+        from qdgrasp.platforms.trajectory import TrajectoryError, check_trajectory
 
         f = float(np.sqrt(self._scale / self.ctx.scale))
         if f <= 1.0 or traj.dq is None:
             return traj
-        fast = JointTrajectory(traj.t / f, traj.q, traj.dq * f)
+        fast = traj.stretched(1.0 / f)
         p = self.ctx.platform
         try:
             check_trajectory(fast, p.arm_joints, p.limits, period=1.0 / float(p.config.driver.command_rate))
