@@ -302,9 +302,16 @@ def _grasp(d: dict) -> list[Measure]:
 
 def _transport(d: dict) -> list[Measure]:
     s, m = d["lcm_stream"], d["lcm_memq_baseline"]
+    normal = d.get("lcm_stream_normal")  # the stream with driver.realtime: off (records before it have none)
     return [
         ("status latency, median (vs LCM memq://)", "ms", s["latency_ms_median"], m["latency_ms_median"], "time"),
-        ("status latency, p99 (vs LCM memq://)", "ms", s["latency_ms_p99"], m["latency_ms_p99"], "time"),
+        (
+            "status latency, p99 (vs normal scheduling)" if normal else "status latency, p99 (vs LCM memq://)",
+            "ms",
+            s["latency_ms_p99"],
+            normal["latency_ms_p99"] if normal else m["latency_ms_p99"],
+            "time",
+        ),
         ("status loss", "%", 100 * s["status_loss"], None, "accuracy_lower"),
         ("CAN round trip, median", "ms", d["can_udp_multicast"]["rtt_ms_median"], None, "time"),
     ]

@@ -2,7 +2,9 @@
 and the CAN round trip on python-can's udp_multicast interface, across processes on this machine.
 
 LCM: the server publishes status at 1 kHz while the driver streams commands at its command rate for ``--seconds``;
-loss = 1 - received / sent on each stream; latency = receive time - the message's utime (same clock).
+loss = 1 - received / sent on each stream; latency = receive time - the message's utime (same clock). The stream
+runs twice in the same run: with the platform's ``driver.realtime`` (the receive threads under SCHED_FIFO when the
+OS allows it; the listener is scheduled as the driver's own receivers are) and with ``realtime: off``.
 CAN: a second process echoes each command frame as a status frame; round trip = send -> echo received.
 Baseline in the same run: LCM's in-process memq:// transport (the floor of the LCM stack itself).
 
@@ -24,20 +26,24 @@ import can
 import lcm
 import numpy as np
 
+from qdgrasp import realtime
 from qdgrasp.platforms import first_platform, load_platform
 from qdgrasp.platforms.transports.lcm_bus import LcmBus
 from qdgrasp.platforms.transports.lcmtypes.drake import lcmt_panda_status
 from qdgrasp.sim.process import SimServerProcess, private_endpoints
 
 
-def lcm_stream(seconds: float) -> dict:
+def lcm_stream(seconds: float, realtime_mode: str | None = None) -> dict:
     """Listen for the server's whole life, so 'sent' and 'received' cover the same span."""
     name = first_platform(
         "streams drake_panda on its arm",
         lambda p: getattr(p.config.driver.transports.get("arm"), "protocol", None) == "drake_panda",
     )
     platform = private_endpoints(load_platform(name))
+    if realtime_mode is not None:
+        platform = platform.with_driver(realtime=realtime_mode)
     arm = platform.config.driver.transports["arm"]
+    mode = platform.config.driver.realtime
     latencies, received = [], 0
 
     def on_status(data):
@@ -45,14 +51,16 @@ def lcm_stream(seconds: float) -> dict:
         received += 1
         latencies.append(time.time() - lcmt_panda_status.decode(data).utime * 1e-6)
 
-    listener = LcmBus(arm.url)
-    listener.lc.subscribe(arm.status_channel, lambda _ch, data: on_status(data))
-    listener.start()
+    with realtime.inherited(mode, "listener") as listener_refused:  # scheduled as the driver's own receivers
+        listener = LcmBus(arm.url)
+        listener.lc.subscribe(arm.status_channel, lambda _ch, data: on_status(data))
+        listener.start()
     server = SimServerProcess(platform).start()
     t0 = time.monotonic()
     with platform.driver_class()(platform) as driver:
         time.sleep(seconds)
         sent_cmd = driver.arm.bus.sent[arm.command_channel]
+        refused = listener_refused or driver.realtime_refused
     stats = json.loads(server.stop().split("stopped: ", 1)[1])
     span = time.monotonic() - t0
     time.sleep(0.2)
@@ -60,6 +68,8 @@ def lcm_stream(seconds: float) -> dict:
     lat = np.array(latencies) * 1e3
     cmd_rx = stats["commands_received"].get(arm.command_channel, 0)
     return {
+        "realtime": mode,
+        "scheduling": refused or "SCHED_FIFO",
         "seconds": seconds,
         "status_sent": stats["status_sent"],
         "status_received": received,
@@ -155,6 +165,7 @@ def main() -> None:
         "date": str(date.today()),
         "cpus": os.cpu_count(),
         "lcm_stream": lcm_stream(args.seconds),
+        "lcm_stream_normal": lcm_stream(args.seconds, "off"),
         "lcm_memq_baseline": memq_baseline(),
         "can_udp_multicast": can_round_trip(args.frames),
     }

@@ -368,6 +368,11 @@ class Driver(Strict):
         description="Hz at which arm commands are streamed, in [50, 2000]",
     )
     transports: dict[Name, Transport] = Field({}, description="named endpoints: 'arm' and 'hand'")
+    realtime: Literal["if_permitted", "enforce", "off"] = Field(
+        "if_permitted",
+        description="SCHED_FIFO for the command stream and the status receivers (qdgrasp/realtime.py): if_permitted "
+        "promotes them when the OS allows it, enforce refuses to connect otherwise, off leaves them normal",
+    )
     options: dict[Name, Any] = Field(
         {}, description="settings of the driver class, validated by its own pydantic model `Options` if it has one"
     )

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from qdgrasp.errors import ConfigError
 from qdgrasp.platforms.config import PlatformConfig
 from qdgrasp.platforms.description import Description
 from qdgrasp.platforms.gripper import GripperModel
@@ -108,7 +109,14 @@ class Platform:
                 update.update({k: v for k, v in (("channel", can_channel), ("interface", can_interface)) if v})
             # a plugin's transport takes what its model has
             transports[name] = t.model_copy(update={k: v for k, v in update.items() if k in type(t).model_fields})
-        driver = self.config.driver.model_copy(update={"transports": transports})
+        return self.with_driver(transports=transports)
+
+    def with_driver(self, **settings) -> Platform:
+        """The same platform with these ``driver`` settings replaced (``realtime="off"``, ``transports=...``)."""
+        unknown = sorted(set(settings) - set(type(self.config.driver).model_fields))
+        if unknown:
+            raise ConfigError(f"{self.name}: driver has no setting {', '.join(map(repr, unknown))}")
+        driver = self.config.driver.model_copy(update=settings)
         config = self.config.model_copy(update={"driver": driver})
         return Platform(config, self.folder, self.lines, self.description)
 

@@ -18,6 +18,10 @@ it paused: the robot side has held the arm, and the sample for *now* would be a 
 reflex, a latched fault). The motion's clock pauses with the stream (``pauses`` counts it); a shorter pause is a
 step the robot accepts.
 
+Real-time: the streaming thread and the links' receive threads run under SCHED_FIFO when ``driver.realtime``
+allows (qdgrasp/realtime.py): the links are opened and the stream started inside ``realtime.inherited``, so every
+thread they start, LCM's own C receive thread included, inherits the policy; ``realtime_refused`` says why not.
+
 Scheduling: after a gap in this process's own scheduling (``starved``: a tick later than half the status timeout),
 statuses that arrived meanwhile are still queued for the receive threads, so ages say nothing about the robot yet:
 they are judged on the next tick. A dead robot stays silent on the next tick too; a starved driver does not.
@@ -30,6 +34,7 @@ import time
 
 import numpy as np
 
+from qdgrasp import realtime
 from qdgrasp.errors import DriverError
 from qdgrasp.platforms.driver import Driver, Motion, RobotState
 from qdgrasp.platforms.trajectory import JointTrajectory
@@ -44,6 +49,25 @@ class TransportDriver(Driver):
         transports = self.platform.config.driver.transports
         if "arm" not in transports:
             raise DriverError(f"{self.platform.name}: driver.transports has no 'arm' endpoint")
+        self._epochs = {"arm": 0, "hand": 0}
+        self._hold: np.ndarray | None = None
+        self._traj: tuple[JointTrajectory, float, Motion] | None = None
+        self._hand_target: np.ndarray | None = None
+        self._hand_motion: tuple[Motion, float] | None = None
+        self.pauses = 0  # trajectories resumed after the stream paused beyond the robot's watchdog
+        self._last_arm_send: float | None = None  # the running trajectory's last sample sent (COMMAND_TIMEOUT)
+        self._stop_stream = threading.Event()
+        self._stream_lock = threading.Lock()
+        with realtime.inherited(self.platform.config.driver.realtime, self.platform.name) as refused:
+            self._open_links()
+            self._last_check = time.monotonic()  # the streaming thread's last tick (see _starved)
+            self._streamer = threading.Thread(target=self._stream, name=f"{self.platform.name}-stream", daemon=True)
+            self._streamer.start()
+        #: '' when the stream and the links' receive threads run under SCHED_FIFO, else why not (driver.realtime)
+        self.realtime_refused = refused
+
+    def _open_links(self) -> None:
+        transports = self.platform.config.driver.transports
         g = self.platform.gripper
         lim = self.platform.description.joint_limits
         self.arm = open_link(transports["arm"], self.platform.n_arm, v_max=self.platform.limits.velocity)
@@ -56,18 +80,6 @@ class TransportDriver(Driver):
             except Exception:
                 self.arm.close()
                 raise
-        self._epochs = {"arm": 0, "hand": 0}
-        self._hold: np.ndarray | None = None
-        self._traj: tuple[JointTrajectory, float, Motion] | None = None
-        self._hand_target: np.ndarray | None = None
-        self._hand_motion: tuple[Motion, float] | None = None
-        self._last_check = time.monotonic()  # the streaming thread's last tick (see _starved)
-        self.pauses = 0  # trajectories resumed after the stream paused beyond the robot's watchdog
-        self._last_arm_send: float | None = None  # the running trajectory's last sample sent (COMMAND_TIMEOUT)
-        self._stop_stream = threading.Event()
-        self._stream_lock = threading.Lock()
-        self._streamer = threading.Thread(target=self._stream, name=f"{self.platform.name}-stream", daemon=True)
-        self._streamer.start()
 
     def _close(self) -> None:
         self._stop_stream.set()
