@@ -809,7 +809,7 @@ BENCHES = [
         "Closed-loop grasping",
         ["bench/dynamic.py", "--out", "{out}"],
         ["--runs", "30"],
-        ["--platforms", "fr3", "--objects", "mug", "--speeds", "2", "--pushes", "", "--runs", "1"],
+        ["--platforms", "fr3", "--objects", "mug", "--speeds", "2", "--pushes", "", "--runs", "3"],
         "the open-loop pipeline on the same seeds",
         _dynamic,
     ),

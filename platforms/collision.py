@@ -242,11 +242,13 @@ class CollisionChecker:
         return full
 
     def check(self, q: np.ndarray) -> CollisionReport:
-        """Every colliding pair, named by link (robot) or body name (environment)."""
+        """Every colliding pair, named by link (robot) or body name (environment); a pair switched off
+        (``allow_contact``) is not tested, and its result left from an earlier query is not read."""
         pin.computeCollisions(self.model, self.data, self.geom, self.gdata, self._full_q(q), False)
         report = CollisionReport(False)
+        active = self.gdata.activeCollisionPairs
         for k, res in enumerate(self.gdata.collisionResults):
-            if not res.isCollision():
+            if not active[k] or not res.isCollision():
                 continue
             p = self.geom.collisionPairs[k]
             a, b = self._name(p.first), self._name(p.second)

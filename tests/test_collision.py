@@ -168,3 +168,50 @@ def _links_moved_by(robot, joints) -> set[str]:
 def test_unknown_synergy_lists_the_known_ones(platform):
     with pytest.raises(NotFoundError, match=platform.gripper.synergy_names[0]):
         platform.gripper.posture("jazz_hands")
+
+
+def _link_centre(checker, link: str, q) -> np.ndarray:
+    """The world position of the centre of ``link``'s first collision geometry's bounding box at arm ``q``."""
+    import pinocchio as pin
+
+    full = checker._full_q(q)
+    pin.updateGeometryPlacements(checker.model, checker.data, checker.geom, checker.gdata, full)
+    k = next(i for i in range(checker.n_robot_geoms) if checker._link_of[i] == link)
+    shape = checker.geom.geometryObjects[k].geometry
+    shape.computeLocalAABB()
+    centre = checker.gdata.oMg[k].act(np.asarray(shape.aabb_center, float))
+    return (checker.platform.T_W_B @ np.append(centre, 1.0))[:3]
+
+
+def test_contact_allowed_for_the_hand_is_refused_for_every_other_link(platform):
+    """What a closing grasp switches off (the hand against the object: the filter's and the follow's joins onto the
+    closing waypoint) must leave every arm link checked: an object inside the forearm is a collision still."""
+    checker = platform.collision()
+    hand = checker.gripper_links()
+    with_geometry = {checker._link_of[i] for i in range(checker.n_robot_geoms)}
+    arm_links = sorted(with_geometry - hand - set(platform.config.robot.base_links))
+    assert arm_links and hand & with_geometry
+    q = platform.home
+    box = np.eye(4)
+    tested = {"hand": 0, "arm": 0}
+    for links, kind in ((sorted(hand & with_geometry), "hand"), (arm_links[len(arm_links) // 2 :], "arm")):
+        for link in links:
+            box[:3, 3] = _link_centre(checker, link, q)
+            checker.add_box("object", [0.3, 0.005, 0.005], box)  # a rod through the link: meshes are surfaces
+            try:
+                hit = {a for a, b in checker.check(q).environment_pairs if b == "object"}
+                if link not in hit:
+                    continue  # the rod missed this link's own surface (its box's centre outside a hollow link)
+                checker.allow_contact("object", hand, allowed=True)
+                still = {a for a, b in checker.check(q).environment_pairs if b == "object"}
+                if kind == "hand":
+                    assert not still & hand, f"{link}: the hand's contact was allowed, yet {still & hand} reported"
+                else:
+                    assert link in still, f"{link} inside the object passed once the hand's contact was allowed"
+                    assert checker.in_collision(q)
+                checker.allow_contact("object", hand, allowed=False)
+                assert link in {a for a, b in checker.check(q).environment_pairs if b == "object"}
+                tested[kind] += 1
+            finally:
+                checker.remove("object")
+    assert tested["hand"] and tested["arm"], f"links with the box inside them: {tested}"
