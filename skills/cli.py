@@ -298,6 +298,8 @@ def _repertoire_plot(args) -> int:
 def _bench_adapt(args) -> int:
     from qdgrasp.platforms import available, first_platform, load_platform, with_repertoires
     from qdgrasp.skills.grasp.experiment import run_experiment
+    from qdgrasp.skills.grasp.select import DEFAULT_STRATEGY
+    from qdgrasp.skills.grasp.simcheck import parse_tolerance
 
     heights = tuple(float(h) for h in args.heights.split(","))
     if args.platform == "all":
@@ -314,7 +316,17 @@ def _bench_adapt(args) -> int:
         )
         out = Path(args.out) / name if len(platforms) > 1 else Path(args.out)
         run_experiment(
-            name, objects, out, args.grid, args.trajectories, heights, args.execute, args.seed, strategy=args.strategy
+            name,
+            objects,
+            out,
+            args.grid,
+            args.trajectories,
+            heights,
+            args.execute,
+            args.seed,
+            strategy=args.strategy or DEFAULT_STRATEGY,
+            sim_check=args.sim_check,
+            estimate_error=parse_tolerance(args.estimate_error),
         )
         print(f"wrote {out}/adaptation.csv, adaptation.json and the heatmaps")
     return 0
@@ -568,7 +580,22 @@ def build_parser() -> argparse.ArgumentParser:
     ad.add_argument("--heights", default="0,0.2,0.4")
     ad.add_argument("--execute", type=int, default=20, help="feasible adapted grasps executed in simulation")
     ad.add_argument(
-        "--strategy", default="quality", choices=["quality", "robust", "diverse"], help="which feasible one to execute"
+        "--strategy",
+        choices=["quality", "robust", "diverse"],
+        help="which feasible one to execute (default: the selection's default, skills/grasp/select.py)",
+    )
+    ad.add_argument(
+        "--sim-check",
+        type=int,
+        default=0,
+        metavar="TOP",
+        help="check the first TOP candidates in a physics copy first, as a simulation world's mission does (0: off)",
+    )
+    ad.add_argument(
+        "--estimate-error",
+        default="5,5",
+        metavar="MM,DEG",
+        help="how far off the truth the sim check's object is (a pose estimate's error), in a random direction",
     )
     ad.add_argument("--seed", type=int, default=0)
     ad.set_defaults(func=_bench_adapt)

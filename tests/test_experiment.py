@@ -56,6 +56,24 @@ def test_bench_adapt_writes_heatmaps_csv_and_the_execution_check(tmp_path):
     assert ex["executed"] > 0 and 0.0 <= ex["success_adapted"] <= 1.0 and ex["strategy"] == "quality"
 
 
+def test_bench_adapt_sim_check_decides_what_is_executed(tmp_path):
+    """With the check's object 15 cm off the truth no candidate can grasp it there: checking all 3 candidates, every
+    pose is refused and nothing runs at the new pose (counted as failures): the check decides what is executed."""
+    out = tmp_path / "adapt"
+    args = ["--objects", "mug", "--grid", "6", "--heights", "0", "--trajectories", "3", "--execute", "2"]
+    proc = subprocess.run(
+        [*QDGRASP, "bench", "adapt", *args, "--sim-check", "3", "--estimate-error", "150,0", "--out", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert proc.returncode == 0, proc.stderr
+    ex = json.loads((out / "adaptation.json").read_text())["objects"]["mug"]["execution"]
+    assert ex["sim_check"] == 3 and ex["estimate_error"] == [150.0, 0.0]
+    assert ex["executed"] == 2 and ex["all_candidates_refused"] == 2 and ex["success_adapted"] == 0.0
+    assert 2 <= ex["checks"] <= 6
+
+
 def test_train_then_show_and_plot(tmp_path):
     name = platform_where("with a parallel gripper", lambda p: p.config.gripper.kind == "parallel")
     rep = tmp_path / "can.npz"

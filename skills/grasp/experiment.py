@@ -184,32 +184,59 @@ def plot_grid(res: GridResult, out: Path) -> Path:
 
 
 def execute_sample(
-    platform_name: str, rep: Repertoire, examples: list, n: int, rng, strategy: str = DEFAULT_STRATEGY
+    platform_name: str,
+    rep: Repertoire,
+    examples: list,
+    n: int,
+    rng,
+    strategy: str = DEFAULT_STRATEGY,
+    sim_check: int = 0,
+    estimate_error: tuple[float, float] = (5.0, 5.0),
 ) -> dict:
     """At ``n`` random grid poses where the object rests on the table (moved, turned about z only) with a feasible
     adapted trajectory, execute in simulation the one ``strategy`` ranks first among the feasible, and the same
-    trajectory at ``O_sim``; return both success rates."""
+    trajectory at ``O_sim``; return both success rates.
+
+    ``sim_check`` > 0: as a simulation world's mission does (SimCheck), the first ``sim_check`` ranked candidates are
+    checked first in a physics copy with the object at an estimate ``estimate_error`` (mm, deg) off the truth, in a
+    random direction (the perception error the check cannot see), and the first kept one is executed at the truth;
+    a pose whose candidates all failed the check counts as a failure there."""
+    from qdgrasp.skills.grasp.flow import Candidate, Candidates
+    from qdgrasp.skills.grasp.simcheck import PhysicsCopy, check_candidates
     from qdgrasp.skills.grasp.train.evaluate import Evaluator
 
-    by_pose: dict[bytes, tuple[np.ndarray, list[int]]] = {}
-    for T, k, _ in examples:
+    by_pose: dict[bytes, tuple[np.ndarray, dict]] = {}
+    for T, k, verdict in examples:
         if (
             abs(T[2, 3] - rep.T_W_Osim[2, 3]) < 1e-9
             and abs(T[2, 2] * rep.T_W_Osim[2, 2] + T[1, 2] * rep.T_W_Osim[1, 2]) > 0.999
         ):
-            by_pose.setdefault(T.tobytes(), (T, []))[1].append(k)
+            by_pose.setdefault(T.tobytes(), (T, {}))[1][k] = verdict
     if not by_pose:
-        return {"executed": 0, "strategy": strategy}
+        return {"executed": 0, "strategy": strategy, "sim_check": sim_check}
     poses = list(by_pose.values())
     pick = rng.choice(len(poses), size=min(n, len(poses)), replace=False)
     home = Evaluator.at_repertoire(rep)
-    adapted_ok = at_sim_ok = 0
+    copy = PhysicsCopy(load_platform(platform_name), rep.object, float(rep.T_W_Osim[2, 3])) if sim_check else None
+    adapted_ok = at_sim_ok = refused = checks = 0
     try:
         for i in pick:
-            T_W_O, ks = poses[i]
+            T_W_O, verdicts = poses[i]
             feasible = np.zeros(len(rep), bool)
-            feasible[ks] = True
-            t = rep.trajectories[rank(rep, feasible, strategy, k=1)[0]]
+            feasible[list(verdicts)] = True
+            order = rank(rep, feasible, strategy)
+            if copy is not None:
+                T_est = _off_by(T_W_O, *estimate_error, rng)
+                cands = Candidates(rep.object, T_est, [Candidate(k, verdicts[k]) for k in order])
+                kept, results = check_candidates(copy, rep, cands, sim_check)
+                checks += len(results)
+                if not kept.items:
+                    refused += 1
+                    t = rep.trajectories[order[0]]
+                    at_sim_ok += home.replay(t.tcp_poses, t.closing_index, t.synergy).success
+                    continue
+                order = list(kept.indices)
+            t = rep.trajectories[order[0]]
             at_sim_ok += home.replay(t.tcp_poses, t.closing_index, t.synergy).success
             moved = np.linalg.inv(rep.T_W_Osim) @ T_W_O
             adapted_ok += home.replay(
@@ -217,12 +244,27 @@ def execute_sample(
             ).success
     finally:
         home.close()
-    return {
+        if copy is not None:
+            copy.close()
+    out = {
         "executed": len(pick),
         "strategy": strategy,
+        "sim_check": sim_check,
         "success_adapted": adapted_ok / len(pick),
         "success_at_O_sim": at_sim_ok / len(pick),
     }
+    if sim_check:
+        out.update(estimate_error=list(estimate_error), checks=checks, all_candidates_refused=refused)
+    return out
+
+
+def _off_by(T_W_O: np.ndarray, mm: float, deg: float, rng) -> np.ndarray:
+    """``T_W_O`` moved ``mm`` in a random horizontal direction and turned ``deg`` about the vertical (random sign)."""
+    a, turn = rng.uniform(0, 2 * np.pi), np.radians(deg) * rng.choice([-1.0, 1.0])
+    T = np.array(T_W_O, float)
+    T[:3, :3] = Rotation.from_euler("z", turn).as_matrix() @ T[:3, :3]
+    T[:2, 3] += mm / 1000.0 * np.array([np.cos(a), np.sin(a)])
+    return T
 
 
 def run_experiment(
@@ -236,6 +278,8 @@ def run_experiment(
     seed: int = 0,
     progress=print,
     strategy: str = DEFAULT_STRATEGY,
+    sim_check: int = 0,
+    estimate_error: tuple[float, float] = (5.0, 5.0),
 ) -> dict:
     platform = load_platform(platform_name)
     out.mkdir(parents=True, exist_ok=True)
@@ -291,7 +335,11 @@ def run_experiment(
                     f"{obj} {kind} z={h}: {100 * entry['grids'][-1]['feasible_fraction']:.1f}% feasible, "
                     f"{n_pairs} (trajectory, pose) pairs in {res.seconds:.1f} s -> {png}"
                 )
-        entry["execution"] = execute_sample(platform_name, rep, examples, execute, rng, strategy) if execute else {}
+        entry["execution"] = (
+            execute_sample(platform_name, rep, examples, execute, rng, strategy, sim_check, estimate_error)
+            if execute
+            else {}
+        )
         progress(f"{obj} execution check: {entry['execution']}")
         summary["objects"][obj] = entry
     with open(out / "adaptation.csv", "w", newline="") as f:
