@@ -53,7 +53,7 @@ def test_bench_adapt_writes_heatmaps_csv_and_the_execution_check(tmp_path):
     assert np.all((counts >= 0) & (counts <= maxima)) and counts.sum() > 0 and (counts < maxima).any()
     summary = json.loads((out / "adaptation.json").read_text())
     ex = summary["objects"]["mug"]["execution"]
-    assert ex["executed"] > 0 and 0.0 <= ex["success_adapted"] <= 1.0 and ex["strategy"] == "quality"
+    assert ex["executed"] > 0 and 0.0 <= ex["success_adapted"] <= 1.0 and ex["strategy"] == "robust"
 
 
 def test_bench_adapt_sim_check_decides_what_is_executed(tmp_path):

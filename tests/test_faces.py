@@ -144,4 +144,4 @@ def test_the_grasp_tree_hands_the_faces_repertoire_and_the_checked_candidates_on
     assert (
         node["SimCheck"].outputs["checked"] == node["Plan"].inputs["candidates"] == node["Filter"].outputs["candidates"]
     )
-    assert node["Filter"].inputs["strategy"] == "quality" and node["SimCheck"].inputs["mode"] == "auto"
+    assert node["Filter"].inputs["strategy"] == "robust" and node["SimCheck"].inputs["mode"] == "auto"

@@ -70,7 +70,7 @@ def test_errors():
 def test_robust_ranks_by_score_and_unscored_trajectories_go_last():
     rep = _rep()
     assert rank(rep, np.ones(5, bool), "robust") == [2, 3, 0, 4, 1]
-    assert rank(rep, np.ones(5, bool)) == rank(rep, np.ones(5, bool), "quality")  # quality is the default
+    assert rank(rep, np.ones(5, bool)) == rank(rep, np.ones(5, bool), "robust")  # robust is the default
     unscored = Repertoire(
         rep.platform, rep.object, rep.T_W_Osim, [replace(t, robustness=float("nan")) for t in rep.trajectories]
     )

@@ -9,7 +9,7 @@ params:
   looks: {type: int, default: 3, doc: detections tried before giving up}
   regrasps: {type: int, default: 3, doc: grasps tried (each after a fresh look)}
   sim_check: {type: str, default: auto, doc: "auto (on in simulation worlds) | on | off: the top candidates replayed in a physics copy of the perceived scene first"}
-  strategy: {type: str, default: quality, doc: "quality | robust (robustness score, then quality) | diverse"}
+  strategy: {type: str, default: robust, doc: "robust (robustness score, then quality) | quality | diverse"}
 
 subtrees:
   perceive:

@@ -10,7 +10,7 @@ params:
   attempts: {type: int, default: 4, doc: trajectories planned per look at the scene}
   looks: {type: int, default: 3, doc: detections tried before giving up}
   regrasps: {type: int, default: 3, doc: grasps tried (each after a fresh look)}
-  strategy: {type: str, default: quality, doc: "quality | robust | diverse"}
+  strategy: {type: str, default: robust, doc: "robust | quality | diverse"}
   freeze: {type: float, default: 0.03, doc: "m: the target is frozen this close to the closing waypoint"}
   period: {type: float, default: 0.1, doc: "s between re-adaptations"}
   scale: {type: float, default: 0.8, doc: "fraction of the joint limits for the approach and the reach"}

@@ -6,7 +6,7 @@ translation only (``grid`` x ``grid`` positions, counts 0..5) and translation + 
 positions x 2 rotations about y in [0, pi/6] x 3 about z in [0, 4 pi/3], counts 0..30), at each height. Then a random
 sample of the feasible adapted grasps is executed in simulation at its new pose, beside the same trajectories at
 ``O_sim``: the grasp success rate the paper did not measure. At each pose the executed trajectory is the one the
-selection strategy (``quality`` by default) ranks first among the feasible.
+selection strategy (``robust`` by default) ranks first among the feasible.
 
 The grid is in the paper's frame: x lateral in [-0.4, 0.4], y pointing away from the robot in [0.2, 0.9], z up. The
 robot faces +x of its base frame, so a grid point maps to base = (y, -x, z) (``paper_to_base``), then to the world
@@ -29,7 +29,6 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from qdgrasp.platforms import load_platform
-from qdgrasp.skills.grasp.adapt import adapt
 from qdgrasp.skills.grasp.feasibility import FeasibilityFilter, FilterConfig
 from qdgrasp.skills.grasp.feasible import adapt_set, feasible_at
 from qdgrasp.skills.grasp.repertoire import Repertoire
@@ -194,8 +193,9 @@ def execute_sample(
     estimate_error: tuple[float, float] = (5.0, 5.0),
 ) -> dict:
     """At ``n`` random grid poses where the object rests on the table (moved, turned about z only) with a feasible
-    adapted trajectory, execute in simulation the one ``strategy`` ranks first among the feasible, and the same
-    trajectory at ``O_sim``; return both success rates.
+    adapted trajectory, execute in simulation the one ``strategy`` ranks first among the feasible (the filter's joint
+    path, as a mission executes it), and the same trajectory at ``O_sim`` (replayed as trained); return both success
+    rates.
 
     ``sim_check`` > 0: as a simulation world's mission does (SimCheck), the first ``sim_check`` ranked candidates are
     checked first in a physics copy with the object at an estimate ``estimate_error`` (mm, deg) off the truth, in a
@@ -226,7 +226,7 @@ def execute_sample(
             feasible[list(verdicts)] = True
             order = rank(rep, feasible, strategy)
             if copy is not None:
-                T_est = _off_by(T_W_O, *estimate_error, rng)
+                T_est = _off_by(T_W_O, *estimate_error)
                 cands = Candidates(rep.object, T_est, [Candidate(k, verdicts[k]) for k in order])
                 kept, results = check_candidates(copy, rep, cands, sim_check)
                 checks += len(results)
@@ -236,12 +236,10 @@ def execute_sample(
                     at_sim_ok += home.replay(t.tcp_poses, t.closing_index, t.synergy).success
                     continue
                 order = list(kept.indices)
-            t = rep.trajectories[order[0]]
+            t, v = rep.trajectories[order[0]], verdicts[order[0]]
             at_sim_ok += home.replay(t.tcp_poses, t.closing_index, t.synergy).success
             moved = np.linalg.inv(rep.T_W_Osim) @ T_W_O
-            adapted_ok += home.replay(
-                adapt(t.tcp_poses, rep.T_W_Osim, T_W_O), t.closing_index, t.synergy, object_offset=moved
-            ).success
+            adapted_ok += home.execute(v.q, v.closing, t.synergy, object_offset=moved).success
     finally:
         home.close()
         if copy is not None:
@@ -258,8 +256,11 @@ def execute_sample(
     return out
 
 
-def _off_by(T_W_O: np.ndarray, mm: float, deg: float, rng) -> np.ndarray:
-    """``T_W_O`` moved ``mm`` in a random horizontal direction and turned ``deg`` about the vertical (random sign)."""
+def _off_by(T_W_O: np.ndarray, mm: float, deg: float) -> np.ndarray:
+    """``T_W_O`` moved ``mm`` in a random horizontal direction and turned ``deg`` about the vertical (random sign).
+    Drawn from a generator seeded by the pose: the experiment's own draws (trajectories, poses) stay those of a run
+    without the check, so both runs compare the same grasps."""
+    rng = np.random.default_rng(np.abs(np.round(T_W_O[:3, 3] * 1e6)).astype(np.int64))
     a, turn = rng.uniform(0, 2 * np.pi), np.radians(deg) * rng.choice([-1.0, 1.0])
     T = np.array(T_W_O, float)
     T[:3, :3] = Rotation.from_euler("z", turn).as_matrix() @ T[:3, :3]

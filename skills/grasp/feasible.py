@@ -17,7 +17,7 @@ from qdgrasp.skills.grasp.feasibility import FeasibilityFilter, FilterConfig, Ve
 from qdgrasp.skills.grasp.flow import AdaptedSet, Candidate, Candidates, Tried
 from qdgrasp.skills.grasp.repertoire import Repertoire
 from qdgrasp.skills.grasp.scene import OBJECT, collision_scene
-from qdgrasp.skills.grasp.select import SelectionError, check_strategy, rank
+from qdgrasp.skills.grasp.select import DEFAULT_STRATEGY, SelectionError, check_strategy, rank
 
 
 def adapt_set(rep: Repertoire, poses: np.ndarray, indices: Sequence[int] | None = None) -> AdaptedSet:
@@ -96,7 +96,7 @@ def find_candidates(
     adapted: AdaptedSet,
     q_now: np.ndarray,
     table_height: float = 0.0,
-    strategy: str = "quality",
+    strategy: str = DEFAULT_STRATEGY,
     keep: int = 10,
     previous: Tried | None = None,
     progress=lambda _msg: None,

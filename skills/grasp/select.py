@@ -9,7 +9,8 @@ from qdgrasp.errors import QDGraspError
 from qdgrasp.skills.grasp.repertoire import Repertoire
 
 STRATEGIES = ("quality", "robust", "diverse", "region")
-DEFAULT_STRATEGY = "quality"  # robust (``qdgrasp repertoire score``) beats it on some objects only
+DEFAULT_STRATEGY = "robust"  # every shipped repertoire is scored; at 50 executions per object it beat quality
+# where they differ (ur5_sih box 78 vs 24 %, can 74 vs 36 %, mug 96 vs 86 %; docs/benchmarks.md)
 Z95 = 1.959963984540054
 
 

@@ -161,13 +161,20 @@ class Evaluator:
                 return Evaluation(False, "unreachable", None, 0.0, 0.0, 0.0, synergy, -1, np.zeros((0, 4, 4)))
             q = r.q
             path.append(q)
+        return self.execute(np.array(path), closing_index, synergy, object_offset)
+
+    def execute(
+        self, path: np.ndarray, closing_index: int, synergy: str, object_offset: np.ndarray | None = None
+    ) -> Evaluation:
+        """Run a joint path (one per waypoint, e.g. the feasibility filter's: what a mission executes) as the
+        episode; ``object_offset`` as in ``replay``."""
         state = None
         if object_offset is not None:
             self.episode.reset()
             self.world.set_object_pose(self.obj.name, self.T_W_Osim @ object_offset)
             self.world.step(24)
             state = self.world.save()
-        ep = self.episode.run(np.array(path), synergy, closing_index, start_state=state)
+        ep = self.episode.run(np.asarray(path, float), synergy, closing_index, start_state=state)
         if state is not None:
             import pybullet as pb
 
