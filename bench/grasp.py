@@ -2,7 +2,10 @@
 stage and the tree's tick overhead, per platform, over random reachable poses; beside the paper's ~0.61 success on
 real robots, which is the reference: no simulated run of the paper's system exists to run here.
 
-    python bench/grasp.py --runs 50 [--out FILE.json] [--missions DIR]
+    python bench/grasp.py --runs 50 [--faces all] [--out FILE.json] [--missions DIR]
+
+``--faces all``: a cell per stable face the platform's repertoires of the object cover, the object resting on it
+at a random pose its repertoire reaches (the mission's ``face``); the missions find the face from the pose.
 
 Each run gets its own folder, runs/bench/grasp-<UTC time>-<pid>/, holding the missions' logs and, unless ``--out``
 names another file, results.json: two runs never share a folder and nothing committed is overwritten.
@@ -24,27 +27,35 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _load import cpu_model
 
 from qdgrasp.platforms import available, load_platform, with_repertoires
+from qdgrasp.skills.grasp.repertoire import Repertoire, repertoire_files
 from qdgrasp.skills.mission import Executive, Mission
 
 PAPER_SUCCESS = 0.61
 
 
-def mission(platform: str, obj: str) -> Mission:
+def mission(platform: str, obj: str, face: int | None = None) -> Mission:
+    placed = {"name": obj, "pose": "random"} | ({} if face is None else {"face": face})
     return Mission.model_validate(
         {
             "platform": platform,
-            "world": {"kind": "sim", "objects": [{"name": obj, "pose": "random"}]},
+            "world": {"kind": "sim", "objects": [placed]},
             "tasks": [{"tree": "grasp", "params": {"object": obj}, "timeout": 120}],
         }
     )
 
 
-def run(platform: str, obj: str, runs: int, runs_dir: Path) -> dict:
+def covered_faces(platform: str, obj: str) -> list[int]:
+    """The stable faces of ``obj`` that ``platform``'s repertoires cover."""
+    return sorted({Repertoire.load(f).face for f in repertoire_files(load_platform(platform), obj)})
+
+
+def run(platform: str, obj: str, runs: int, runs_dir: Path, face: int | None = None) -> dict:
     results = []
+    cell = platform if face is None else f"{platform} face {face}"
     for seed in range(runs):
         t0 = time.perf_counter()
         report = Executive(
-            mission(platform, obj), f"bench-{platform}", seed=seed, runs=runs_dir, progress=lambda *_: None
+            mission(platform, obj, face), f"bench-{platform}", seed=seed, runs=runs_dir, progress=lambda *_: None
         ).run()
         r = report.results[0]
         results.append(
@@ -61,12 +72,13 @@ def run(platform: str, obj: str, runs: int, runs_dir: Path) -> dict:
             }
         )
         done = np.mean([x["ok"] and bool(x["held"]) for x in results])
-        print(f"  {platform} {seed + 1}/{runs}: {'ok' if r.ok else r.reason:<24} success so far {done:.0%}", flush=True)
+        print(f"  {cell} {seed + 1}/{runs}: {'ok' if r.ok else r.reason:<24} success so far {done:.0%}", flush=True)
     stages = sorted({k for x in results for k in x["stages"]})
     ok = [x for x in results if x["ok"]]
     return {
         "platform": platform,
         "object": obj,
+        "face": face,
         "runs": runs,
         "success": float(np.mean([x["ok"] and bool(x["held"]) for x in results])),
         "false_successes": sum(x["ok"] and not x["held"] for x in results),  # reported SUCCESS, nothing in the hand
@@ -86,6 +98,11 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--platforms", help="comma-separated (default: every discovered one with a repertoire of --object)")
     ap.add_argument("--object", default="mug")
     ap.add_argument("--runs", type=int, default=50)
+    ap.add_argument(
+        "--faces",
+        help="'all': a cell per stable face the repertoires cover; or comma-separated faces (default: one cell, the "
+        "pose a random mission draws)",
+    )
     ap.add_argument("--out", help="results file (default: results.json in this run's own folder under runs/bench/)")
     ap.add_argument("--missions", help="folder for the missions' run folders (default: this run's own folder)")
     args = ap.parse_args(argv)
@@ -99,16 +116,22 @@ def main(argv: list[str] | None = None) -> dict:
     out = {
         "machine": f"{host.node()} ({cpu_model()}), {host.python_version()}",
         "date": time.strftime("%Y-%m-%d"),
-        "command": f"python bench/grasp.py --runs {args.runs}",
+        "command": " ".join(["python", "bench/grasp.py", *(sys.argv[1:] if argv is None else argv)]),
         "results": [],
     }
     for p in args.platforms.split(","):
-        res = run(p, args.object, args.runs, missions)
-        out["results"].append(res)
-        print(
-            f"{p}: success {res['success']:.0%} over {args.runs} poses (paper, real robots: {PAPER_SUCCESS:.0%}); "
-            f"median {res['task_s_median']} s per grasp task; tick {res['tick_ms_mean']:.2f} ms"
-        )
+        if args.faces == "all":
+            faces: list[int | None] = covered_faces(p, args.object)
+        else:
+            faces = [int(f) for f in args.faces.split(",")] if args.faces else [None]
+        for face in faces:
+            res = run(p, args.object, args.runs, missions, face)
+            out["results"].append(res)
+            print(
+                f"{p}{'' if face is None else f' face {face}'}: success {res['success']:.0%} over {args.runs} poses "
+                f"(paper, real robots: {PAPER_SUCCESS:.0%}); median {res['task_s_median']} s per grasp task; tick "
+                f"{res['tick_ms_mean']:.2f} ms"
+            )
     out_path.parent.mkdir(parents=True, exist_ok=True)
     out_path.write_text(json.dumps(out, indent=2))
     print(f"wrote {out_path}")

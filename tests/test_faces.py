@@ -145,3 +145,15 @@ def test_the_grasp_tree_hands_the_faces_repertoire_and_the_checked_candidates_on
         node["SimCheck"].outputs["checked"] == node["Plan"].inputs["candidates"] == node["Filter"].outputs["candidates"]
     )
     assert node["Filter"].inputs["strategy"] == "robust" and node["SimCheck"].inputs["mode"] == "auto"
+
+
+def test_a_mission_object_rests_on_the_face_it_names(platform):
+    """``face`` in a mission's object: a random pose on that face, reachable by that face's repertoire."""
+    from qdgrasp.skills.mission.session import reachable_pose
+
+    faces = sorted({Repertoire.load(f).face for f in repertoire_files(platform, "mug")})
+    if len(faces) < 2:
+        pytest.skip(f"{platform.name} ships mug repertoires for faces {faces} only")
+    for face in faces:
+        T = reachable_pose(platform, "mug", np.random.default_rng(face), face=face)
+        assert face_of("mug", T) == face

@@ -14,7 +14,7 @@ from conftest import needs_platform
 from qdgrasp.errors import ConfigError, NotFoundError
 from qdgrasp.perception.detect import GeometricDetector
 from qdgrasp.platforms import available, load_platform
-from qdgrasp.skills.mission import Executive, Mission, load_mission
+from qdgrasp.skills.mission import Executive, Mission, check_mission, load_mission
 from qdgrasp.skills.tree import replay
 
 # >= 4 of 6: at the measured 96 % (bench/grasp.py, 50 poses per platform) it fails by chance 0.1 % of runs per
@@ -214,6 +214,7 @@ tasks:
         ("kind: sim", "kind: simulation", 3, "kind"),
         ("pose: random", "pose: [0.5, 0.1]", 5, "x, y, yaw"),
         ("pose: random", "pose: somewhere", 5, "pose"),
+        ("pose: random", "pose: random, face: -1", 5, "greater than or equal to 0"),
         ("tree: grasp", "tree: grab", 7, "grab"),
         ("params: {object: mug}", "params: {object: mug, attempts: many}", 7, "attempts"),
         ("params: {object: mug}", "params: {}", 7, "object"),
@@ -234,6 +235,17 @@ def test_mission_files_with_errors_name_file_and_line(tmp_path, old, new, line, 
     assert err.file and err.file.endswith("bad.yaml"), str(err)
     assert err.line == line, str(err)
     assert words in str(err)
+
+
+@pytest.mark.parametrize(
+    "face, words", [(9, "'mug' has 7 stable faces"), (4, "no repertoire for 'mug' resting on its face 4")]
+)
+def test_a_face_the_object_lacks_or_no_repertoire_covers_is_named_at_its_line(tmp_path, face, words):
+    path = tmp_path / "face.yaml"
+    path.write_text(GOOD.replace("pose: random", f"pose: random, face: {face}").replace("PLATFORM", _mug_platform()))
+    with pytest.raises(ConfigError) as info:
+        check_mission(load_mission(path)[0], path)
+    assert info.value.line == 5 and "face" in str(info.value) and words in str(info.value), str(info.value)
 
 
 def test_an_unknown_mission_name_lists_the_built_in_ones():

@@ -26,6 +26,23 @@ def check_mission(mission, path: Path | None = None) -> None:
         raise lines.problems(sorted(problems, key=lambda p: lines.line(p[0]) or 0))
 
 
+def _face_problem(platform, placed) -> str:
+    """Why ``placed`` cannot rest on its ``face`` (the object lacks it; a random pose needs that face's
+    repertoire), or ''."""
+    from qdgrasp.objects.faces import stable_faces
+    from qdgrasp.skills.grasp.repertoire import RepertoireError, find_repertoire
+
+    n = len(stable_faces(placed.name))
+    if placed.face >= n:
+        return f"'{placed.name}' has {n} stable faces (0..{n - 1}; qdgrasp repertoire faces {placed.name})"
+    if placed.pose == "random":
+        try:
+            find_repertoire(platform, placed.name, placed.face)
+        except RepertoireError as exc:
+            return f"a random pose on face {placed.face} is one its repertoire reaches: {exc}"
+    return ""
+
+
 def did_you_mean(name: str, known: Iterable[str]) -> str:
     """`` did you mean 'mug'?`` for a close match, else ''."""
     close = difflib.get_close_matches(name, list(known), n=3, cutoff=0.6)
@@ -41,6 +58,8 @@ def _objects(mission, platform) -> list[Problem]:
         loc = ("world", "objects", i, "name")
         if placed.name not in catalogue:
             problems.append((loc, _unknown_object(placed.name, catalogue)))
+        elif placed.face is not None and (why := _face_problem(platform, placed)):
+            problems.append(((*loc[:-1], "face"), why))
         elif placed.pose == "random" and not (platform.folder / "repertoires" / f"{placed.name}.npz").exists():
             problems.append(
                 (

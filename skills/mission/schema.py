@@ -107,6 +107,13 @@ class PlacedObject(Strict):
     pose: Literal["random"] | list[float] = Field(
         "random", description="'random' (a random pose the platform's repertoire can reach) or [x, y, yaw]"
     )
+    face: int | None = Field(
+        None,
+        ge=0,
+        le=63,
+        description="the stable face it rests on (`qdgrasp repertoire faces OBJECT`); default: a random pose rests as "
+        "the object's default repertoire was trained, [x, y, yaw] stands as the mesh stands",
+    )
     motion: ObjectMotion | None = Field(
         None, description="simulation: scripted motion of the object (conveyor, circle or push) until it is grasped"
     )

@@ -80,13 +80,14 @@ def reachable_pose(
     tries: int = 60,
     stop: StopRequest | None = None,
     then: Sequence[Sequence[float]] = (),
+    face: int | None = None,
 ) -> np.ndarray:
     """A random resting pose near the repertoire's training pose at which some of its trajectories are feasible;
     ``then``: world xy offsets (m) at which the object, moved by them, must be reachable too (a conveyor's line that
-    stays in the robot's reach)."""
+    stays in the robot's reach); ``face``: the object on that stable face, reachable by that face's repertoire."""
     from qdgrasp.objects import rest_pose
 
-    rep = find_repertoire(platform, obj_name)
+    rep = find_repertoire(platform, obj_name, face)
     obj = load_object(obj_name)
     stance = rep.meta.get("stance", "mesh")
     filt = FeasibilityFilter(platform, collision_scene(platform, 0.0, obj_name, rep.T_W_Osim), object_body=OBJECT)
@@ -95,7 +96,7 @@ def reachable_pose(
             stop.check(f"the search for a pose of {obj_name}")
         xy = rep.T_W_Osim[:2, 3] + rng.uniform([-REACH_X, -REACH_Y], [REACH_X, REACH_Y])
         base_yaw = np.arctan2(rep.T_W_Osim[1, 0], rep.T_W_Osim[0, 0])
-        T = rest_pose(obj, xy=tuple(xy), yaw=float(base_yaw + rng.uniform(-np.pi, np.pi)), stance=stance)
+        T = rest_pose(obj, xy=tuple(xy), yaw=float(base_yaw + rng.uniform(-np.pi, np.pi)), stance=stance, face=face)
         if all(sum(v.feasible for v in feasible_at(filt, rep, P)[0]) >= MIN_FEASIBLE for P in _moved(T, then)):
             return T
     also = f" (and after moves by {[list(np.round(d, 3)) for d in then]} m)" if len(then) else ""
@@ -250,10 +251,10 @@ def _open(
     for o in w.objects:
         if o.pose == "random":
             then = o.motion.offsets() if isinstance(o.motion, Conveyor) else ()
-            poses[o.name] = reachable_pose(platform, o.name, rng, stop=stop, then=then)
+            poses[o.name] = reachable_pose(platform, o.name, rng, stop=stop, then=then, face=o.face)
         else:
             x, y, yaw = o.pose
-            poses[o.name] = rest_pose(load_object(o.name), xy=(x, y), yaw=yaw)
+            poses[o.name] = rest_pose(load_object(o.name), xy=(x, y), yaw=yaw, face=o.face)
     stop.check("session setup")
     if w.kind == "sim":
         from qdgrasp.sim.sim_driver import SimDriver
