@@ -157,3 +157,6 @@ def test_a_mission_object_rests_on_the_face_it_names(platform):
     for face in faces:
         T = reachable_pose(platform, "mug", np.random.default_rng(face), face=face)
         assert face_of("mug", T) == face
+    missing = next(f for f in range(len(stable_faces("mug"))) if f not in faces)
+    with pytest.raises(NoFaceRepertoire, match=f"resting on its face {missing} \\(faces covered: "):
+        reachable_pose(platform, "mug", np.random.default_rng(0), face=missing)

@@ -238,11 +238,13 @@ def test_mission_files_with_errors_name_file_and_line(tmp_path, old, new, line, 
 
 
 @pytest.mark.parametrize(
-    "face, words", [(9, "'mug' has 7 stable faces"), (4, "no repertoire for 'mug' resting on its face 4")]
+    "obj, face, words",
+    [("mug", 9, "'mug' has 7 stable faces"), ("power_drill", 1, "it has none for 'power_drill'")],
 )
-def test_a_face_the_object_lacks_or_no_repertoire_covers_is_named_at_its_line(tmp_path, face, words):
+def test_a_face_the_object_lacks_or_no_repertoire_covers_is_named_at_its_line(tmp_path, obj, face, words):
     path = tmp_path / "face.yaml"
-    path.write_text(GOOD.replace("pose: random", f"pose: random, face: {face}").replace("PLATFORM", _mug_platform()))
+    text = GOOD.replace("{name: mug, pose: random}", f"{{name: {obj}, pose: random, face: {face}}}")
+    path.write_text(text.replace("PLATFORM", "ur5_sih"))  # it ships no power drill repertoire at all
     with pytest.raises(ConfigError) as info:
         check_mission(load_mission(path)[0], path)
     assert info.value.line == 5 and "face" in str(info.value) and words in str(info.value), str(info.value)

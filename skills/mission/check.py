@@ -27,19 +27,23 @@ def check_mission(mission, path: Path | None = None) -> None:
 
 
 def _face_problem(platform, placed) -> str:
-    """Why ``placed`` cannot rest on its ``face`` (the object lacks it; a random pose needs that face's
-    repertoire), or ''."""
+    """Why ``placed`` cannot rest on its ``face`` (the object lacks it; a random pose needs a repertoire file of the
+    object: which face the default file covers is the grasp skill's to say, when the session draws the pose), or
+    ''."""
     from qdgrasp.objects.faces import stable_faces
-    from qdgrasp.skills.grasp.repertoire import RepertoireError, find_repertoire
 
     n = len(stable_faces(placed.name))
     if placed.face >= n:
         return f"'{placed.name}' has {n} stable faces (0..{n - 1}; qdgrasp repertoire faces {placed.name})"
-    if placed.pose == "random":
-        try:
-            find_repertoire(platform, placed.name, placed.face)
-        except RepertoireError as exc:
-            return f"a random pose on face {placed.face} is one its repertoire reaches: {exc}"
+    folder = platform.folder / "repertoires"
+    if placed.pose == "random" and not any(
+        (folder / f).is_file() for f in (f"{placed.name}.npz", f"{placed.name}@{placed.face}.npz")
+    ):
+        return (
+            f"a random pose on face {placed.face} is one a repertoire of {platform.name} reaches, and it has none "
+            f"for '{placed.name}'; train one: qdgrasp train --platform {platform.name} --object {placed.name} "
+            f"--face {placed.face} --out {folder / f'{placed.name}@{placed.face}.npz'}"
+        )
     return ""
 
 
@@ -58,8 +62,9 @@ def _objects(mission, platform) -> list[Problem]:
         loc = ("world", "objects", i, "name")
         if placed.name not in catalogue:
             problems.append((loc, _unknown_object(placed.name, catalogue)))
-        elif placed.face is not None and (why := _face_problem(platform, placed)):
-            problems.append(((*loc[:-1], "face"), why))
+        elif placed.face is not None:
+            if why := _face_problem(platform, placed):
+                problems.append(((*loc[:-1], "face"), why))
         elif placed.pose == "random" and not (platform.folder / "repertoires" / f"{placed.name}.npz").exists():
             problems.append(
                 (
