@@ -217,7 +217,8 @@ def execute_sample(
     poses = list(by_pose.values())
     pick = rng.choice(len(poses), size=min(n, len(poses)), replace=False)
     home = Evaluator.at_repertoire(rep)
-    copy = PhysicsCopy(load_platform(platform_name), rep.object, float(rep.T_W_Osim[2, 3])) if sim_check else None
+    table = home.world.table_height  # the scene the repertoire was trained in (not the object frame's height)
+    copy = PhysicsCopy(load_platform(platform_name), rep.object, table) if sim_check else None
     adapted_ok = at_sim_ok = refused = checks = 0
     try:
         for i in pick:
