@@ -28,6 +28,7 @@ from pydantic import (
     model_validator,
 )
 
+from qdgrasp.realtime import Mode as RealtimeMode
 from qdgrasp.yamlio import STRICT
 
 MAX_POSITION = 100.0  # m: poses (base, camera, tool offset) within 100 m of the world origin
@@ -368,7 +369,7 @@ class Driver(Strict):
         description="Hz at which arm commands are streamed, in [50, 2000]",
     )
     transports: dict[Name, Transport] = Field({}, description="named endpoints: 'arm' and 'hand'")
-    realtime: Literal["if_permitted", "enforce", "off"] = Field(
+    realtime: RealtimeMode = Field(
         "if_permitted",
         description="SCHED_FIFO for the command stream and the status receivers (qdgrasp/realtime.py): if_permitted "
         "promotes them when the OS allows it, enforce refuses to connect otherwise, off leaves them normal",
