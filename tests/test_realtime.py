@@ -57,7 +57,7 @@ def test_threads_started_in_the_block_inherit_fifo_and_the_caller_gets_its_polic
 REFUSED = """
 import os, threading
 from qdgrasp import realtime
-from qdgrasp.errors import ConfigError, DriverError
+from qdgrasp.errors import DriverError
 import resource
 resource.setrlimit(resource.RLIMIT_RTPRIO, (0, 0))
 if os.geteuid() == 0:

@@ -231,16 +231,13 @@ def execute_sample(
                 cands = Candidates(rep.object, T_est, [Candidate(k, verdicts[k]) for k in order])
                 kept, results = check_candidates(copy, rep, cands, sim_check)
                 checks += len(results)
-                if not kept.items:
-                    refused += 1
-                    t = rep.trajectories[order[0]]
-                    at_sim_ok += home.replay(t.tcp_poses, t.closing_index, t.synergy).success
-                    continue
-                order = list(kept.indices)
+                refused += not kept.items
+                order = list(kept.indices) or order[:1]  # all refused: the first still counts at O_sim
             t, v = rep.trajectories[order[0]], verdicts[order[0]]
             at_sim_ok += home.replay(t.tcp_poses, t.closing_index, t.synergy).success
-            moved = np.linalg.inv(rep.T_W_Osim) @ T_W_O
-            adapted_ok += home.execute(v.q, v.closing, t.synergy, object_offset=moved).success
+            if copy is None or kept.items:
+                moved = np.linalg.inv(rep.T_W_Osim) @ T_W_O
+                adapted_ok += home.execute(v.q, v.closing, t.synergy, object_offset=moved).success
     finally:
         home.close()
         if copy is not None:

@@ -26,25 +26,31 @@ def check_mission(mission, path: Path | None = None) -> None:
         raise lines.problems(sorted(problems, key=lambda p: lines.line(p[0]) or 0))
 
 
-def _face_problem(platform, placed) -> str:
-    """Why ``placed`` cannot rest on its ``face`` (the object lacks it; a random pose needs a repertoire file of the
-    object: which face the default file covers is the grasp skill's to say, when the session draws the pose), or
-    ''."""
+def _no_such_face(placed) -> str:
+    """Why ``placed`` cannot rest on its ``face`` (the object lacks it), or ''."""
     from qdgrasp.objects.faces import stable_faces
 
     n = len(stable_faces(placed.name))
     if placed.face >= n:
         return f"'{placed.name}' has {n} stable faces (0..{n - 1}; qdgrasp repertoire faces {placed.name})"
-    folder = platform.folder / "repertoires"
-    if placed.pose == "random" and not any(
-        (folder / f).is_file() for f in (f"{placed.name}.npz", f"{placed.name}@{placed.face}.npz")
-    ):
-        return (
-            f"a random pose on face {placed.face} is one a repertoire of {platform.name} reaches, and it has none "
-            f"for '{placed.name}'; train one: qdgrasp train --platform {platform.name} --object {placed.name} "
-            f"--face {placed.face} --out {folder / f'{placed.name}@{placed.face}.npz'}"
-        )
     return ""
+
+
+def _no_repertoire(platform, placed) -> str:
+    """Why a random pose of ``placed`` cannot be drawn: no repertoire file of the object (for its ``face``, the
+    default file or that face's; which face the default covers is the grasp skill's to say, when the session draws
+    the pose), or ''."""
+    folder = platform.folder / "repertoires"
+    face = "" if placed.face is None else f"@{placed.face}"
+    if any((folder / f).is_file() for f in {f"{placed.name}.npz", f"{placed.name}{face}.npz"}):
+        return ""
+    on = "" if placed.face is None else f" on face {placed.face}"
+    train = "" if placed.face is None else f" --face {placed.face}"
+    return (
+        f"a random pose{on} is one a repertoire of {platform.name} reaches, and it has none for '{placed.name}'; "
+        f"give the pose as [x, y, yaw], or train one: qdgrasp train --platform {platform.name} --object "
+        f"{placed.name}{train} --out {folder / f'{placed.name}{face}.npz'}"
+    )
 
 
 def did_you_mean(name: str, known: Iterable[str]) -> str:
@@ -62,18 +68,10 @@ def _objects(mission, platform) -> list[Problem]:
         loc = ("world", "objects", i, "name")
         if placed.name not in catalogue:
             problems.append((loc, _unknown_object(placed.name, catalogue)))
-        elif placed.face is not None:
-            if why := _face_problem(platform, placed):
-                problems.append(((*loc[:-1], "face"), why))
-        elif placed.pose == "random" and not (platform.folder / "repertoires" / f"{placed.name}.npz").exists():
-            problems.append(
-                (
-                    (*loc[:-1], "pose"),
-                    f"a random pose is one {platform.name}'s repertoire for '{placed.name}' reaches, and it has none; "
-                    f"give the pose as [x, y, yaw], or train one: qdgrasp train --platform {platform.name} "
-                    f"--object {placed.name} --out {platform.folder / 'repertoires' / (placed.name + '.npz')}",
-                )
-            )
+        elif placed.face is not None and (why := _no_such_face(placed)):
+            problems.append(((*loc[:-1], "face"), why))
+        elif placed.pose == "random" and (why := _no_repertoire(platform, placed)):
+            problems.append(((*loc[:-1], "pose"), why))
     return problems
 
 
