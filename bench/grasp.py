@@ -26,6 +26,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _load import cpu_model
 
+from qdgrasp.errors import QDGraspError
 from qdgrasp.platforms import available, load_platform, with_repertoires
 from qdgrasp.skills.grasp.repertoire import Repertoire, repertoire_files
 from qdgrasp.skills.mission import Executive, Mission
@@ -50,13 +51,18 @@ def covered_faces(platform: str, obj: str) -> list[int]:
 
 
 def run(platform: str, obj: str, runs: int, runs_dir: Path, face: int | None = None) -> dict:
-    results = []
+    results, no_mission = [], []
     cell = platform if face is None else f"{platform} face {face}"
     for seed in range(runs):
         t0 = time.perf_counter()
-        report = Executive(
-            mission(platform, obj, face), f"bench-{platform}", seed=seed, runs=runs_dir, progress=lambda *_: None
-        ).run()
+        try:
+            report = Executive(
+                mission(platform, obj, face), f"bench-{platform}", seed=seed, runs=runs_dir, progress=lambda *_: None
+            ).run()
+        except QDGraspError as exc:  # no mission to set up (e.g. no reachable pose on this face found): say so
+            print(f"  {cell} {seed + 1}/{runs}: no mission: {exc}", flush=True)
+            no_mission.append(str(exc))
+            continue
         r = report.results[0]
         results.append(
             {
@@ -73,13 +79,16 @@ def run(platform: str, obj: str, runs: int, runs_dir: Path, face: int | None = N
         )
         done = np.mean([x["ok"] and bool(x["held"]) for x in results])
         print(f"  {cell} {seed + 1}/{runs}: {'ok' if r.ok else r.reason:<24} success so far {done:.0%}", flush=True)
+    if not results:
+        return {"platform": platform, "object": obj, "face": face, "runs": 0, "success": None, "no_mission": no_mission}
     stages = sorted({k for x in results for k in x["stages"]})
     ok = [x for x in results if x["ok"]]
     return {
         "platform": platform,
         "object": obj,
         "face": face,
-        "runs": runs,
+        "runs": len(results),
+        "no_mission": no_mission,  # seeds for which no mission could be set up: listed, not counted as failures
         "success": float(np.mean([x["ok"] and bool(x["held"]) for x in results])),
         "false_successes": sum(x["ok"] and not x["held"] for x in results),  # reported SUCCESS, nothing in the hand
         "missed_successes": sum(not x["ok"] and bool(x["held"]) for x in results),  # held, but reported a failure
@@ -127,8 +136,10 @@ def main(argv: list[str] | None = None) -> dict:
         for face in faces:
             res = run(p, args.object, args.runs, missions, face)
             out["results"].append(res)
+            if res["success"] is None:
+                continue
             print(
-                f"{p}{'' if face is None else f' face {face}'}: success {res['success']:.0%} over {args.runs} poses "
+                f"{p}{'' if face is None else f' face {face}'}: success {res['success']:.0%} over {res['runs']} poses "
                 f"(paper, real robots: {PAPER_SUCCESS:.0%}); median {res['task_s_median']} s per grasp task; tick "
                 f"{res['tick_ms_mean']:.2f} ms"
             )

@@ -85,6 +85,7 @@ class CollisionChecker:
         self._posture: dict[str, float] | None = None  # the actuated joints' values last set
         self.set_gripper(platform.gripper.posture(platform.gripper.default_synergy, 0.0))
         self.T_B_W = np.linalg.inv(platform.T_W_B)
+        self._clearance: dict[str, float] = {}  # environment body -> distance the arm keeps from it (keep_clear)
         self._rebuild_data()
 
     # -- environment --------------------------------------------------------------------------------------------
@@ -108,6 +109,7 @@ class CollisionChecker:
             raise NotFoundError(f"no environment body '{name}'; bodies: {sorted(self.bodies)}")
         self.geom.removeGeometryObject(name)
         del self.bodies[name]
+        self._clearance.pop(name, None)
         self._rebuild_pairs()
 
     def move(self, name: str, T_W: np.ndarray) -> None:
@@ -149,6 +151,37 @@ class CollisionChecker:
         self._allowed: set[tuple[str, frozenset[str]]] = getattr(self, "_allowed", set())
         for body, links in self._allowed:
             self._toggle(body, links, active=False)
+        if self._clearance:
+            hand = self._hand
+            for k, pair in enumerate(self.geom.collisionPairs):
+                body = self._name(pair.second) if k >= self.n_self_pairs else None
+                if body in self._clearance and self._link_of[pair.first] not in hand:
+                    self.gdata.collisionRequests[k].security_margin = self._clearance[body]
+
+    def wrist_and_hand_links(self) -> set[str]:
+        """``gripper_links`` and every link rigidly attached to the last joint above them (the wrist flange, the
+        palm): what must come close to the table to grasp a low object."""
+        joint = self.model.frames[self.model.getFrameId(self.platform.config.arm.tcp.link)].parentJoint
+        rigid = {
+            self._link_of[k]
+            for k, g in enumerate(self.geom.geometryObjects[: self.n_robot_geoms])
+            if g.parentJoint == joint
+        }
+        return self.gripper_links() | rigid
+
+    def keep_clear(self, body: str, metres: float) -> None:
+        """Count the arm (every robot link but the wrist's and the hand's, ``wrist_and_hand_links``) as colliding
+        with environment ``body`` when within ``metres`` of it. A path the model lets graze the table touches it
+        on the arm that runs it: measured, a forearm 2 mm above the table in this model met it 6 mm deep in
+        pybullet's execution (tracking error, collision shapes larger than the meshes); a real arm adds calibration
+        error."""
+        if body not in self.bodies:
+            raise NotFoundError(f"no environment body '{body}'; bodies: {sorted(self.bodies)}")
+        if not np.isfinite(metres) or metres < 0:
+            raise KinematicsError(f"clearance from '{body}' must be a finite distance >= 0 m; found {metres}")
+        self._hand = self.wrist_and_hand_links()
+        self._clearance[body] = float(metres)
+        self._rebuild_data()
 
     def allow_contact(self, body: str, links, allowed: bool = True) -> None:
         """Stop (or resume) checking ``links`` against environment ``body``: e.g. the fingers against the object

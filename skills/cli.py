@@ -210,15 +210,29 @@ def _repertoire_show(args) -> int:
     )
     if np.isfinite(rob).any():
         lo, _ = rep.robustness_interval()
+        each = np.asarray(rep.meta.get("robustness_trials_each") or [0])
+        more = each[each > each.min()]
+        confirmed = f", {len(more)} best confirmed with {more.max() - each.min()} more" if len(more) else ""
         hist = np.histogram(rob[np.isfinite(rob)], bins=[0, 0.5, 0.8, 0.9, 1.0 - 1e-9, 1.0])[0]
         print(
-            f"  robustness ({rep.meta.get('robustness_trials')} randomised replays each): min {np.nanmin(rob):.2f}, "
-            f"median {np.nanmedian(rob):.2f}, mean {np.nanmean(rob):.2f}; Wilson 95 % lower bound median "
-            f"{np.nanmedian(lo):.2f}"
+            f"  robustness ({rep.meta.get('robustness_trials')} randomised replays each{confirmed}): "
+            f"min {np.nanmin(rob):.2f}, median {np.nanmedian(rob):.2f}, mean {np.nanmean(rob):.2f}; "
+            f"Wilson 95 % lower bound median {np.nanmedian(lo):.2f}"
         )
         print(
             f"  robustness distribution: <0.5: {hist[0]}, 0.5-0.8: {hist[1]}, 0.8-0.9: {hist[2]}, "
             f"0.9-<1: {hist[3]}, 1.0: {hist[4]}"
+        )
+        rnd = rep.meta.get("robustness_randomisation") or {}
+        how = (
+            "executed along the filter's path"
+            if rep.meta.get("robustness_execution") == "filter path"
+            else ("IK re-solved from home")
+        )
+        print(
+            f"  robustness trials: the object moved up to {100 * rnd.get('shift_m', float('nan')):.0f} cm and "
+            f"{rnd.get('shift_deg', float('nan')):.0f} deg, {how} "
+            f"(scored {rep.meta.get('robustness_scored', '?')})"
         )
     else:
         print(f"  robustness: not measured (qdgrasp repertoire score {args.file})")
@@ -277,10 +291,11 @@ def _repertoire_score(args) -> int:
     rep = Repertoire.load(args.file)
     out = Path(args.out or args.file)
     _writable(out, args.force or out.resolve() == Path(args.file).resolve())  # rescoring in place is the point
-    scored = score_repertoire(rep, args.trials, args.workers, args.seed, progress=print_progress)
+    scored = score_repertoire(rep, args.trials, args.workers, args.seed, progress=print_progress, confirm=args.confirm)
     print(file=sys.stderr)
     scored.save(out)
-    print(f"wrote {out}: robustness of {len(scored)} trajectories over {args.trials} randomised replays each")
+    n = scored.meta["robustness_trials_each"]
+    print(f"wrote {out}: robustness of {len(scored)} trajectories over {min(n)}-{max(n)} randomised executions each")
     return 0
 
 
@@ -555,7 +570,12 @@ def build_parser() -> argparse.ArgumentParser:
     verify.set_defaults(func=_repertoire_verify)
     score = rsub.add_parser("score", help="robustness: each trajectory replayed under domain randomisation")
     score.add_argument("file")
-    score.add_argument("--trials", type=int, default=10, help="randomised replays per trajectory")
+    score.add_argument(
+        "--trials", type=int, default=10, help="randomised executions per trajectory (0: keep the scores)"
+    )
+    score.add_argument(
+        "--confirm", type=int, default=10, help="more executions for the best 20 %% (those `robust` runs first)"
+    )
     score.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     score.add_argument("--seed", type=int, default=0)
     score.add_argument("--out", help="write here instead of in place")

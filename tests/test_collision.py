@@ -215,3 +215,58 @@ def test_contact_allowed_for_the_hand_is_refused_for_every_other_link(platform):
             finally:
                 checker.remove("object")
     assert tested["hand"] and tested["arm"], f"links with the box inside them: {tested}"
+
+
+def _box_near(checker, link: str, q, gap: float) -> None:
+    """A 2 cm cube named "shelf" placed ``gap`` from ``link``'s collision geometry at arm ``q`` (moved along the
+    nearest points a distance query gives)."""
+    import pinocchio as pin
+
+    T = np.eye(4)
+    T[:3, 3] = _link_centre(checker, link, q) - np.array([0.0, 0.0, 0.3])
+    checker.add_box("shelf", [0.02, 0.02, 0.02], T)
+    pin.computeDistances(checker.model, checker.data, checker.geom, checker.gdata, checker._full_q(q))
+    gid = checker.geom.getGeometryId("shelf")
+    k, dist = min(
+        (
+            (k, checker.gdata.distanceResults[k].min_distance)
+            for k, p in enumerate(checker.geom.collisionPairs)
+            if p.second == gid and checker._link_of[p.first] == link
+        ),
+        key=lambda kd: kd[1],
+    )
+    res = checker.gdata.distanceResults[k]
+    towards = np.asarray(res.getNearestPoint1()) - np.asarray(res.getNearestPoint2())  # base frame, box -> link
+    T[:3, 3] += checker.platform.T_W_B[:3, :3] @ (towards * (1 - gap / dist))
+    checker.move("shelf", T)
+
+
+def test_keep_clear_counts_the_arm_near_a_body_as_colliding_and_leaves_the_hand_free(platform):
+    """The filter keeps the arm 1 cm off the table (FilterConfig.table_clearance): a body 5 mm from a forearm link
+    is no collision, a collision once the arm keeps 1 cm from it, and never for a finger (nor the wrist's links)."""
+    checker = platform.collision()
+    q = platform.home
+    hand = checker.wrist_and_hand_links()
+    assert checker.gripper_links() < hand
+    with_geometry = {checker._link_of[i] for i in range(checker.n_robot_geoms)}
+    arm = sorted(with_geometry - hand - set(platform.config.robot.base_links))
+    finger = sorted(hand & with_geometry)[-1]
+    for link, is_hand in ((arm[len(arm) // 2], False), (finger, True)):
+        _box_near(checker, link, q, 0.005)
+        try:
+            assert link not in {a for a, b in checker.check(q).environment_pairs if b == "shelf"}
+            checker.keep_clear("shelf", 0.01)
+            near = {a for a, b in checker.check(q).environment_pairs if b == "shelf"}
+            if is_hand:
+                assert not near & hand, f"{near & hand} kept 1 cm away, though the hand may approach"
+            else:
+                assert link in near and checker.in_collision(q), f"{link} 5 mm from the body passed a 1 cm clearance"
+            checker.keep_clear("shelf", 0.0)
+            assert link not in {a for a, b in checker.check(q).environment_pairs if b == "shelf"}
+        finally:
+            checker.remove("shelf")
+    with pytest.raises(NotFoundError, match="no environment body 'shelf'"):
+        checker.keep_clear("shelf", 0.01)
+    checker.add_table(0.0)
+    with pytest.raises(KinematicsError, match="clearance from 'table'"):
+        checker.keep_clear("table", float("nan"))

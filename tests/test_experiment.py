@@ -54,6 +54,9 @@ def test_bench_adapt_writes_heatmaps_csv_and_the_execution_check(tmp_path):
     summary = json.loads((out / "adaptation.json").read_text())
     ex = summary["objects"]["mug"]["execution"]
     assert ex["executed"] > 0 and 0.0 <= ex["success_adapted"] <= 1.0 and ex["strategy"] == "robust"
+    assert sum(ex["trajectories_used"].values()) == ex["executed"]  # which trajectory ran where, and each miss
+    assert len(ex["missed"]) == round(ex["executed"] * (1 - ex["success_adapted"]))
+    assert all({"trajectory", "moved_xy_m", "why"} <= set(m) for m in ex["missed"])
 
 
 def test_bench_adapt_sim_check_decides_what_is_executed(tmp_path):

@@ -147,6 +147,20 @@ def test_the_grasp_tree_hands_the_faces_repertoire_and_the_checked_candidates_on
     assert node["Filter"].inputs["strategy"] == "robust" and node["SimCheck"].inputs["mode"] == "auto"
 
 
+def test_a_symmetric_object_is_reachable_on_the_twin_of_its_training_side(platform):
+    """A box on face 1 (either long side: one face up to its symmetry) may rest on the twin of the side it was
+    trained on: the random pose search compares it with the repertoire as Adapt does, by its nearest symmetric
+    equivalent (it found no pose in 60 tries before)."""
+    from qdgrasp.skills.mission.session import reachable_pose
+
+    files = repertoire_files(platform, "pudding_box")
+    if not files:
+        pytest.skip(f"{platform.name} ships no pudding_box repertoire")
+    for face in sorted({Repertoire.load(f).face for f in files}):
+        T = reachable_pose(platform, "pudding_box", np.random.default_rng(0), face=face)
+        assert face_of("pudding_box", T) == face
+
+
 def test_a_mission_object_rests_on_the_face_it_names(platform):
     """``face`` in a mission's object: a random pose on that face, reachable by that face's repertoire."""
     from qdgrasp.skills.mission.session import reachable_pose

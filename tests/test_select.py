@@ -77,6 +77,16 @@ def test_robust_ranks_by_score_and_unscored_trajectories_go_last():
     assert rank(unscored, np.ones(5, bool), "robust") == rank(unscored, np.ones(5, bool), "quality")  # no scores
 
 
+def test_robust_ranks_a_score_from_more_trials_before_an_equal_one_from_fewer():
+    rep = _rep()
+    same = [replace(t, robustness=0.9) for t in rep.trajectories[:3]]  # qualities 0.9, 0.8, 0.5
+    trials = {"robustness_trials": 10, "robustness_trials_each": [10, 10, 20]}  # the last one confirmed
+    confirmed = Repertoire(rep.platform, rep.object, rep.T_W_Osim, same, trials)
+    assert rank(confirmed, np.ones(3, bool), "robust") == [2, 0, 1]  # 18 of 20 before 9 of 10, then quality
+    perfect = Repertoire(rep.platform, rep.object, rep.T_W_Osim, [replace(same[0], robustness=1.0), *same[1:]], trials)
+    assert rank(perfect, np.ones(3, bool), "robust")[0] == 0  # 10 of 10 (at least 0.72) before 18 of 20 (0.70)
+
+
 def test_wilson_interval():
     lo, hi = wilson([0.0, 0.5, 1.0, float("nan")], 10)
     np.testing.assert_allclose(lo[:3], [0.0, 0.2366, 0.7225], atol=1e-4)
@@ -84,3 +94,6 @@ def test_wilson_interval():
     assert np.isnan(lo[3]) and np.all(np.isnan(wilson([0.5], 0)[0]))
     lo20, hi20 = wilson([0.5], 40)
     assert lo20[0] > lo[1] and hi20[0] < hi[1]  # more trials, a tighter interval
+    each, _ = wilson([0.5, 0.5, 0.5], [10, 40, 0])  # one count per rate
+    np.testing.assert_allclose(each[:2], [lo[1], lo20[0]])
+    assert np.isnan(each[2])

@@ -220,6 +220,8 @@ def execute_sample(
     table = home.world.table_height  # the scene the repertoire was trained in (not the object frame's height)
     copy = PhysicsCopy(load_platform(platform_name), rep.object, table) if sim_check else None
     adapted_ok = at_sim_ok = refused = checks = 0
+    used: dict[int, int] = {}  # trajectory -> poses it was executed at
+    missed: list[dict] = []  # the failures at new poses: which trajectory, how far the object was moved, why
     try:
         for i in pick:
             T_W_O, verdicts = poses[i]
@@ -237,7 +239,12 @@ def execute_sample(
             at_sim_ok += home.replay(t.tcp_poses, t.closing_index, t.synergy).success
             if copy is None or kept.items:
                 moved = np.linalg.inv(rep.T_W_Osim) @ T_W_O
-                adapted_ok += home.execute(v.q, v.closing, t.synergy, object_offset=moved).success
+                run = home.execute(v.q, v.closing, t.synergy, object_offset=moved)
+                adapted_ok += run.success
+                if not run.success:
+                    shift = T_W_O[:2, 3] - rep.T_W_Osim[:2, 3]  # world frame
+                    missed.append({"trajectory": order[0], "moved_xy_m": shift.round(3).tolist(), "why": run.reason})
+            used[order[0]] = used.get(order[0], 0) + 1
     finally:
         home.close()
         if copy is not None:
@@ -248,6 +255,8 @@ def execute_sample(
         "sim_check": sim_check,
         "success_adapted": adapted_ok / len(pick),
         "success_at_O_sim": at_sim_ok / len(pick),
+        "trajectories_used": {str(k): n for k, n in sorted(used.items())},
+        "missed": missed,
     }
     if sim_check:
         out.update(estimate_error=list(estimate_error), checks=checks, all_candidates_refused=refused)

@@ -27,6 +27,7 @@ from qdgrasp.platforms.kinematics.solver import IKResult
 @dataclass(frozen=True)
 class FilterConfig:
     max_joint_jump: float = 0.6  # rad between consecutive waypoints, any joint
+    table_clearance: float = 0.01  # m: the arm (every link but the wrist's and the hand's) kept this far from the table
     motion_step: float = 0.05  # rad: collision checked at least this densely between waypoints
     dedup_position: float = 1e-3  # m: consecutive waypoints closer than this (and dedup_angle) are merged
     dedup_angle: float = 1e-2
@@ -178,6 +179,8 @@ class FeasibilityFilter:
         self.kin = platform.kinematics()
         self.object_body = object_body
         self.gripper_links = checker.gripper_links()
+        if "table" in checker.bodies:
+            checker.keep_clear("table", cfg.table_clearance)
         self.preshape = {s: platform.gripper.posture(s, 0.0) for s in platform.gripper.synergy_names}
 
     # -- shared per-trajectory collision pass -------------------------------------------------------------------

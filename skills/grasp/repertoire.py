@@ -89,10 +89,13 @@ class Repertoire:
         return face_of(self.object, self.T_W_Osim)
 
     def robustness_interval(self) -> tuple[np.ndarray, np.ndarray]:
-        """The 95 % Wilson interval of every trajectory's robustness (NaN where not measured)."""
+        """The 95 % Wilson interval of every trajectory's robustness (NaN where not measured), over its own trial
+        count (``robustness_trials_each``: the top ones get confirmation trials) or the file's."""
         from qdgrasp.skills.grasp.select import wilson
 
-        return wilson([t.robustness for t in self.trajectories], int(self.meta.get("robustness_trials") or 0))
+        each = self.meta.get("robustness_trials_each")
+        n = each if each is not None and len(each) == len(self) else int(self.meta.get("robustness_trials") or 0)
+        return wilson([t.robustness for t in self.trajectories], n)
 
     @property
     def synergies(self) -> list[str]:

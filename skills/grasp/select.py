@@ -37,7 +37,8 @@ def rank(
     ``feasible`` (K,) bools or (H,K) for H pose hypotheses with hypothesis weights implied equal: then trajectories
     feasible under more hypotheses come first (ambiguity-aware), the strategy ordering the ties.
     ``region``: (lower, upper) corners of a box in the object frame; only first touches inside it qualify.
-    ``robust``: by robustness score (unmeasured last), then quality: on a repertoire without scores, as ``quality``.
+    ``robust``: by the 95 % lower bound of the robustness score (unmeasured last), then quality: a score from more
+    trials outranks a lucky one from fewer (18 of 20 before 9 of 10); on a repertoire without scores, as ``quality``.
     """
     check_strategy(strategy)
     F = np.atleast_2d(np.asarray(feasible, bool))
@@ -45,7 +46,9 @@ def rank(
         raise SelectionError(f"{F.shape[1]} verdicts for a repertoire of {len(rep)} trajectories")
     support = F.mean(axis=0)  # fraction of the pose hypotheses under which each trajectory is feasible
     quality = np.array([t.quality for t in rep.trajectories])
-    robust = np.nan_to_num(np.array([t.robustness for t in rep.trajectories]), nan=-1.0)
+    score = np.array([t.robustness for t in rep.trajectories])
+    lower = rep.robustness_interval()[0]  # most surely robust first; the score itself where no trial count is known
+    robust = np.nan_to_num(np.where(np.isnan(lower), score, lower), nan=-1.0)
     desc = np.array([t.descriptor for t in rep.trajectories]).reshape(-1, 3)
     ok = support > 0
     if strategy == "region":
@@ -77,12 +80,13 @@ def _farthest_first(points: np.ndarray, quality: np.ndarray) -> np.ndarray:
     return np.array(order)
 
 
-def wilson(rate, n: int, z: float = Z95) -> tuple[np.ndarray, np.ndarray]:
-    """The Wilson score interval (95 % by default) of success rates measured over ``n`` trials each; NaN where a
-    rate is NaN (not measured) or ``n`` is 0."""
+def wilson(rate, n, z: float = Z95) -> tuple[np.ndarray, np.ndarray]:
+    """The Wilson score interval (95 % by default) of success rates measured over ``n`` trials (one count for all, or
+    one per rate); NaN where a rate is NaN (not measured) or its count is 0."""
     p = np.asarray(rate, float)
-    if n <= 0:
-        return np.full_like(p, np.nan), np.full_like(p, np.nan)
-    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
-    half = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
-    return centre - half, centre + half
+    n = np.broadcast_to(np.asarray(n, float), p.shape)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+        half = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    bad = ~(n > 0)
+    return np.where(bad, np.nan, centre - half), np.where(bad, np.nan, centre + half)

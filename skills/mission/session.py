@@ -15,7 +15,7 @@ from qdgrasp.objects import load_object
 from qdgrasp.platforms import Platform, load_platform
 from qdgrasp.skills.context import SkillContext
 from qdgrasp.skills.grasp.feasibility import FeasibilityFilter
-from qdgrasp.skills.grasp.feasible import feasible_at
+from qdgrasp.skills.grasp.feasible import adapt_to_hypotheses, feasible_at
 from qdgrasp.skills.grasp.repertoire import find_repertoire
 from qdgrasp.skills.grasp.scene import OBJECT, collision_scene
 from qdgrasp.skills.mission.schema import Conveyor, Mission
@@ -97,7 +97,10 @@ def reachable_pose(
         xy = rep.T_W_Osim[:2, 3] + rng.uniform([-REACH_X, -REACH_Y], [REACH_X, REACH_Y])
         base_yaw = np.arctan2(rep.T_W_Osim[1, 0], rep.T_W_Osim[0, 0])
         T = rest_pose(obj, xy=tuple(xy), yaw=float(base_yaw + rng.uniform(-np.pi, np.pi)), stance=stance, face=face)
-        if all(sum(v.feasible for v in feasible_at(filt, rep, P)[0]) >= MIN_FEASIBLE for P in _moved(T, then)):
+        # as Adapt does: the pose's symmetric twin nearest the training pose (a box on face 1 may lie on the twin
+        # of the side it was trained on)
+        at = (adapt_to_hypotheses(rep, P[None]) for P in _moved(T, then))
+        if all(sum(v.feasible for v in feasible_at(filt, rep, A)[0]) >= MIN_FEASIBLE for A in at):
             return T
     also = f" (and after moves by {[list(np.round(d, 3)) for d in then]} m)" if len(then) else ""
     raise QDGraspError(f"no reachable pose for {obj_name}{also} found in {tries} tries around the training pose")

@@ -1,11 +1,13 @@
 """Robustness scores: each repertoire trajectory replayed under domain randomisation, scored by its success rate.
 
-A trial moves the object to a nearby pose (up to ``shift_m`` in x, y and ``shift_deg`` in yaw) and adapts the
-trajectory to it (eq. 3), so the arm reaches the same grasp with another configuration: the effect the kinematic
-filter cannot see. It then adds the perception error the trajectory is not adapted to (the object moved by up to
-``noise_m`` in x, y and ``noise_deg`` in yaw), and scales the object's friction (+-30 %) and mass (+-20 %).
-Uniform draws, the object settling on the table before the grasp. Trials are seeded by (seed, trajectory index),
-so a score does not depend on the number of workers.
+A trial moves the object to another pose in the arm's reach (up to ``shift_m`` in x, y and ``shift_deg`` in yaw
+around the training pose), adapts the trajectory to it (eq. 3) and executes the feasibility filter's joint path
+there, as a mission does: the arm reaches the same grasp with another configuration, the effect the kinematic
+filter cannot see (a grasp that holds at the training pose can slip 20 cm away from it). It then adds the
+perception error the trajectory is not adapted to (the object moved by up to ``noise_m`` in x, y and ``noise_deg``
+in yaw), and scales the object's friction (+-30 %) and mass (+-20 %). Uniform draws, the object settling on the
+table before the grasp; a pose where the filter finds no path is drawn again (``attempts`` times, then the training
+pose). Trials are seeded by (seed, trajectory index), so a score does not depend on the number of workers.
 """
 
 from __future__ import annotations
@@ -20,19 +22,22 @@ import pybullet as pb
 
 from qdgrasp.errors import ConfigError
 from qdgrasp.skills.grasp.adapt import adapt
+from qdgrasp.skills.grasp.feasibility import FeasibilityFilter
 from qdgrasp.skills.grasp.repertoire import Repertoire
+from qdgrasp.skills.grasp.scene import collision_scene
+from qdgrasp.skills.grasp.select import wilson
 from qdgrasp.skills.grasp.train.evaluate import Evaluator, scene_of
 
 
 @dataclass(frozen=True)
 class Randomisation:
-    shift_m: float = 0.05  # nearby pose the trajectory is adapted to
+    shift_m: float = 0.35  # pose the trajectory is adapted to: the reach in front of the arm around the training pose
     shift_deg: float = 15.0
     noise_m: float = 0.01  # pose error the trajectory is not adapted to
     noise_deg: float = 5.0
     friction: float = 0.3  # relative
     mass: float = 0.2  # relative
-    attempts: int = 5  # nearby poses drawn before falling back to the training pose when the arm cannot reach
+    attempts: int = 8  # poses drawn before falling back to the training pose when the filter finds no path
 
 
 def _yaw_shift(dx: float, dy: float, yaw: float, about: np.ndarray) -> np.ndarray:
@@ -44,56 +49,72 @@ def _yaw_shift(dx: float, dy: float, yaw: float, about: np.ndarray) -> np.ndarra
     return T
 
 
-def score_trajectory(ev: Evaluator, t, trials: int, rng: np.random.Generator, rnd: Randomisation) -> int:
-    """Successes of ``trials`` randomised replays of trajectory ``t`` in ``ev``'s world."""
+def score_trajectory(
+    ev: Evaluator, filt: FeasibilityFilter, t, trials: int, rng: np.random.Generator, rnd: Randomisation
+) -> int:
+    """Successes of ``trials`` randomised executions of trajectory ``t`` in ``ev``'s world, each along the path
+    ``filt`` (robot and table) finds at its drawn pose."""
     w, body = ev.world, ev.world.object_body(ev.obj.name)
     dyn = pb.getDynamicsInfo(body, -1, physicsClientId=w.client)
     mass0, friction0 = dyn[0], dyn[1]
     centre = ev.T_W_Osim[:3, 3]
+    scale = np.array([rnd.shift_m, rnd.shift_m, np.radians(rnd.shift_deg)])
+    draws = [  # per trial: mass, friction, noise, then the poses to try (the training pose last)
+        (
+            rng.uniform(1 - rnd.mass, 1 + rnd.mass),
+            rng.uniform(1 - rnd.friction, 1 + rnd.friction),
+            rng.uniform(-1, 1, 3) * [rnd.noise_m, rnd.noise_m, np.radians(rnd.noise_deg)],
+            [_yaw_shift(*(rng.uniform(-1, 1, 3) * scale), centre) @ ev.T_W_Osim for _ in range(rnd.attempts)]
+            + [ev.T_W_Osim],
+        )
+        for _ in range(trials)
+    ]
+    poses = [T for *_, tries in draws for T in tries]
+    tcp = [adapt(t.tcp_poses, ev.T_W_Osim, T) for T in poses]
+    verdicts = filt.filter_batch(tcp, [t.closing_index] * len(tcp), [t.synergy] * len(tcp))
+    per_trial = rnd.attempts + 1
     wins = 0
     try:
-        for _ in range(trials):
+        for i, (mass, friction, noise, tries) in enumerate(draws):
+            mine = verdicts[i * per_trial : (i + 1) * per_trial]
+            found = [(T, v) for T, v in zip(tries, mine, strict=True) if v.feasible]
+            if not found:
+                continue  # not even the training pose: a failure
+            T_new, v = found[0]
             pb.changeDynamics(
-                body,
-                -1,
-                mass=mass0 * rng.uniform(1 - rnd.mass, 1 + rnd.mass),
-                lateralFriction=friction0 * rng.uniform(1 - rnd.friction, 1 + rnd.friction),
-                physicsClientId=w.client,
+                body, -1, mass=mass0 * mass, lateralFriction=friction0 * friction, physicsClientId=w.client
             )
-            noise = rng.uniform(-1, 1, 3) * [rnd.noise_m, rnd.noise_m, np.radians(rnd.noise_deg)]
-            out = None
-            for attempt in range(rnd.attempts + 1):
-                if attempt < rnd.attempts:
-                    d = rng.uniform(-1, 1, 3) * [rnd.shift_m, rnd.shift_m, np.radians(rnd.shift_deg)]
-                else:
-                    d = np.zeros(3)  # nothing nearby is reachable: the training pose, noise only
-                T_new = _yaw_shift(*d, centre) @ ev.T_W_Osim
-                T_true = _yaw_shift(*noise, T_new[:3, 3]) @ T_new
-                tcp = adapt(t.tcp_poses, ev.T_W_Osim, T_new)
-                offset = np.linalg.inv(ev.T_W_Osim) @ T_true
-                out = ev.replay(tcp, t.closing_index, t.synergy, object_offset=offset)
-                if out.reason != "unreachable":
-                    break
-            wins += bool(out.success)
+            offset = np.linalg.inv(ev.T_W_Osim) @ _yaw_shift(*noise, T_new[:3, 3]) @ T_new
+            wins += bool(ev.execute(v.q, v.closing, t.synergy, object_offset=offset).success)
     finally:
         pb.changeDynamics(body, -1, mass=mass0, lateralFriction=friction0, physicsClientId=w.client)
     return wins
 
 
+def path_filter(ev: Evaluator) -> FeasibilityFilter:
+    """The filter a trial's path comes from: the robot and the table of ``ev``'s world."""
+    return FeasibilityFilter(ev.platform, collision_scene(ev.platform, ev.world.table_height))
+
+
 _ev: Evaluator | None = None
+_filt: FeasibilityFilter | None = None
 
 
 def _init(platform: str, obj: str, scene: dict) -> None:
     from qdgrasp.skills.grasp.train.workers import worker_setup
 
-    global _ev
+    global _ev, _filt
     worker_setup()
     _ev = Evaluator(platform, obj, **scene)
+    _filt = path_filter(_ev)
 
 
 def _score(job) -> tuple[int, int]:
-    i, t, trials, seed, rnd = job
-    return i, score_trajectory(_ev, t, trials, np.random.default_rng([seed, i]), rnd)
+    i, t, trials, entropy, rnd = job  # entropy: [seed, index] for the first pass, + the trials before it for more
+    return i, score_trajectory(_ev, _filt, t, trials, np.random.default_rng(entropy), rnd)
+
+
+CONFIRM_SHARE = 0.2  # the share of a repertoire, best first, that confirmation trials go to
 
 
 def score_repertoire(
@@ -103,38 +124,63 @@ def score_repertoire(
     seed: int = 0,
     rnd: Randomisation | None = None,
     progress: Callable[[str], None] | None = None,
+    confirm: int = 0,
 ) -> Repertoire:
-    """``rep`` with every trajectory's robustness = its success rate over ``trials`` randomised replays (in
-    ``workers`` processes at low priority; 0: in this one). The trial count and the randomisation go to the
-    header; ``Repertoire.robustness_interval`` gives each score's interval."""
-    if trials < 1:
-        raise ConfigError(f"robustness trials must be >= 1; found {trials}")
+    """``rep`` with every trajectory's robustness = its success rate over ``trials`` randomised executions (in
+    ``workers`` processes at low priority; 0: in this one), then ``confirm`` more for the best ``CONFIRM_SHARE`` by
+    the score's lower bound: the best of many 10-trial scores is the luckiest as often as the most robust (a 9 of
+    10 that succeeded 68 % of 50 times), and those are the ones `robust` executes first. ``trials`` 0: keep the
+    file's scores (made this way) and add the confirmation. Trial counts per trajectory and the randomisation go to
+    the header; ``Repertoire.robustness_interval`` gives each score's interval."""
+    if trials < 0 or confirm < 0 or trials + confirm < 1:
+        raise ConfigError(f"robustness trials must be >= 0 and some must run; found {trials} + {confirm} confirming")
     rnd = rnd or Randomisation()
+    if trials:
+        n, wins = [trials] * len(rep), [0] * len(rep)
+        jobs = [(i, t, trials, [seed, i], rnd) for i, t in enumerate(rep.trajectories)]
+        for i, k in _run(rep, jobs, workers, progress):
+            wins[i] = k
+    elif rep.meta.get("robustness_execution") != "filter path":
+        raise ConfigError("confirming trials only add to scores made the same way: score with --trials first")
+    else:
+        n = list(rep.meta.get("robustness_trials_each") or [int(rep.meta["robustness_trials"])] * len(rep))
+        wins = [round(t.robustness * k) for t, k in zip(rep.trajectories, n, strict=True)]
+    if confirm:
+        lo, _ = wilson(np.divide(wins, n), n)
+        best = np.argsort(-lo, kind="stable")[: int(np.ceil(CONFIRM_SHARE * len(rep)))]
+        jobs = [(int(i), rep.trajectories[i], confirm, [seed, int(i), n[i]], rnd) for i in best]
+        for i, k in _run(rep, jobs, workers, progress):
+            wins[i] += k
+            n[i] += confirm
+    scored = [replace(t, robustness=w / k) for t, w, k in zip(rep.trajectories, wins, n, strict=True)]
+    meta = {
+        **rep.meta,
+        "robustness_trials": min(n),
+        "robustness_trials_each": n,
+        "robustness_seed": seed,
+        "robustness_randomisation": asdict(rnd),
+        "robustness_execution": "filter path",  # earlier scores replayed a fresh IK solve at poses +-5 cm away
+        "robustness_scored": str(date.today()),
+    }
+    return Repertoire(rep.platform, rep.object, rep.T_W_Osim, scored, meta)
+
+
+def _run(rep: Repertoire, jobs: list, workers: int, progress):
+    """(trajectory index, successes) of every job, in ``workers`` processes (0: this one)."""
     scene = scene_of(rep)
-    jobs = [(i, t, trials, seed, rnd) for i, t in enumerate(rep.trajectories)]
-    wins = [0] * len(jobs)
+    pool = None
     if workers <= 0:
         _init(rep.platform, rep.object, scene)
         results = map(_score, jobs)
-        pool = None
     else:
         pool = mp.get_context("spawn").Pool(workers, initializer=_init, initargs=(rep.platform, rep.object, scene))
         results = pool.imap_unordered(_score, jobs)
     try:
-        for done, (i, k) in enumerate(results, 1):
-            wins[i] = k
+        for done, res in enumerate(results, 1):
             if progress:
-                progress(f"scoring {rep.platform}/{rep.object}: {done}/{len(jobs)} trajectories x {trials} trials")
+                progress(f"scoring {rep.platform}/{rep.object}: {done}/{len(jobs)} trajectories x {jobs[0][2]} trials")
+            yield res
     finally:
         if pool is not None:
             pool.close()
             pool.join()
-    scored = [replace(t, robustness=w / trials) for t, w in zip(rep.trajectories, wins, strict=True)]
-    meta = {
-        **rep.meta,
-        "robustness_trials": trials,
-        "robustness_seed": seed,
-        "robustness_randomisation": asdict(rnd),
-        "robustness_scored": str(date.today()),
-    }
-    return Repertoire(rep.platform, rep.object, rep.T_W_Osim, scored, meta)
