@@ -224,11 +224,8 @@ def _repertoire_show(args) -> int:
             f"0.9-<1: {hist[3]}, 1.0: {hist[4]}"
         )
         rnd = rep.meta.get("robustness_randomisation") or {}
-        how = (
-            "executed along the filter's path"
-            if rep.meta.get("robustness_execution") == "filter path"
-            else ("IK re-solved from home")
-        )
+        along_filter = rep.meta.get("robustness_execution") == "filter path"
+        how = "executed along the filter's path" if along_filter else "IK re-solved from home"
         print(
             f"  robustness trials: the object moved up to {100 * rnd.get('shift_m', float('nan')):.0f} cm and "
             f"{rnd.get('shift_deg', float('nan')):.0f} deg, {how} "
