@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import multiprocessing as mp
 from collections.abc import Callable
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, replace
 from datetime import date
 
@@ -135,23 +136,24 @@ def score_repertoire(
     if trials < 0 or confirm < 0 or trials + confirm < 1:
         raise ConfigError(f"robustness trials must be >= 0 and some must run; found {trials} + {confirm} confirming")
     rnd = rnd or Randomisation()
-    if trials:
-        n, wins = [trials] * len(rep), [0] * len(rep)
-        jobs = [(i, t, trials, [seed, i], rnd) for i, t in enumerate(rep.trajectories)]
-        for i, k in _run(rep, jobs, workers, progress):
-            wins[i] = k
-    elif rep.meta.get("robustness_execution") != "filter path":
-        raise ConfigError("confirming trials only add to scores made the same way: score with --trials first")
-    else:
-        n = list(rep.meta.get("robustness_trials_each") or [int(rep.meta["robustness_trials"])] * len(rep))
-        wins = [round(t.robustness * k) for t, k in zip(rep.trajectories, n, strict=True)]
-    if confirm:
-        lo, _ = wilson(np.divide(wins, n), n)
-        best = np.argsort(-lo, kind="stable")[: int(np.ceil(CONFIRM_SHARE * len(rep)))]
-        jobs = [(int(i), rep.trajectories[i], confirm, [seed, int(i), n[i]], rnd) for i in best]
-        for i, k in _run(rep, jobs, workers, progress):
-            wins[i] += k
-            n[i] += confirm
+    with _workers(rep, workers) as run:  # one world per worker for both passes
+        if trials:
+            n, wins = [trials] * len(rep), [0] * len(rep)
+            for i, k in run([(i, t, trials, [seed, i], rnd) for i, t in enumerate(rep.trajectories)], progress):
+                wins[i] = k
+        elif rep.meta.get("robustness_execution") != "filter path":
+            raise ConfigError("confirming trials only add to scores made the same way: score with --trials first")
+        else:
+            n = list(rep.meta.get("robustness_trials_each") or [int(rep.meta["robustness_trials"])] * len(rep))
+            wins = [round(t.robustness * k) for t, k in zip(rep.trajectories, n, strict=True)]
+        if confirm:
+            lo, _ = wilson(np.divide(wins, n), n)
+            best = np.argsort(-lo, kind="stable")[: int(np.ceil(CONFIRM_SHARE * len(rep)))]
+            for i, k in run(
+                [(int(i), rep.trajectories[i], confirm, [seed, int(i), n[i]], rnd) for i in best], progress
+            ):
+                wins[i] += k
+                n[i] += confirm
     scored = [replace(t, robustness=w / k) for t, w, k in zip(rep.trajectories, wins, n, strict=True)]
     meta = {
         **rep.meta,
@@ -165,22 +167,29 @@ def score_repertoire(
     return Repertoire(rep.platform, rep.object, rep.T_W_Osim, scored, meta)
 
 
-def _run(rep: Repertoire, jobs: list, workers: int, progress):
-    """(trajectory index, successes) of every job, in ``workers`` processes (0: this one)."""
+@contextmanager
+def _workers(rep: Repertoire, workers: int):
+    """A runner of scoring jobs, yielding (trajectory index, successes) per job: in ``workers`` processes (0: this
+    one), each holding its world for every call; closed on exit."""
     scene = scene_of(rep)
     pool = None
     if workers <= 0:
         _init(rep.platform, rep.object, scene)
-        results = map(_score, jobs)
     else:
         pool = mp.get_context("spawn").Pool(workers, initializer=_init, initargs=(rep.platform, rep.object, scene))
-        results = pool.imap_unordered(_score, jobs)
-    try:
+
+    def run(jobs: list, progress):
+        results = map(_score, jobs) if pool is None else pool.imap_unordered(_score, jobs)
         for done, res in enumerate(results, 1):
             if progress:
                 progress(f"scoring {rep.platform}/{rep.object}: {done}/{len(jobs)} trajectories x {jobs[0][2]} trials")
             yield res
+
+    try:
+        yield run
     finally:
         if pool is not None:
             pool.close()
             pool.join()
+        elif _ev is not None:
+            _ev.close()
