@@ -100,7 +100,7 @@ class GraspEpisode:
         g = p.gripper
         q_path = np.asarray(q_path, float)
         w.reset_robot(q_path[0], g.posture(synergy, 0.0))
-        if self._robot_contacts(w.table) or self._gripper_object_contacts():
+        if self._start_penetrates():
             return Episode(False, "start pose in contact")
         poses, qs = [w.tcp_pose()], [q_path[0]]
         energy = 0.0
@@ -190,6 +190,19 @@ class GraspEpisode:
         if self._gripper_object_contacts() or not self.world.contacts(self.body, self.world.table):
             return 0
         return steps + 1
+
+    def _start_penetrates(self) -> bool:
+        """Whether the robot, just teleported to its start, is inside the table or the object: a start no motion
+        could reach (deployment's filter rejects it too). Contact points are computed by a step, so after a
+        teleport they are the previous state's until recomputed here; points within the contact margin but apart
+        (distance >= 0) do not count: the first step registers them as the touch."""
+        w = self.world
+        pb.performCollisionDetection(physicsClientId=w.client)
+        return any(
+            c[3] not in self.base_links and c[8] < 0.0
+            for other in (w.table, self.body)
+            for c in pb.getContactPoints(w.robot, other, physicsClientId=w.client)
+        )
 
     def _gripper_object_contacts(self) -> bool:
         pts = pb.getContactPoints(self.world.robot, self.body, physicsClientId=self.world.client)

@@ -317,7 +317,7 @@ def _bench_adapt(args) -> int:
     if args.platform == "all":
         platforms = [p for p in available() if any((load_platform(p).folder / "repertoires").glob("*.npz"))]
     else:
-        need = [] if args.objects == "shipped" else args.objects.split(",")
+        need = [] if args.objects == "shipped" else [o.split("@")[0] for o in args.objects.split(",")]
         platforms = [args.platform or first_platform(f"ships repertoires of {need}", with_repertoires(*need))]
     for name in platforms:
         folder = load_platform(name).folder / "repertoires"
@@ -590,7 +590,11 @@ def build_parser() -> argparse.ArgumentParser:
     ad.add_argument(
         "--platform", help="'all': every platform that ships repertoires; default: the first with the objects'"
     )
-    ad.add_argument("--objects", default="mug,power_drill,pudding_box", help="names, or 'shipped': every one shipped")
+    ad.add_argument(
+        "--objects",
+        default="mug,power_drill,pudding_box",
+        help="names (NAME@FACE: on that resting face), or 'shipped': every one shipped",
+    )
     ad.add_argument("--out", default="runs/bench_adapt")
     ad.add_argument("--grid", type=int, default=50, help="positions per axis (the rotation grid uses half)")
     ad.add_argument("--trajectories", type=int, default=5)

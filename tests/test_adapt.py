@@ -96,3 +96,16 @@ def test_object_under_the_table_is_refused():
         check_object_pose(T, table_height=0.0)
     T[2, 3] = 0.001
     np.testing.assert_array_equal(check_object_pose(T), T)
+
+
+def test_a_lying_can_rolled_about_its_axis_is_above_the_table():
+    """Every roll of a lying can about its axis rests it the same way, though the YCB mesh's origin, 8 cm off the
+    axis, goes under the table for some: the check looks at the centre of mass."""
+    from qdgrasp.objects import load_object, rest_pose
+
+    can = load_object("tomato_soup_can")
+    rolled = rest_pose(can, (0.5, 0.0), 0.0, face=0) @ can.symmetry.transforms(steps=12)
+    assert rolled[:, 2, 3].min() < -0.02, "some roll puts the mesh origin under the table (else this proves nothing)"
+    np.testing.assert_array_equal(check_object_pose(rolled, 0.0, com_O=can.com), rolled)
+    with pytest.raises(AdaptError, match="under the table"):
+        check_object_pose(rolled, 0.0)  # by the origin: refused

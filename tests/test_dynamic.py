@@ -105,7 +105,7 @@ def test_a_conveyor_that_must_stay_in_reach_places_the_object_where_it_does(plat
     np.testing.assert_allclose(start, [0, 0.05], atol=1e-12)  # 1 s upstream: against the direction
     np.testing.assert_allclose(later, [0, -0.15], atol=1e-12)  # 4 s on: 3 s past the placed pose
     assert Conveyor(kind="conveyor", speed=0.05).offsets() == []
-    belt = Conveyor(kind="conveyor", speed=0.05, direction=0, reachable_for=5.0)  # 25 cm away from the robot
+    belt = Conveyor(kind="conveyor", speed=0.05, direction=0, reachable_for=8.0)  # 40 cm away from the robot
 
     def shifted(T, d):
         P = T.copy()

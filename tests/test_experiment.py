@@ -119,21 +119,24 @@ def test_train_then_show_and_plot(tmp_path):
 
 
 def test_repertoire_verify_drops_what_no_longer_succeeds(tmp_path):
-    """Three shipped grasps and one moved 10 cm off the can: ``verify`` names the bad one, ``--write`` drops it."""
+    """Three shipped grasps and one moved 10 cm off the can: ``verify`` names the bad one, ``--write`` drops it
+    and the header's per-trajectory trial counts with it."""
     rep = Repertoire.load(shipped_repertoire("tomato_soup_can")[1])
     good = rep.trajectories[:3]
     off = np.eye(4)
     off[1, 3] = 0.10
     bad = dataclasses.replace(good[0], tcp_poses=off @ good[0].tcp_poses)
-    path = Repertoire(rep.platform, rep.object, rep.T_W_Osim, [*good, bad], rep.meta).save(tmp_path / "can.npz")
+    meta = {**rep.meta, "robustness_trials_each": [10, 30, 20, 10]}
+    path = Repertoire(rep.platform, rep.object, rep.T_W_Osim, [good[0], bad, *good[1:]], meta).save(tmp_path / "c.npz")
     check = subprocess.run([*QDGRASP, "repertoire", "verify", str(path)], capture_output=True, text=True, timeout=300)
-    assert check.returncode == 1 and "3/4 trajectories replay successfully; failed: [3]" in check.stdout
+    assert check.returncode == 1 and "3/4 trajectories replay successfully; failed: [1]" in check.stdout
     fix = subprocess.run(
         [*QDGRASP, "repertoire", "verify", str(path), "--write"], capture_output=True, text=True, timeout=300
     )
     assert fix.returncode == 0, fix.stderr
     again = Repertoire.load(path)
     assert len(again) == 3 and again.meta["dropped_on_reverify"] == 1
+    assert again.meta["robustness_trials_each"] == [10, 20, 10]
 
 
 def test_the_grid_is_in_the_paper_frame():
@@ -156,3 +159,15 @@ def test_the_grid_is_in_the_paper_frame():
     rot = grid_pairs(rep, "rotation", 4, 0.0, [0], p.T_W_B).poses
     tilt = Rotation.from_matrix(rot[3, :3, :3] @ rep.T_W_Osim[:3, :3].T)  # pi/6 about the paper's y, no turn
     np.testing.assert_allclose(tilt.as_rotvec(), [np.pi / 6, 0, 0], atol=1e-9)
+
+
+def test_the_bench_takes_a_resting_face_after_the_name():
+    from qdgrasp.platforms import load_platform
+    from qdgrasp.skills.grasp.experiment import _bench_repertoire
+
+    name, shipped = shipped_repertoire("mug")
+    p = load_platform(name)
+    assert _bench_repertoire(p, "mug").meta == Repertoire.load(shipped).meta
+    for f in p.folder.glob("repertoires/mug@*.npz"):
+        face = int(f.stem.split("@")[1])
+        assert _bench_repertoire(p, f"mug@{face}").face == face

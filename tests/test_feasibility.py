@@ -72,13 +72,15 @@ def test_under_the_table_is_rejected_by_collision(setup):
     assert any(v.check == "environment_collision" and "table" in v.reason for v in verdicts)
 
 
-def test_a_pose_forcing_a_wrist_flip_is_rejected_as_a_joint_jump(setup):
-    """Turning the object about its axis turns the grasp with it, until the wrist runs out of range mid-trajectory
-    and the IK has to jump to another branch."""
+def test_a_pose_forcing_a_branch_change_is_rejected_as_a_joint_jump(setup):
+    """Turning the object about its axis turns the grasp with it, until a joint runs out of range mid-trajectory
+    and no IK branch goes on without a jump (near the base, to its right)."""
     _, rep, f = setup
     jumps = []
     for yaw in np.linspace(0, 2 * np.pi, 12, endpoint=False):
-        jumps += [v for v in _verdicts(f, rep, _at(rep, 0.3, 0.4, yaw=yaw), range(10)) if v.check == "joint_jump"]
+        jumps += [
+            v for v in _verdicts(f, rep, _at(rep, 0.3, -0.4, yaw=yaw), range(len(rep))) if v.check == "joint_jump"
+        ]
     assert jumps, "some orientation must force a branch change"
     assert all("rad on panda_joint" in v.reason and v.waypoint > 0 for v in jumps)
     loose = FeasibilityFilter(f.platform, f.checker, cfg=FilterConfig(max_joint_jump=10.0))

@@ -116,7 +116,7 @@ def test_remembered_motions_with_the_object_under_several_poses(monkeypatch, pla
     p = load_platform(platform_name)
     rep = find_repertoire(p, "mug")
     poses = [rep.T_W_Osim]
-    for dx, dy, a in ((0.05, 0.25, 0.4), (-0.1, -0.2, -0.8)):
+    for dx, dy, a in ((0.05, 0.25, 0.4), (-0.25, -0.3, 1.5)):  # the second needs other IK branches
         T = np.eye(4)
         T[:3, :3] = [[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]]
         T[:2, 3] = dx, dy

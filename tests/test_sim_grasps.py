@@ -104,6 +104,16 @@ def test_a_table_strike_fails(arm):
     assert not ep.success and ep.reason == "robot touched the table"
 
 
+def test_a_start_inside_the_object_is_refused(arm):
+    """A finger starting inside the can is no grasp (no motion could put it there), though the first step would
+    find it touching and close: the start's contacts must be computed, not read from the state before the
+    teleport (where the robot touched nothing)."""
+    obj = load_object("tomato_soup_can")
+    finger = np.array([0.0, 0.04, 0.02])  # the open hand's finger axis is the world's y for this top-down pose
+    ep = _grasp(arm, "tomato_soup_can", rest_pose(obj), obj.bounds.mean(axis=0) + finger, approach=0.0)
+    assert not ep.success and ep.reason == "start pose in contact"
+
+
 def test_episodes_are_deterministic(arm):
     obj = load_object("tomato_soup_can")
     a = _grasp(arm, "tomato_soup_can", rest_pose(obj), obj.bounds.mean(axis=0))

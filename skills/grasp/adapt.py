@@ -33,13 +33,19 @@ def check_transforms(T: np.ndarray, what: str, tol: float = 1e-6) -> np.ndarray:
     return T
 
 
-def check_object_pose(T_W_O: np.ndarray, table_height: float = 0.0, tolerance: float = 0.02) -> np.ndarray:
-    """Refuse an object pose whose origin lies more than ``tolerance`` below the table top (a perception error)."""
+def check_object_pose(
+    T_W_O: np.ndarray, table_height: float = 0.0, tolerance: float = 0.02, com_O: np.ndarray | None = None
+) -> np.ndarray:
+    """Refuse an object pose whose centre of mass ``com_O`` (object frame; default its origin) lies more than
+    ``tolerance`` below the table top (a perception error). The centre, not the origin: a mesh's origin can lie
+    outside the object (the YCB soup can's is 8 cm off its axis), under the table for a lying can rolled about its
+    axis, a pose as right as any other."""
     T = check_transforms(T_W_O, "T_W_O")
-    z = T[..., 2, 3]
+    c = np.zeros(3) if com_O is None else np.asarray(com_O, float)
+    z = T[..., 2, :3] @ c + T[..., 2, 3]
     if np.any(z < table_height - tolerance):
         raise AdaptError(
-            f"object pose is under the table (z = {float(np.min(z)):.3f} m, table top at "
+            f"object pose is under the table (its centre at z = {float(np.min(z)):.3f} m, table top at "
             f"{table_height:.3f} m): re-detect the object"
         )
     return T

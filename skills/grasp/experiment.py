@@ -31,7 +31,7 @@ from scipy.spatial.transform import Rotation
 from qdgrasp.platforms import load_platform
 from qdgrasp.skills.grasp.feasibility import FeasibilityFilter, FilterConfig
 from qdgrasp.skills.grasp.feasible import adapt_set, feasible_at
-from qdgrasp.skills.grasp.repertoire import Repertoire
+from qdgrasp.skills.grasp.repertoire import Repertoire, find_repertoire
 from qdgrasp.skills.grasp.scene import collision_scene
 from qdgrasp.skills.grasp.select import DEFAULT_STRATEGY, rank
 
@@ -275,6 +275,12 @@ def _off_by(T_W_O: np.ndarray, mm: float, deg: float) -> np.ndarray:
     return T
 
 
+def _bench_repertoire(platform, obj: str) -> Repertoire:
+    """``NAME``: the platform's ``repertoires/NAME.npz``; ``NAME@FACE``: its repertoire for that resting face."""
+    name, at, face = obj.partition("@")
+    return find_repertoire(platform, name, int(face) if at else None)
+
+
 def run_experiment(
     platform_name: str,
     objects: list[str],
@@ -303,7 +309,7 @@ def run_experiment(
     }
     rows = []
     for obj in objects:
-        rep = Repertoire.load(platform.folder / "repertoires" / f"{obj}.npz", platform=platform_name, obj=obj)
+        rep = _bench_repertoire(platform, obj)
         picks = rng.choice(len(rep), size=min(trajectories, len(rep)), replace=False)
         entry = {"picked": picks.tolist(), "grids": []}
         examples = []

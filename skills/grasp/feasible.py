@@ -37,8 +37,9 @@ def adapt_set(rep: Repertoire, poses: np.ndarray, indices: Sequence[int] | None 
 def adapt_to_hypotheses(rep: Repertoire, poses: np.ndarray, table_height: float = 0.0) -> AdaptedSet:
     """Perceived object poses (best first) checked (AdaptError: under the table, not rigid), each replaced by its
     symmetric equivalent nearest the training pose, and every trajectory adapted to each."""
-    poses = check_object_pose(poses, table_height)
-    poses = nearest_symmetric(poses, load_object(rep.object).symmetry.transforms(), rep.T_W_Osim)
+    obj = load_object(rep.object)
+    poses = check_object_pose(poses, table_height, com_O=obj.com)
+    poses = nearest_symmetric(poses, obj.symmetry.transforms(), rep.T_W_Osim)
     return adapt_set(rep, poses)
 
 

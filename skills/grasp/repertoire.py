@@ -15,6 +15,7 @@ from __future__ import annotations
 import hashlib
 import json
 import zipfile
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -96,6 +97,16 @@ class Repertoire:
         each = self.meta.get("robustness_trials_each")
         n = each if each is not None and len(each) == len(self) else int(self.meta.get("robustness_trials") or 0)
         return wilson([t.robustness for t in self.trajectories], n)
+
+    def subset(self, keep: Sequence[int], **meta) -> Repertoire:
+        """The trajectories at ``keep``, in order, with the header's per-trajectory entries kept aligned;
+        ``meta``: header entries to add."""
+        keep = [int(i) for i in keep]
+        header = {**self.meta, **meta}
+        each = header.get("robustness_trials_each")
+        if each is not None and len(each) == len(self):
+            header["robustness_trials_each"] = [each[i] for i in keep]
+        return Repertoire(self.platform, self.object, self.T_W_Osim, [self.trajectories[i] for i in keep], header)
 
     @property
     def synergies(self) -> list[str]:

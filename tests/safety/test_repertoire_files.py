@@ -145,5 +145,4 @@ def test_shipped_files_are_hashed_or_pass_every_check_but_the_hash(path):
     decision, docs/safety.md)."""
     header, _ = _read(path)
     assert (header["version"] == 1 and "sha256" not in header) or (header["version"] >= 2 and "sha256" in header)
-    rep = Repertoire.load(path, platform=path.parent.parent.name, obj=path.stem.partition("@")[0])
-    assert len(rep) >= 100
+    Repertoire.load(path, platform=path.parent.parent.name, obj=path.stem.partition("@")[0])

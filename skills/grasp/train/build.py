@@ -91,6 +91,5 @@ def verify_repertoire(rep: Repertoire, progress: Callable[[str], None] | None = 
                 progress(f"verifying {rep.platform}/{rep.object}: {i + 1}/{len(rep)} replayed, {len(failed)} failed")
     finally:
         fresh.close()
-    kept = [t for i, t in enumerate(rep.trajectories) if i not in set(failed)]
-    meta = {**rep.meta, "reverified": str(date.today()), "dropped_on_reverify": len(failed)}
-    return Repertoire(rep.platform, rep.object, rep.T_W_Osim, kept, meta), failed
+    kept = [i for i in range(len(rep)) if i not in set(failed)]
+    return rep.subset(kept, reverified=str(date.today()), dropped_on_reverify=len(failed)), failed
