@@ -196,21 +196,17 @@ class GraspEpisode:
         could reach (deployment's filter rejects it too). Contact points are computed by a step, so after a
         teleport they are the previous state's until recomputed here; points within the contact margin but apart
         (distance >= 0) do not count: the first step registers them as the touch."""
-        w = self.world
-        pb.performCollisionDetection(physicsClientId=w.client)
-        return any(
-            c[3] not in self.base_links and c[8] < 0.0
-            for other in (w.table, self.body)
-            for c in pb.getContactPoints(w.robot, other, physicsClientId=w.client)
-        )
+        pb.performCollisionDetection(physicsClientId=self.world.client)
+        return self._robot_contacts(self.world.table, below=0.0) or self._robot_contacts(self.body, below=0.0)
 
     def _gripper_object_contacts(self) -> bool:
         pts = pb.getContactPoints(self.world.robot, self.body, physicsClientId=self.world.client)
         return any(c[3] in self.gripper_links for c in pts)
 
-    def _robot_contacts(self, other: int) -> bool:
+    def _robot_contacts(self, other: int, below: float = np.inf) -> bool:
+        """Whether a robot link other than the base touches ``other`` (contact distance under ``below``)."""
         pts = pb.getContactPoints(self.world.robot, other, physicsClientId=self.world.client)
-        return any(c[3] not in self.base_links for c in pts)
+        return any(c[3] not in self.base_links and c[8] < below for c in pts)
 
 
 def _smooth(s: float) -> float:

@@ -91,5 +91,5 @@ def verify_repertoire(rep: Repertoire, progress: Callable[[str], None] | None = 
                 progress(f"verifying {rep.platform}/{rep.object}: {i + 1}/{len(rep)} replayed, {len(failed)} failed")
     finally:
         fresh.close()
-    kept = [i for i in range(len(rep)) if i not in set(failed)]
+    kept = sorted(set(range(len(rep))) - set(failed))
     return rep.subset(kept, reverified=str(date.today()), dropped_on_reverify=len(failed)), failed
