@@ -33,6 +33,12 @@ FLOOR = 1e-3  # logs of shares and fits are taken of at least this
 CHROMA_TOLERANCE = 0.08
 
 
+def chroma_distance(seen, own) -> float:
+    """Distance between two RGB colours' chromaticities (each divided by its sum): the hue, free of shading."""
+    seen, own = np.asarray(seen, float), np.asarray(own, float)
+    return float(np.linalg.norm(seen / max(seen.sum(), 1e-6) - own / max(own.sum(), 1e-6)))
+
+
 class AbsentError(PerceptionError):
     """The best hypothesis does not pass the presence threshold: the object is not in view."""
 
@@ -45,7 +51,7 @@ def features(estimate, model: ObjectModel, table: TablePlane, camera: np.ndarray
     view = (camera - centre) / max(float(np.linalg.norm(camera - centre)), 1e-9)
     seen, own = np.asarray(segment.colour, float), np.asarray(model.rgba[:3], float)
     colour = float(np.linalg.norm(seen - own))
-    chroma = float(np.linalg.norm(seen / max(seen.sum(), 1e-6) - own / max(own.sum(), 1e-6)))
+    chroma = chroma_distance(seen, own)
     return {
         "agreement": whole["agreement"],
         "fitness": float(hypothesis.fitness),

@@ -335,6 +335,39 @@ def test_verify_grasp_fails_when_the_fingers_closed_on_nothing(bench):
     assert "closed on nothing" in leaf.feedback_message
 
 
+@pytest.mark.parametrize("where", ["hanging in the hand", "pushed along the table", "knocked off", "still there"])
+def test_verify_grasp_with_the_fingers_closed_looks_for_the_mug_at_the_hand(bench, where):
+    # Fingers closed fully (in free air, 25 cm above the mug) and the mug not where it rested: held only where the
+    # live camera sees it hanging at the hand (a handle hooked, the mug slid in the hand); pushed along the table,
+    # knocked off it (out of view: no evidence of a grasp) or left where it was, it is not.
+    home(bench)
+    p, kin = bench.platform, bench.platform.kinematics()
+    cands = _candidates(bench, keep=2)
+    _, out, _ = run(b.Plan, bench.ctx, {"repertoire": bench.rep, "candidates": cands}, ("plan", "choice", "tried"))
+    lifted = kin.fk(p.home)
+    lifted[:3, 3] = bench.T_W_O[:3, 3] + [0, 0, 0.25]
+    q = kin.ik(lifted, p.home)
+    assert q.success
+    bench.world.reset_robot(q.q, p.gripper.posture(p.gripper.default_synergy, 0.0))
+    bench.driver.connect()
+    camera = SimCamera(bench.world, next(iter(p.config.cameras)))
+    ctx = dataclasses.replace(bench.ctx, camera=camera, live_camera=True)
+    assert run(b.CloseGripper, ctx, {"plan": out["plan"]})[0] == Status.SUCCESS
+    T = bench.T_W_O.copy()
+    T[:3, 3] = {
+        "hanging in the hand": lifted[:3, 3] - [0, 0, 0.12],
+        "pushed along the table": T[:3, 3] + [0.06, -0.05, 0],
+        "knocked off": T[:3, 3] + [0, 3.0, -1.0],
+        "still there": T[:3, 3],
+    }[where]
+    try:
+        bench.world.set_object_pose("mug", T)  # nothing steps the world while VerifyGrasp looks
+        status, _, leaf = run(b.VerifyGrasp, ctx, {"plan": out["plan"], "pose": bench.T_W_O, "object": "mug"})
+    finally:
+        bench.world.set_object_pose("mug", bench.T_W_O)
+    assert (status == Status.SUCCESS) == (where == "hanging in the hand"), leaf.feedback_message
+
+
 def test_close_gripper_closes_the_named_synergy_and_needs_one(bench):
     home(bench)
     g = bench.platform.gripper
@@ -385,6 +418,10 @@ def test_judge_hold_lets_a_conclusive_look_overrule_the_fingers():
     assert judge_hold(0.0, 0.02, (SEEN + 0.1, 0.1))[0] is True  # a hooked handle: closed fingers, seen in the hand
     assert judge_hold(0.3, 0.02, (0.1, SEEN + 0.1))[0] is False  # blocked fingers, but the mug is still on the table
     assert judge_hold(0.3, 0.02, (0.1, 0.1))[0] is True  # an inconclusive look: the fingers decide
+    # closed fully, the look inconclusive: a region like the object hanging at the hand decides (a hooked mug slid)
+    assert judge_hold(0.0, 0.02, (0.0, 0.05), hanging=True)[0] is True
+    assert judge_hold(0.0, 0.02, (0.0, 0.05), hanging=False)[0] is False
+    assert judge_hold(0.0, 0.02, (0.0, 0.05))[0] is False  # nobody looked
 
 
 def test_moved_with_hand_and_place_targets_keep_the_grasp_offset():

@@ -17,10 +17,8 @@ from qdgrasp.platforms import available, load_platform
 from qdgrasp.skills.mission import Executive, Mission, check_mission, load_mission
 from qdgrasp.skills.tree import replay
 
-# >= 3 of 6 (was 4, set at a measured 96 %): the ur5_sih's retrained mug repertoire (no starts inside the mug any
-# more) reaches poses farther out than the old one, and there perception misses the mug (seeds 0-5: 2 not_found,
-# 1 grasp_failed). Its rate is to be measured again (bench/grasp.py); the rate itself is the benchmark's.
-GRASP_POSES, MIN_GRASPS = 6, 3
+# >= 4 of 6: set at a measured 96-98 % (bench/grasp.py, docs/benchmarks.md); the rate itself is the benchmark's.
+GRASP_POSES, MIN_GRASPS = 6, 4
 
 
 def _platforms_with(obj: str) -> list[str]:

@@ -136,6 +136,44 @@ def test_start_or_goal_in_collision_is_refused_with_the_reason(platform):
         plan_joint_path(checker, q0, below.q)
 
 
+def test_a_hand_stopped_against_the_object_backs_out_before_planning(platform):
+    # The arm stopped with its hand against the object it reached for (a perception error, a contact): planning from
+    # there starts by drawing the TCP back along its approach axis, out of the contact; nothing else may be touched.
+    checker, kin, home, _ = _scene(platform)
+    T = kin.fk(home)
+    T[:3, 3] = [0.45, 0.0, 0.25]
+    touching = kin.ik(T, home)
+    assert touching.success
+
+    def slab(near: float) -> np.ndarray:  # a 20 x 20 x 4 cm slab across the approach, its face `near` m ahead
+        box = T.copy()
+        box[:3, 3] += (near + 0.02) * T[:3, 2]
+        return box
+
+    near = 0.3
+    checker.add_box("object", [0.2, 0.2, 0.04], slab(near))
+    while not checker.in_collision(touching.q):  # brought in until the hand touches it
+        near -= 0.005
+        checker.move("object", slab(near))
+    checker.move("object", slab(near - 0.01))  # then 1 cm into the hand
+    report = checker.check(touching.q)
+    assert report.in_collision and not report.self_pairs
+    assert {body for _, body in report.environment_pairs} == {"object"}
+    path = plan_joint_path(checker, touching.q, home)
+    assert np.array_equal(path[0], touching.q) and np.array_equal(path[-1], home)
+    out = plan.back_out(checker, touching.q)
+    assert len(out) >= 2 and not checker.in_collision(out[-1]) and checker.in_collision_batch(out[:-1]).all()
+    drawn = [kin.fk(q)[:3, 3] - T[:3, 3] for q in out]
+    along = [d @ T[:3, 2] for d in drawn]
+    assert np.all(np.diff(along) < 0) and -along[-1] <= plan.BACK_OUT + 1e-6  # back along the approach, bounded
+    assert max(np.linalg.norm(d - a * T[:3, 2]) for d, a in zip(drawn, along, strict=True)) < 1e-3  # on the axis
+    # a box that swallows the hand: no way back out of it, refused with the reason
+    checker.remove("object")
+    checker.add_box("object", [0.25, 0.25, 0.25], slab(-0.15))
+    with pytest.raises(PlanningError, match=r"start configuration is in collision \(.*object"):
+        plan_joint_path(checker, touching.q, home)
+
+
 def test_bad_inputs_are_refused(platform):
     checker, _, q0, q1 = _scene(platform)
     out = q1.copy()

@@ -410,10 +410,11 @@ class Lift(MotionLeaf):
 
 @register("VerifyGrasp")
 class VerifyGrasp(SkillLeaf):
-    """Is the object in the hand? Two witnesses: the fingers stopped short of the synergy's closing target (something
-    is between them), and the camera: the object seen where it would be had it moved with the hand since the fingers
-    closed, and no longer seen where it rested. Vision decides when it is conclusive (a handle hooked by closed
-    fingers, a slip with the fingers still blocked); the fingers decide otherwise (the hand hides the object)."""
+    """Is the object in the hand? The fingers stopped short of the synergy's closing target (something is between
+    them), and the camera: the object seen where it would be had it moved with the hand since the fingers closed, and
+    no longer seen where it rested. Vision decides when it is conclusive (a handle hooked by closed fingers, a slip
+    with the fingers still blocked); the fingers decide otherwise (the hand hides the object), unless they closed
+    fully on an object gone from where it rested that is seen hanging at the hand: hooked, it swung or slid."""
 
     inputs: ClassVar = {
         "plan": Port(GRASP_PLAN, required=True),
@@ -423,29 +424,59 @@ class VerifyGrasp(SkillLeaf):
     }
 
     def work(self, progress, cancelled):
-        from qdgrasp.skills.grasp.holding import finger_shortfall, judge_hold
+        from qdgrasp.skills.grasp.holding import GONE, finger_shortfall, judge_hold
 
         plan: GraspPlan = self.read("plan")
         state = self.ctx.driver.read_state()
         shortfall = finger_shortfall(self.ctx.platform, plan.synergy, state.gripper)
-        looks = self.ctx.live_camera and self.has("pose") and self.has("object")
-        held, why = judge_hold(shortfall, self.read("margin"), self._seen(plan, state.q) if looks else None)
+        margin = self.read("margin")
+        seen = hanging = None
+        if self.ctx.live_camera and self.has("pose") and self.has("object"):
+            with self.ctx.lock:
+                frame = self.ctx.camera.read()
+            tcp = self.ctx.platform.kinematics().fk(state.q)
+            seen = self._seen(plan, tcp, frame)
+            if shortfall < margin and seen[1] < GONE:
+                hanging = self._hanging(frame, tcp)
+        held, why = judge_hold(shortfall, margin, seen, hanging)
         if not held:
             raise Failure("grasp_failed", why)
         progress(why)
 
-    def _seen(self, plan: GraspPlan, q_now: np.ndarray) -> tuple[float, float]:
+    def _seen(self, plan: GraspPlan, tcp: np.ndarray, frame) -> tuple[float, float]:
         """Depth agreement of the object moved with the hand, and left where it was."""
         from qdgrasp.perception.names import resolve_name
         from qdgrasp.perception.track import Tracker
         from qdgrasp.skills.grasp.holding import moved_with_hand
 
         T_was = np.asarray(self.read("pose"))
-        T_moved = moved_with_hand(T_was, _grasp_tcp(self.ctx, plan), self.ctx.platform.kinematics().fk(q_now))
-        with self.ctx.lock:
-            frame = self.ctx.camera.read()
+        T_moved = moved_with_hand(T_was, _grasp_tcp(self.ctx, plan), tcp)
         name = resolve_name(self.read("object"))
         return tuple(Tracker(name, T, None).update(frame).score for T in (T_moved, T_was))
+
+    def _hanging(self, frame, tcp: np.ndarray) -> bool:
+        """Whether the object hangs at the hand in ``frame``: a region off the table (its lowest point ``RESTING``
+        above it or more), its centre within ``AT_HAND`` of the TCP, of the object's hue (``CHROMA_TOLERANCE``).
+        The hand's own fingers make such regions too, grey: an object whose own colour is near grey has no such
+        witness (a robot self-filter, masking the robot's links out of the frame, would give it one)."""
+        from qdgrasp.objects.catalogue import load_object
+        from qdgrasp.perception.names import resolve_name
+        from qdgrasp.perception.presence import CHROMA_TOLERANCE, chroma_distance
+        from qdgrasp.skills.grasp.holding import AT_HAND, RESTING
+
+        own = load_object(resolve_name(self.read("object"))).rgba[:3]
+        if chroma_distance(own, (1.0, 1.0, 1.0)) < 2 * CHROMA_TOLERANCE:
+            return False
+        try:
+            det = self.ctx.detector.detect(frame, self.read("object"))
+        except PerceptionError:
+            return False
+        return any(
+            chroma_distance(seg.colour, own) < CHROMA_TOLERANCE
+            and det.table.height(seg.points).min() >= RESTING
+            and np.linalg.norm(seg.centroid - tcp[:3, 3]) < AT_HAND
+            for seg, _ in det.candidates
+        )
 
 
 @register("ReturnHome")

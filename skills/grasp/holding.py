@@ -8,6 +8,9 @@ from collections.abc import Sequence
 import numpy as np
 
 SEEN = 0.35  # depth agreement from which the camera's verdict on a grasp counts
+GONE = 0.15  # depth agreement below which the object is not where it rested
+RESTING = 0.03  # m: a region whose lowest point is closer to the table rests on it
+AT_HAND = 0.15  # m: how far from the TCP the centre of an object in the hand may be
 SET_DOWN = 0.005  # m above the resting height the object is released at: set it down, do not press it in
 
 
@@ -27,19 +30,26 @@ def moved_with_hand(T_W_O: np.ndarray, T_tcp_grasp: np.ndarray, T_tcp_now: np.nd
     return T_tcp_now @ np.linalg.inv(T_tcp_grasp) @ np.asarray(T_W_O, float)
 
 
-def judge_hold(shortfall: float, margin: float, seen: tuple[float, float] | None) -> tuple[bool, str]:
-    """(held, why) from the two witnesses: the fingers (blocked by at least ``margin`` of their range) and, when
-    there is a look (``seen``: depth agreement of the object moved with the hand, and left where it rested), the
-    camera, which decides when it is conclusive (either agreement reaches ``SEEN``)."""
+def judge_hold(
+    shortfall: float, margin: float, seen: tuple[float, float] | None, hanging: bool | None = None
+) -> tuple[bool, str]:
+    """(held, why) from three witnesses: the fingers (blocked by at least ``margin`` of their range); when there is
+    a look (``seen``: depth agreement of the object moved with the hand, and left where it rested), the camera, which
+    decides when it is conclusive (either agreement reaches ``SEEN``); and, for fingers closed fully on an object
+    gone from where it rested (a handle hooked, the object swung or slid in the hand), whether a region of its
+    colour hangs off the table at the hand (``hanging``: None when nobody looked)."""
     if seen is not None:
-        in_hand, on_table = seen
-        if in_hand >= SEEN or on_table >= SEEN:
-            if in_hand > on_table:
+        in_hand, left = seen
+        if in_hand >= SEEN or left >= SEEN:
+            if in_hand > left:
                 return True, f"holding: seen moving with the hand (agreement {in_hand:.2f})"
-            return False, f"the object is still where it was (agreement {on_table:.2f})"
+            return False, f"the object is still where it was (agreement {left:.2f})"
+    look = f"; the camera inconclusive (in the hand {seen[0]:.2f}, left {seen[1]:.2f})" if seen else ""
     if shortfall < margin:
-        return False, "the fingers closed on nothing: the object slipped or was missed"
-    return True, f"holding (fingers stopped {shortfall:.0%} of their range short)"
+        if hanging:
+            return True, f"holding: the fingers closed fully, and a region of its colour hangs at the hand{look}"
+        return False, f"the fingers closed on nothing: the object slipped or was missed{look}"
+    return True, f"holding (fingers stopped {shortfall:.0%} of their range short{look})"
 
 
 def place_pose(T_W_O: np.ndarray, place: Sequence[float]) -> np.ndarray:

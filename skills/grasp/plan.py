@@ -36,6 +36,11 @@ GRID_STEP = 0.005  # rad: largest joint step between two toppra gridpoints (0.02
 MARGIN = 0.99  # toppra holds the limits at its gridpoints only: aim a little below them for the samples between
 
 
+BACK_OUT = 0.08  # m: how far the hand may draw back along its approach axis out of a contact it stopped in
+BACK_OUT_STEP = 0.005  # m between the back-out's poses
+BACK_OUT_JUMP = 0.2  # rad: the most a joint may move between two of them
+
+
 class PlanningError(QDGraspError):
     """No collision-free path, or no timing within the limits; the message says which and why."""
 
@@ -102,19 +107,55 @@ def plan_joint_path(
     """
     if planner not in PLANNERS:
         raise PlanningError(f"unknown planner '{planner}'; available: {sorted(PLANNERS)}")
-    q0 = _endpoint(checker, q_start, "start")
+    prefix = back_out(checker, q_start, step)  # the hand stopped against the object: out of the contact first
+    q0 = _endpoint(checker, prefix[-1], "start")
     q1 = _endpoint(checker, q_goal, "goal")
     if find_collision(checker, np.stack([q0, q1]), step) is None:
-        return np.stack([q0, q1])
+        return np.vstack([prefix[:-1], [q0, q1]])
     for attempt in range(2):
         path = _ompl_path(checker, q0, q1, time_limit, seed + attempt, planner, step / 2**attempt)
         bad = find_collision(checker, path, step)
         if bad is None:
-            return path
+            return np.vstack([prefix[:-1], path])
     raise PlanningError(
         f"{checker.platform.name}: the {planner} path collides on the dense re-check twice "
         f"({checker.check(bad).reason}); try a smaller step (was {step} rad)"
     )
+
+
+def back_out(checker: CollisionChecker, q: np.ndarray, step: float = DENSE_STEP) -> np.ndarray:
+    """A joint path (K, n) from ``q`` out of a contact of the hand alone with an object (not the table): the TCP
+    drawn back along its own z axis, the way a grasp comes in, at most ``BACK_OUT``, the rest of the robot clear of
+    everything on the way (joints at most ``step`` apart between checks). A robot stopped against the object it
+    reached for can plan from there again. ``q[None]`` when there is no such contact, or no way out of it."""
+    q = np.asarray(q, dtype=float)
+    if q.shape != (checker.platform.n_arm,) or not np.all(np.isfinite(q)):
+        return q[None]
+    report = checker.check(q)
+    hand = checker.gripper_links()
+    touched = {body for _, body in report.environment_pairs}
+    only_hand = all(link in hand for link, _ in report.environment_pairs)
+    if not touched or report.self_pairs or "table" in touched or not only_hand:
+        return q[None]
+    kin = checker.platform.kinematics()
+    T0 = kin.fk(q)
+    path = [q]
+    for body in touched:
+        checker.allow_contact(body, hand)
+    try:  # the way back, the hand allowed to touch what it touches now
+        for d in np.arange(1, round(BACK_OUT / BACK_OUT_STEP) + 1) * BACK_OUT_STEP:
+            back = T0.copy()
+            back[:3, 3] -= d * T0[:3, 2]
+            res = kin.ik(back, path[-1], restarts=0)
+            jump = np.abs(res.q - path[-1]).max() > BACK_OUT_JUMP  # another IK branch: not a small move back
+            if not res.success or jump or find_collision(checker, np.stack([path[-1], res.q]), step) is not None:
+                break
+            path.append(res.q)
+    finally:
+        for body in touched:
+            checker.allow_contact(body, hand, allowed=False)
+    free = np.flatnonzero(~checker.in_collision_batch(np.array(path)))
+    return np.array(path[: free[0] + 1]) if len(free) else q[None]
 
 
 def _endpoint(checker: CollisionChecker, q: np.ndarray, what: str) -> np.ndarray:

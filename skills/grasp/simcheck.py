@@ -185,7 +185,7 @@ class SimCheck(SkillLeaf):
         "repertoire": Port(Repertoire, required=True),
         "candidates": Port(Candidates, required=True),
         "mode": Port(str, default="auto", doc="auto | on | off"),
-        "top": Port(int, default=3, doc="candidates replayed, best first"),
+        "top": Port(int, default=5, doc="candidates replayed, best first, until one grasps"),
         "tolerance": Port(str, default="0,0", doc="MM,DEG: must also grasp the object this far off (0,0: off)"),
     }
     outputs: ClassVar = {"checked": Port(Candidates, required=True)}
