@@ -129,9 +129,9 @@ def back_out(checker: CollisionChecker, q: np.ndarray, step: float = DENSE_STEP)
     everything on the way (joints at most ``step`` apart between checks). A robot stopped against the object it
     reached for can plan from there again. ``q[None]`` when there is no such contact, or no way out of it."""
     q = np.asarray(q, dtype=float)
-    if q.shape != (checker.platform.n_arm,) or not np.all(np.isfinite(q)):
-        return q[None]
-    report = checker.check(q)
+    if q.shape != (checker.platform.n_arm,) or not np.all(np.isfinite(q)) or not checker.in_collision(q):
+        return q[None]  # the usual start: free (or malformed: _endpoint says why), one cheap check
+    report = checker.check(q)  # every pair, named: only for a start in collision
     hand = checker.gripper_links()
     touched = {body for _, body in report.environment_pairs}
     only_hand = all(link in hand for link, _ in report.environment_pairs)
