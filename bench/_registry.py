@@ -586,6 +586,38 @@ def _splice(d: dict) -> list[Measure]:
     ]
 
 
+def _self_filter(d: dict) -> list[Measure]:
+    out: list[Measure] = []
+    for r in d["results"]:
+        s, plat = r["summary"], r["platform"]
+        out += [
+            (
+                f"{plat} mask per 640x480 frame, median (vs detect)",
+                "ms",
+                s["mask_ms_median"],
+                s["detect_ms_median"],
+                "time",
+            ),
+            (f"{plat} robot pixels marked", "%", 100 * (1 - s["0mm"]["robot_missed_share"]), None, "accuracy"),
+            (
+                f"{plat} robot pixels marked, camera 10 mm off",
+                "%",
+                100 * (1 - s["10mm"]["robot_missed_share"]),
+                None,
+                "accuracy",
+            ),
+            (f"{plat} object pixels marked", "%", 100 * s["0mm"]["objects_marked_share"], None, "accuracy_lower"),
+            (
+                f"{plat} empty table: objects detected on the robot (vs unmarked)",
+                "",
+                s["empty_table_false_detections"]["marked"],
+                s["empty_table_false_detections"]["unmarked"],
+                "accuracy_lower",
+            ),
+        ]
+    return out
+
+
 BENCHES = [
     Bench(
         "ik",
@@ -830,6 +862,15 @@ BENCHES = [
         ["--seconds", "2", "--phases", "2"],
         "the same tree without the monitor",
         _monitor,
+    ),
+    Bench(
+        "self_filter",
+        "Robot self-filter",
+        ["bench/self_filter.py", "--out", "{out}"],
+        ["--configurations", "20"],
+        ["--configurations", "3"],
+        "the detector on the same frame",
+        _self_filter,
     ),
 ]
 

@@ -108,11 +108,11 @@ def segment_regions(
     merge_distance: float = 0.015,
     cloud: np.ndarray | None = None,
 ) -> tuple[list[Segment], list[list[Segment]]]:
-    """Connected regions standing above ``table``, split where depth jumps, then regions closer than
-    ``merge_distance`` in 3-D joined again (a mug's rim and its inside are one object), largest first; and, for each
-    region made of several such parts, the parts: two objects that touch are one region, and the right object is
-    then a part or a union of parts. ``cloud``: the frame's ``world_image``, when the caller has checked and
-    back-projected the frame already."""
+    """Connected regions standing above ``table`` (the robot's pixels, ``Frame.robot``, left out), split where depth
+    jumps, then regions closer than ``merge_distance`` in 3-D joined again (a mug's rim and its inside are one
+    object), largest first; and, for each region made of several such parts, the parts: two objects that touch are
+    one region, and the right object is then a part or a union of parts. ``cloud``: the frame's ``world_image``, when
+    the caller has checked and back-projected the frame already."""
     if cloud is None:
         cloud = world_image(frame.check())
     H, W = frame.shape
@@ -123,6 +123,8 @@ def segment_regions(
     height[v, u] = table.height(cloud[v, u])
     sigma = np.where(valid, depth_sigma(np.nan_to_num(z)), 0.0)
     above = valid & (height > np.maximum(min_height, 3 * sigma))
+    if frame.robot is not None:  # the robot's own pixels (a self-filter's marks) are no object
+        above &= ~np.asarray(frame.robot, bool)
     pieces = _components(above, np.where(valid, z, 0.0), depth_edge + 3 * sigma)
     labels = _merge_close(pieces, cloud, merge_distance, min_pixels=10)
     rgb = frame.rgb.astype(float) / 255.0 if frame.rgb is not None else None

@@ -24,7 +24,8 @@ class Frame:
     (for a wrist camera: its pose at capture), ``stamp`` the capture time (s; see ``FrameSource`` for the clock).
 
     ``segmentation`` (per-pixel body ids) exists only for simulated frames; perception never reads it, tests and
-    benchmarks use it as ground truth.
+    benchmarks use it as ground truth. ``robot`` (H,W bool): the pixels that show the robot itself, marked by a
+    self-filter (``qdgrasp.perception.self_filter``) from the joint state; None where nobody marked them.
     """
 
     rgb: np.ndarray
@@ -33,6 +34,7 @@ class Frame:
     T_W_C: np.ndarray
     stamp: float = 0.0
     segmentation: np.ndarray | None = None
+    robot: np.ndarray | None = None
 
     @property
     def T_C_W(self) -> np.ndarray:
@@ -54,7 +56,8 @@ class Frame:
         if k == 1:
             return self
         seg = None if self.segmentation is None else self.segmentation[::k, ::k]
-        return Frame(self.rgb[::k, ::k], self.depth[::k, ::k], K, self.T_W_C, self.stamp, seg)
+        robot = None if self.robot is None else self.robot[::k, ::k]
+        return Frame(self.rgb[::k, ::k], self.depth[::k, ::k], K, self.T_W_C, self.stamp, seg, robot)
 
     def check(self) -> Frame:
         """Raise a PerceptionError naming what is wrong with the frame; return it unchanged when it is usable."""
@@ -65,6 +68,8 @@ class Frame:
             raise PerceptionError(f"depth must be float metres (NaN for no reading); found dtype {d.dtype}")
         if self.rgb is not None and np.asarray(self.rgb).shape[:2] != d.shape:
             raise PerceptionError(f"rgb {np.asarray(self.rgb).shape} and depth {d.shape} differ in size")
+        if self.robot is not None and np.shape(self.robot) != d.shape:
+            raise PerceptionError(f"the robot mask {np.shape(self.robot)} and depth {d.shape} differ in size")
         K = np.asarray(self.K, float)
         if K.shape != (3, 3) or not np.all(np.isfinite(K)) or K[0, 0] <= 0 or K[1, 1] <= 0:
             raise PerceptionError(f"intrinsics K must be a 3x3 matrix with positive focal lengths; found {K.tolist()}")

@@ -274,6 +274,13 @@ class CollisionChecker:
         full[:, self._arm_idx] = Q
         return full
 
+    def robot_placements(self, q: np.ndarray) -> np.ndarray:
+        """World poses (n_robot_geoms, 4, 4) of the robot's own geometries at ``q``, the gripper as last set: where
+        each link is, for whoever must know it beyond a yes/no (``perception.self_filter``)."""
+        pin.updateGeometryPlacements(self.model, self.data, self.geom, self.gdata, self._full_q(q))
+        T_W_B = self.platform.T_W_B
+        return np.stack([T_W_B @ self.gdata.oMg[k].homogeneous for k in range(self.n_robot_geoms)])
+
     def check(self, q: np.ndarray) -> CollisionReport:
         """Every colliding pair, named by link (robot) or body name (environment); a pair switched off
         (``allow_contact``) is not tested, and its result left from an earlier query is not read."""

@@ -10,12 +10,14 @@ from __future__ import annotations
 
 import threading
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
 from qdgrasp.perception.detect import Detector, GeometricDetector
+from qdgrasp.perception.self_filter import RobotSelfFilter
 from qdgrasp.platforms import Platform
-from qdgrasp.platforms.camera import FrameSource
+from qdgrasp.platforms.camera import Frame, FrameSource
 from qdgrasp.platforms.driver import Driver
 
 
@@ -32,6 +34,21 @@ class SkillContext:
     live_camera: bool = True  # False when the camera shows a copy of the scene that the robot's motion does not change
     lock: threading.Lock = field(default_factory=threading.Lock)  # one robot motion or camera read at a time
     cache: dict[str, Any] = field(default_factory=dict)  # a skill's per-mission data, keyed by the skill
+
+    @cached_property
+    def self_filter(self) -> RobotSelfFilter:
+        return RobotSelfFilter(self.platform)
+
+    def read_frame(self) -> Frame:
+        """A camera frame for segmentation: the robot's own pixels marked (``Frame.robot``) from the joint state read
+        with it, so no link is taken for an object; unmarked when the camera is not live (a recording shows the robot
+        as it was). A driver that gives no state raises its DriverError: no frame is marked from a guess."""
+        with self.lock:
+            frame = self.camera.read()
+            if not self.live_camera:
+                return frame
+            state = self.driver.read_state()
+        return self.self_filter.apply(frame, state)
 
     def save(self, name: str) -> Path | None:
         """A path for an artefact, or None when the mission keeps none."""

@@ -14,6 +14,7 @@ import numpy as np
 import py_trees
 import pytest
 from py_trees.common import Status
+from scipy.spatial.transform import Rotation
 
 from qdgrasp.objects import load_object, rest_pose
 from qdgrasp.platforms import available, load_platform
@@ -145,6 +146,29 @@ def test_detect_fails_not_found_on_an_empty_table_and_unknown_object_on_a_bad_na
     assert status == Status.FAILURE and failure_code(leaf) == "not_found"
     status, _, leaf = run(b.Detect, bench.ctx, {"object": "teapot of dreams"}, ("detection", "frame"))
     assert status == Status.FAILURE and failure_code(leaf) == "unknown_object"
+
+
+def test_detect_takes_no_link_of_the_robot_for_an_object(bench):
+    """Unmarked, an empty table's frame shows the FR3's base as 'a power drill' (size fit 0.64) and 'a bowl', the
+    SIH hand at home as 'a power drill': Detect reads frames with the robot's pixels marked from the joint state."""
+    bench.camera.show("empty")
+    for name in ("power_drill", "bowl", "mug", "tomato_soup_can", "pudding_box"):
+        status, _, leaf = run(b.Detect, bench.ctx, {"object": name}, ("detection", "frame"))
+        assert status == Status.FAILURE and failure_code(leaf) == "not_found", f"{name} found on an empty table"
+    bench.camera.show("mug")
+    _, out, _ = run(b.Detect, bench.ctx, {"object": "mug"}, ("detection", "frame"))
+    assert out["frame"].robot is not None and out["frame"].robot.any(), "the frame Detect passes on is marked"
+    assert not (out["frame"].robot & out["detection"].best.mask).any()
+
+
+def test_frames_are_marked_from_a_live_camera_and_a_driver_that_answers(bench):
+    bench.camera.show("mug")
+    assert bench.ctx.read_frame().robot.any()
+    recorded = dataclasses.replace(bench.ctx, live_camera=False)  # a recording shows the robot as it was
+    assert recorded.read_frame().robot is None
+    dead = dataclasses.replace(bench.ctx, driver=SimDriver(bench.platform, world=bench.world))  # never connected
+    status, _, leaf = run(b.Detect, dead, {"object": "mug"}, ("detection", "frame"))
+    assert status == Status.FAILURE and failure_code(leaf) == "driver_fault"
 
 
 def test_estimate_pose_locates_the_mug_and_carries_the_detections_table(bench):
@@ -335,11 +359,23 @@ def test_verify_grasp_fails_when_the_fingers_closed_on_nothing(bench):
     assert "closed on nothing" in leaf.feedback_message
 
 
-@pytest.mark.parametrize("where", ["hanging in the hand", "pushed along the table", "knocked off", "still there"])
+WHERE = [
+    "hanging in the hand",
+    "hanging on its side",
+    "pushed along the table",
+    "knocked off",
+    "still there",
+    "standing on a box under the hand",
+]
+
+
+@pytest.mark.parametrize("where", WHERE)
 def test_verify_grasp_with_the_fingers_closed_looks_for_the_mug_at_the_hand(bench, where):
     # Fingers closed fully (in free air, 25 cm above the mug) and the mug not where it rested: held only where the
-    # live camera sees it hanging at the hand (a handle hooked, the mug slid in the hand); pushed along the table,
-    # knocked off it (out of view: no evidence of a grasp) or left where it was, it is not.
+    # live camera sees it hanging at the hand (a handle hooked, the mug slid in the hand; on its side, a region whose
+    # size fits no mug resting on a table); pushed along the table, knocked off it (out of view: no evidence of a
+    # grasp) or left where it was, it is not; nor standing on a box under the hand (off the table, of its hue, at
+    # the hand, but not hanging).
     home(bench)
     p, kin = bench.platform, bench.platform.kinematics()
     cands = _candidates(bench, keep=2)
@@ -354,18 +390,29 @@ def test_verify_grasp_with_the_fingers_closed_looks_for_the_mug_at_the_hand(benc
     ctx = dataclasses.replace(bench.ctx, camera=camera, live_camera=True)
     assert run(b.CloseGripper, ctx, {"plan": out["plan"]})[0] == Status.SUCCESS
     T = bench.T_W_O.copy()
+    if where == "hanging on its side":
+        T[:3, :3] = Rotation.from_euler("x", 80, degrees=True).as_matrix() @ T[:3, :3]
     T[:3, 3] = {
         "hanging in the hand": lifted[:3, 3] - [0, 0, 0.12],
+        "hanging on its side": lifted[:3, 3] - [0, 0, 0.09],
         "pushed along the table": T[:3, 3] + [0.06, -0.05, 0],
         "knocked off": T[:3, 3] + [0, 3.0, -1.0],
         "still there": T[:3, 3],
+        "standing on a box under the hand": T[:3, 3] + [0.0, 0.03, 0.0],
     }[where]
+    if where.startswith("standing on a box"):  # the box on its end, the mug on top: its centre 8-10 cm from the TCP
+        box = load_object("pudding_box")
+        T_box = rest_pose(box, xy=tuple(T[:2, 3]), yaw=0.0, face=2)
+        T[2, 3] += (box.mesh.vertices @ T_box[:3, :3].T + T_box[:3, 3])[:, 2].max() + 0.001
+        bench.world.add_object("pudding_box", T_box, key="support")
     try:
         bench.world.set_object_pose("mug", T)  # nothing steps the world while VerifyGrasp looks
         status, _, leaf = run(b.VerifyGrasp, ctx, {"plan": out["plan"], "pose": bench.T_W_O, "object": "mug"})
     finally:
         bench.world.set_object_pose("mug", bench.T_W_O)
-    assert (status == Status.SUCCESS) == (where == "hanging in the hand"), leaf.feedback_message
+        if "support" in bench.world.objects:
+            bench.world.remove_object("support")
+    assert (status == Status.SUCCESS) == where.startswith("hanging"), leaf.feedback_message
 
 
 def test_close_gripper_closes_the_named_synergy_and_needs_one(bench):

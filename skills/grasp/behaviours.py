@@ -135,8 +135,7 @@ class Detect(SkillLeaf):
     def work(self, progress, cancelled):
         from qdgrasp.perception.names import AmbiguousNameError
 
-        with self.ctx.lock:
-            frame = self.ctx.camera.read()
+        frame = self.ctx.read_frame()
         try:
             det = self.ctx.detector.detect(frame, self.read("object"))
         except AmbiguousNameError as exc:
@@ -432,8 +431,7 @@ class VerifyGrasp(SkillLeaf):
         margin = self.read("margin")
         seen = hanging = None
         if self.ctx.live_camera and self.has("pose") and self.has("object"):
-            with self.ctx.lock:
-                frame = self.ctx.camera.read()
+            frame = self.ctx.read_frame()
             tcp = self.ctx.platform.kinematics().fk(state.q)
             seen = self._seen(plan, tcp, frame)
             if shortfall < margin and seen[1] < GONE:
@@ -455,28 +453,27 @@ class VerifyGrasp(SkillLeaf):
         return tuple(Tracker(name, T, None).update(frame).score for T in (T_moved, T_was))
 
     def _hanging(self, frame, tcp: np.ndarray) -> bool:
-        """Whether the object hangs at the hand in ``frame``: a region off the table (its lowest point ``RESTING``
-        above it or more), its centre within ``AT_HAND`` of the TCP, of the object's hue (``CHROMA_TOLERANCE``).
-        The hand's own fingers make such regions too, grey: an object whose own colour is near grey has no such
-        witness (a robot self-filter, masking the robot's links out of the frame, would give it one)."""
+        """Whether the object is seen hanging at the hand in ``frame`` (``holding.hanging_region``). Any region above
+        the table counts, not only the detector's candidates: those must fit the object resting on the table, which a
+        mug hanging by its handle does not (its top 30 cm up). The frame's robot pixels are marked
+        (``SkillContext.read_frame``), so the fingers make no region; the hue stays a second guard, for what a mask
+        misses on a real robot (a calibration error leaves slivers of grey fingers at the TCP): an object whose own
+        colour is near grey has no such witness."""
         from qdgrasp.objects.catalogue import load_object
         from qdgrasp.perception.names import resolve_name
         from qdgrasp.perception.presence import CHROMA_TOLERANCE, chroma_distance
-        from qdgrasp.skills.grasp.holding import AT_HAND, RESTING
+        from qdgrasp.perception.segment import fit_table, segment_regions
+        from qdgrasp.skills.grasp.holding import hanging_region
 
-        own = load_object(resolve_name(self.read("object"))).rgba[:3]
-        if chroma_distance(own, (1.0, 1.0, 1.0)) < 2 * CHROMA_TOLERANCE:
+        model = load_object(resolve_name(self.read("object")))
+        if chroma_distance(model.rgba[:3], (1.0, 1.0, 1.0)) < 2 * CHROMA_TOLERANCE:
             return False
         try:
-            det = self.ctx.detector.detect(frame, self.read("object"))
+            table = fit_table(frame)
+            regions, _ = segment_regions(frame, table)
         except PerceptionError:
             return False
-        return any(
-            chroma_distance(seg.colour, own) < CHROMA_TOLERANCE
-            and det.table.height(seg.points).min() >= RESTING
-            and np.linalg.norm(seg.centroid - tcp[:3, 3]) < AT_HAND
-            for seg, _ in det.candidates
-        )
+        return hanging_region(regions, table, tcp, model.rgba[:3], float(np.max(model.extents)))
 
 
 @register("ReturnHome")

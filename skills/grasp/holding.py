@@ -52,6 +52,35 @@ def judge_hold(
     return True, f"holding (fingers stopped {shortfall:.0%} of their range short{look})"
 
 
+def hanging_region(regions, table, tcp: np.ndarray, colour, tallest: float) -> bool:
+    """Whether one of ``regions`` (segments above ``table``, the robot's pixels left out) is an object of ``colour``
+    hanging at the hand: its lowest point ``RESTING`` above the table or more; its top higher than the object can
+    stand (``tallest``, its largest extent, + ``RESTING``: a resting object whose lower part is hidden does not
+    count); its centre within ``AT_HAND`` of the TCP; of the colour's hue (``CHROMA_TOLERANCE``); and nothing under
+    it (no other region within its footprint whose top meets its lowest point: it does not stand on something)."""
+    from qdgrasp.perception.presence import CHROMA_TOLERANCE, chroma_distance
+
+    def footprint(seg) -> tuple[np.ndarray, np.ndarray]:
+        xy = seg.points[:, :2]
+        return xy.min(axis=0) - 0.01, xy.max(axis=0) + 0.01
+
+    def supports(other, seg, low: float) -> bool:
+        (a0, a1), (b0, b1) = footprint(seg), footprint(other)
+        return bool(np.all(a0 <= b1) and np.all(b0 <= a1) and abs(other.height - low) <= RESTING)
+
+    for seg in regions:
+        low = float(table.height(seg.points).min())
+        if (
+            chroma_distance(seg.colour, colour) < CHROMA_TOLERANCE
+            and low >= RESTING
+            and seg.height >= tallest + RESTING
+            and np.linalg.norm(seg.centroid - tcp[:3, 3]) < AT_HAND
+            and not any(supports(other, seg, low) for other in regions if other is not seg)
+        ):
+            return True
+    return False
+
+
 def place_pose(T_W_O: np.ndarray, place: Sequence[float]) -> np.ndarray:
     """The object's pose set down at ``place`` = [x, y] or [x, y, yaw] (yaw turns it about the world z axis from
     how it was grasped): the height and tilt it had on the table, ``SET_DOWN`` higher."""
