@@ -10,6 +10,7 @@ import numpy as np
 SEEN = 0.35  # depth agreement from which the camera's verdict on a grasp counts
 GONE = 0.15  # depth agreement below which the object is not where it rested
 RESTING = 0.03  # m: a region whose lowest point is closer to the table rests on it
+ABOVE_TOP = 0.01  # m: a region topping the object's largest extent by this (noise) stands on nothing of its own
 AT_HAND = 0.15  # m: how far from the TCP the centre of an object in the hand may be
 SET_DOWN = 0.005  # m above the resting height the object is released at: set it down, do not press it in
 
@@ -55,7 +56,7 @@ def judge_hold(
 def hanging_region(regions, table, tcp: np.ndarray, colour, tallest: float) -> bool:
     """Whether one of ``regions`` (segments above ``table``, the robot's pixels left out) is an object of ``colour``
     hanging at the hand: its lowest point ``RESTING`` above the table or more; its top higher than the object can
-    stand (``tallest``, its largest extent, + ``RESTING``: a resting object whose lower part is hidden does not
+    stand (``tallest``, its largest extent, + ``ABOVE_TOP``: a resting object whose lower part is hidden does not
     count); its centre within ``AT_HAND`` of the TCP; of the colour's hue (``CHROMA_TOLERANCE``); and nothing under
     it (no other region within its footprint whose top meets its lowest point: it does not stand on something)."""
     from qdgrasp.perception.presence import CHROMA_TOLERANCE, chroma_distance
@@ -73,7 +74,7 @@ def hanging_region(regions, table, tcp: np.ndarray, colour, tallest: float) -> b
         if (
             chroma_distance(seg.colour, colour) < CHROMA_TOLERANCE
             and low >= RESTING
-            and seg.height >= tallest + RESTING
+            and seg.height >= tallest + ABOVE_TOP
             and np.linalg.norm(seg.centroid - tcp[:3, 3]) < AT_HAND
             and not any(supports(other, seg, low) for other in regions if other is not seg)
         ):
