@@ -413,7 +413,7 @@ class VerifyGrasp(SkillLeaf):
     them), and the camera: the object seen where it would be had it moved with the hand since the fingers closed, and
     no longer seen where it rested. Vision decides when it is conclusive (a handle hooked by closed fingers, a slip
     with the fingers still blocked); the fingers decide otherwise (the hand hides the object), unless they closed
-    fully on an object gone from where it rested that is seen hanging at the hand: hooked, it swung or slid."""
+    fully and the object is seen hanging at the hand: hooked, it swung or slid."""
 
     inputs: ClassVar = {
         "plan": Port(GRASP_PLAN, required=True),
@@ -423,7 +423,7 @@ class VerifyGrasp(SkillLeaf):
     }
 
     def work(self, progress, cancelled):
-        from qdgrasp.skills.grasp.holding import GONE, finger_shortfall, judge_hold
+        from qdgrasp.skills.grasp.holding import SEEN, finger_shortfall, judge_hold
 
         plan: GraspPlan = self.read("plan")
         state = self.ctx.driver.read_state()
@@ -434,7 +434,7 @@ class VerifyGrasp(SkillLeaf):
             frame = self.ctx.read_frame()
             tcp = self.ctx.platform.kinematics().fk(state.q)
             seen = self._seen(plan, tcp, frame)
-            if shortfall < margin and seen[1] < GONE:
+            if shortfall < margin and max(seen) < SEEN:  # closed fully, the camera inconclusive: hanging?
                 hanging = self._hanging(frame, tcp)
         held, why = judge_hold(shortfall, margin, seen, hanging)
         if not held:

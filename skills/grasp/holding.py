@@ -8,7 +8,6 @@ from collections.abc import Sequence
 import numpy as np
 
 SEEN = 0.35  # depth agreement from which the camera's verdict on a grasp counts
-GONE = 0.15  # depth agreement below which the object is not where it rested
 RESTING = 0.03  # m: a region whose lowest point is closer to the table rests on it
 ABOVE_TOP = 0.01  # m: a region topping the object's largest extent by this (noise) stands on nothing of its own
 AT_HAND = 0.15  # m: how far from the TCP the centre of an object in the hand may be
@@ -36,9 +35,9 @@ def judge_hold(
 ) -> tuple[bool, str]:
     """(held, why) from three witnesses: the fingers (blocked by at least ``margin`` of their range); when there is
     a look (``seen``: depth agreement of the object moved with the hand, and left where it rested), the camera, which
-    decides when it is conclusive (either agreement reaches ``SEEN``); and, for fingers closed fully on an object
-    gone from where it rested (a handle hooked, the object swung or slid in the hand), whether a region of its
-    colour hangs off the table at the hand (``hanging``: None when nobody looked)."""
+    decides when it is conclusive (either agreement reaches ``SEEN``); and, for fingers closed fully with the camera
+    inconclusive (a handle hooked, the object swung or slid in the hand), whether a region of its colour hangs off
+    the table at the hand (``hanging``: None when nobody looked)."""
     if seen is not None:
         in_hand, left = seen
         if in_hand >= SEEN or left >= SEEN:
