@@ -57,16 +57,18 @@ def hanging_region(regions, table, tcp: np.ndarray, colour, tallest: float) -> b
     hanging at the hand: its lowest point ``RESTING`` above the table or more; its top higher than the object can
     stand (``tallest``, its largest extent, + ``ABOVE_TOP``: a resting object whose lower part is hidden does not
     count); its centre within ``AT_HAND`` of the TCP; of the colour's hue (``CHROMA_TOLERANCE``); and nothing under
-    it (no other region within its footprint whose top meets its lowest point: it does not stand on something)."""
+    it (no other region within its footprint whose top meets its lowest point and which reaches further down: it
+    does not stand on something; another piece of the same hanging object does not reach below it)."""
     from qdgrasp.perception.presence import CHROMA_TOLERANCE, chroma_distance
 
     def footprint(seg) -> tuple[np.ndarray, np.ndarray]:
         xy = seg.points[:, :2]
         return xy.min(axis=0) - 0.01, xy.max(axis=0) + 0.01
 
-    def supports(other, seg, low: float) -> bool:
+    def supports(other, seg, low: float) -> bool:  # its top meets the region's bottom, and it reaches further down
         (a0, a1), (b0, b1) = footprint(seg), footprint(other)
-        return bool(np.all(a0 <= b1) and np.all(b0 <= a1) and abs(other.height - low) <= RESTING)
+        under = abs(other.height - low) <= RESTING and float(table.height(other.points).min()) < low - RESTING
+        return bool(under and np.all(a0 <= b1) and np.all(b0 <= a1))
 
     for seg in regions:
         low = float(table.height(seg.points).min())
