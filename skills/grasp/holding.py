@@ -9,7 +9,7 @@ import numpy as np
 
 SEEN = 0.35  # depth agreement from which the camera's verdict on a grasp counts
 RESTING = 0.03  # m: a region whose lowest point is closer to the table rests on it
-ABOVE_TOP = 0.01  # m: a region topping the object's largest extent by this (noise) stands on nothing of its own
+ABOVE_TOP = 0.01  # m: a region whose top clears the object's largest extent by this (noise) cannot be standing
 AT_HAND = 0.15  # m: how far from the TCP the centre of an object in the hand may be
 SET_DOWN = 0.005  # m above the resting height the object is released at: set it down, do not press it in
 
