@@ -46,23 +46,6 @@ def _on_table(name: str, x: float, y: float) -> np.ndarray:
     return T
 
 
-def _configurations(platform, world: World, n: int, rng: np.random.Generator) -> list[np.ndarray]:
-    lo, hi = np.maximum(platform.limits.lower, -np.pi), np.minimum(platform.limits.upper, np.pi)
-    checker = platform.collision()
-    checker.add_table(world.table_height)
-    for key in world.objects:
-        mesh = load_object(key).mesh
-        T = world.object_pose(key).copy()
-        T[:3, 3] += T[:3, :3] @ mesh.bounds.mean(axis=0)
-        checker.add_box(key, mesh.extents + 0.05, T)
-    out = [platform.home]
-    while len(out) < n:
-        q = rng.uniform(lo, hi)
-        if not checker.in_collision(q):
-            out.append(q)
-    return out
-
-
 def _miscalibrated(T_W_C: np.ndarray, mm: float, rng: np.random.Generator) -> np.ndarray:
     """``T_W_C`` off by ``mm`` in a random direction and turned 0.06 deg per mm about a random axis."""
     d = rng.normal(size=3)
@@ -106,7 +89,7 @@ def run(platform_name: str, n: int, seed: int) -> dict:
             world.add_object(name, _on_table(name, x, y))
         world.step(100)
         objects = list(world.objects.values())
-        for q in _configurations(platform, world, n, rng):
+        for q in world.clear_configurations(n - 1, rng):
             world.reset_robot(q)
             for camera in platform.config.cameras:
                 frame = world.render(camera)

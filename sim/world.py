@@ -250,6 +250,26 @@ class World:
         T_O_com = pb_to_pose(info[3], info[4])
         return T_W_com @ np.linalg.inv(T_O_com)
 
+    def clear_configurations(self, n: int, rng: np.random.Generator, clearance: float = 0.025) -> list[np.ndarray]:
+        """Home and ``n`` random in-limit arm configurations (each joint within +-pi) whose links stay above the table
+        and ``clearance`` (m) from every object's bounding box: the arm posed apart from the scene, for checks of what
+        the camera sees of it (the robot self-filter's)."""
+        p = self.platform
+        lo, hi = np.maximum(p.limits.lower, -np.pi), np.minimum(p.limits.upper, np.pi)
+        checker = p.collision()
+        checker.add_table(self.table_height)
+        for key, body in self.objects.items():
+            a, b = (np.array(v) for v in pb.getAABB(body, physicsClientId=self.client))
+            T = np.eye(4)
+            T[:3, 3] = (a + b) / 2
+            checker.add_box(key, b - a + 2 * clearance, T)
+        out = [p.home]
+        while len(out) < n + 1:
+            q = rng.uniform(lo, hi)
+            if not checker.in_collision(q):
+                out.append(q)
+        return out
+
     def set_object_pose(self, key: str, T_W_O: np.ndarray) -> None:
         body = self.object_body(key)
         info = pb.getDynamicsInfo(body, -1, physicsClientId=self.client)

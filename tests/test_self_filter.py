@@ -21,26 +21,6 @@ from qdgrasp.sim.world import World
 SHIPPED_OBJECTS = ("mug", "tomato_soup_can", "pudding_box", "power_drill", "bowl")
 
 
-def _configurations(platform, world: World, n: int, seed: int = 0) -> list[np.ndarray]:
-    """Home and ``n`` random in-limit arm configurations whose links keep 2.5 cm (the padding and more) from the
-    world's objects and stay above the table."""
-    rng = np.random.default_rng(seed)
-    lo, hi = np.maximum(platform.limits.lower, -np.pi), np.minimum(platform.limits.upper, np.pi)
-    checker = platform.collision()
-    checker.add_table(world.table_height)
-    for key in world.objects:
-        mesh = load_object(key).mesh
-        T = world.object_pose(key).copy()
-        T[:3, 3] += T[:3, :3] @ mesh.bounds.mean(axis=0)
-        checker.add_box(key, mesh.extents + 0.05, T)
-    out = [platform.home]
-    while len(out) < n + 1:
-        q = rng.uniform(lo, hi)
-        if not checker.in_collision(q):
-            out.append(q)
-    return out
-
-
 def _on_table(name: str, x: float, y: float, world: World) -> np.ndarray:
     T = np.eye(4)
     T[:3, 3] = [x, y, world.table_height + 0.001 - load_object(name).mesh.bounds[0, 2]]
@@ -60,7 +40,7 @@ def test_the_marks_match_the_rendered_robot(platform):
         world.add_object("tomato_soup_can", _on_table("tomato_soup_can", 0.45, -0.2, world))
         world.step(100)  # settled
         objects = set(world.objects.values())
-        for q in _configurations(platform, world, 4):
+        for q in world.clear_configurations(4, np.random.default_rng(0)):
             world.reset_robot(q)
             for camera in platform.config.cameras:
                 frame = world.render(camera)
