@@ -28,7 +28,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _load import loadavg, machine, now
 
 from qdgrasp.errors import PerceptionError
-from qdgrasp.objects import load_object
+from qdgrasp.objects import load_object, rest_pose
 from qdgrasp.perception.detect import GeometricDetector
 from qdgrasp.perception.self_filter import RobotSelfFilter
 from qdgrasp.platforms import available, load_platform
@@ -38,12 +38,6 @@ from qdgrasp.sim.world import World
 OBJECTS = ("mug", "tomato_soup_can", "pudding_box", "power_drill", "bowl")
 NEAR = (("mug", 0.35, 0.25), ("tomato_soup_can", 0.45, -0.2))
 ERRORS_MM = (0.0, 3.0, 5.0, 10.0)
-
-
-def _on_table(name: str, x: float, y: float) -> np.ndarray:
-    T = np.eye(4)
-    T[:3, 3] = [x, y, 0.001 - load_object(name).mesh.bounds[0, 2]]
-    return T
 
 
 def _miscalibrated(T_W_C: np.ndarray, mm: float, rng: np.random.Generator) -> np.ndarray:
@@ -86,7 +80,7 @@ def run(platform_name: str, n: int, seed: int) -> dict:
                 }
             )
         for name, x, y in NEAR:
-            world.add_object(name, _on_table(name, x, y))
+            world.add_object(name, rest_pose(load_object(name), xy=(x, y), table_height=world.table_height))
         world.step(100)
         objects = list(world.objects.values())
         for q in world.clear_configurations(n - 1, rng):

@@ -12,19 +12,13 @@ import numpy as np
 import pytest
 
 from qdgrasp.errors import ConfigError, KinematicsError, PerceptionError
-from qdgrasp.objects import load_object
+from qdgrasp.objects import load_object, rest_pose
 from qdgrasp.perception.detect import GeometricDetector
 from qdgrasp.perception.self_filter import RobotSelfFilter, _outline
 from qdgrasp.platforms.driver import RobotState
 from qdgrasp.sim.world import World
 
 SHIPPED_OBJECTS = ("mug", "tomato_soup_can", "pudding_box", "power_drill", "bowl")
-
-
-def _on_table(name: str, x: float, y: float, world: World) -> np.ndarray:
-    T = np.eye(4)
-    T[:3, 3] = [x, y, world.table_height + 0.001 - load_object(name).mesh.bounds[0, 2]]
-    return T
 
 
 def _state(world: World) -> RobotState:
@@ -36,8 +30,8 @@ def test_the_marks_match_the_rendered_robot(platform):
     """Every valid pixel that shows the robot is marked, and no pixel of an object standing near it is."""
     sf = RobotSelfFilter(platform)
     with World(platform) as world:
-        world.add_object("mug", _on_table("mug", 0.35, 0.25, world))
-        world.add_object("tomato_soup_can", _on_table("tomato_soup_can", 0.45, -0.2, world))
+        world.add_object("mug", rest_pose(load_object("mug"), xy=(0.35, 0.25)))
+        world.add_object("tomato_soup_can", rest_pose(load_object("tomato_soup_can"), xy=(0.45, -0.2)))
         world.step(100)  # settled
         objects = set(world.objects.values())
         for q in world.clear_configurations(4, np.random.default_rng(0)):

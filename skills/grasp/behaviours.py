@@ -453,21 +453,16 @@ class VerifyGrasp(SkillLeaf):
         return tuple(Tracker(name, T, None).update(frame).score for T in (T_moved, T_was))
 
     def _hanging(self, frame, tcp: np.ndarray) -> bool:
-        """Whether the object is seen hanging at the hand in ``frame`` (``holding.hanging_region``). Any region above
-        the table counts, not only the detector's candidates: those must fit the object resting on the table, which a
-        mug hanging by its handle does not (its top 30 cm up). The frame's robot pixels are marked
-        (``SkillContext.read_frame``), so the fingers make no region; the hue stays a second guard, for what a mask
-        misses on a real robot (a calibration error leaves slivers of grey fingers at the TCP): an object whose own
-        colour is near grey has no such witness."""
+        """Whether the object is seen hanging at the hand in ``frame`` (``holding.hanging_region``, its rules). Any
+        region above the table counts, not only the detector's candidates: those must fit the object resting on the
+        table, which a mug hanging by its handle does not (its top 30 cm up). The frame's robot pixels are marked
+        (``SkillContext.read_frame``), so the fingers make no region."""
         from qdgrasp.objects.catalogue import load_object
         from qdgrasp.perception.names import resolve_name
-        from qdgrasp.perception.presence import CHROMA_TOLERANCE, chroma_distance
         from qdgrasp.perception.segment import fit_table, segment_regions
         from qdgrasp.skills.grasp.holding import hanging_region
 
         model = load_object(resolve_name(self.read("object")))
-        if chroma_distance(model.rgba[:3], (1.0, 1.0, 1.0)) < 2 * CHROMA_TOLERANCE:
-            return False
         try:
             table = fit_table(frame)
             regions, _ = segment_regions(frame, table)

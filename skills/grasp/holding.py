@@ -58,29 +58,28 @@ def hanging_region(regions, table, tcp: np.ndarray, colour, tallest: float) -> b
     stand (``tallest``, its largest extent, + ``ABOVE_TOP``: a resting object whose lower part is hidden does not
     count); its centre within ``AT_HAND`` of the TCP; of the colour's hue (``CHROMA_TOLERANCE``); and nothing under
     it (no other region within its footprint whose top meets its lowest point and which reaches further down: it
-    does not stand on something; another piece of the same hanging object does not reach below it)."""
+    does not stand on something; another piece of the same hanging object does not reach below it). Never for a
+    near-grey colour: a sliver of grey finger the robot mask missed would pass for it."""
     from qdgrasp.perception.presence import CHROMA_TOLERANCE, chroma_distance
 
-    def footprint(seg) -> tuple[np.ndarray, np.ndarray]:
-        xy = seg.points[:, :2]
-        return xy.min(axis=0) - 0.01, xy.max(axis=0) + 0.01
+    if chroma_distance(colour, (1.0, 1.0, 1.0)) < 2 * CHROMA_TOLERANCE:
+        return False
+    low = [float(table.height(r.points).min()) for r in regions]
+    box = [(r.points[:, :2].min(axis=0) - 0.01, r.points[:, :2].max(axis=0) + 0.01) for r in regions]
 
-    def supports(other, seg, low: float) -> bool:  # its top meets the region's bottom, and it reaches further down
-        (a0, a1), (b0, b1) = footprint(seg), footprint(other)
-        under = abs(other.height - low) <= RESTING and float(table.height(other.points).min()) < low - RESTING
-        return bool(under and np.all(a0 <= b1) and np.all(b0 <= a1))
+    def under(k: int, i: int) -> bool:  # region k's top meets region i's bottom, k reaches further down, they overlap
+        (a0, a1), (b0, b1) = box[i], box[k]
+        meets = abs(regions[k].height - low[i]) <= RESTING and low[k] < low[i] - RESTING
+        return bool(meets and np.all(a0 <= b1) and np.all(b0 <= a1))
 
-    for seg in regions:
-        low = float(table.height(seg.points).min())
-        if (
-            chroma_distance(seg.colour, colour) < CHROMA_TOLERANCE
-            and low >= RESTING
-            and seg.height >= tallest + ABOVE_TOP
-            and np.linalg.norm(seg.centroid - tcp[:3, 3]) < AT_HAND
-            and not any(supports(other, seg, low) for other in regions if other is not seg)
-        ):
-            return True
-    return False
+    return any(
+        chroma_distance(r.colour, colour) < CHROMA_TOLERANCE
+        and low[i] >= RESTING
+        and r.height >= tallest + ABOVE_TOP
+        and np.linalg.norm(r.centroid - tcp[:3, 3]) < AT_HAND
+        and not any(under(k, i) for k in range(len(regions)) if k != i)
+        for i, r in enumerate(regions)
+    )
 
 
 def place_pose(T_W_O: np.ndarray, place: Sequence[float]) -> np.ndarray:
