@@ -70,7 +70,7 @@ def _maker(generator: str, seed: int):
     from qdgrasp.skills.bench.scenes import SceneMaker
 
     p = load_platform(first_platform("has a camera", lambda p: bool(p.config.cameras)))
-    return SceneMaker(p, next(iter(p.config.cameras)), seed=seed)
+    return SceneMaker(p, next(iter(p.config.cameras)), seed=seed, stances="any")
 
 
 def job(generator: str, seed: int, chunk: int, deadline: float) -> list[dict]:

@@ -34,6 +34,7 @@ ELONGATED, SLIDES = 2.2, (-1 / 6, 1 / 6)
 # pixels of the body in the ranking: the part is what tells the body's equally good fits apart (parts.py)
 PART_WEIGHT = 4.0
 PART_TIE = 0.05  # agreement within this of the best: an equally good fit of the body, whose side the part decides
+PLACE_POINTS = 400  # model points that place each hypothesis on the observed ones
 FITNESS_TOLERANCE = 0.0015  # m beyond the depth noise and the model's sample spacing: a point on the surface
 
 
@@ -217,14 +218,30 @@ class PoseEstimator:
 
     # -- steps ---------------------------------------------------------------------------------------------------
     def _place(self, R: np.ndarray, pts: np.ndarray, camera: np.ndarray) -> np.ndarray:
-        """Translate each rotation so the model's camera-facing points centre on the observed points."""
+        """Translate each rotation so the model's points the camera would see centre on the observed points.
+
+        Seen means facing the camera and in front in its cell of a coarse grid across the view: a mug lying on its
+        side, seen from above, shows the top of its wall, not the inside below it that faces the camera too (counted,
+        that inside put the model 3 cm low, beyond what ICP recovers)."""
         g = self.geom
         centre = pts.mean(axis=0)
         view = (camera - centre) / np.linalg.norm(camera - centre)
-        sp, sn = g.points[g.sparse], g.normals[g.sparse]
-        facing = (sn @ np.einsum("hji,j->hi", R, view).T) > 0.2  # (N,H): normal towards the camera
-        count = np.maximum(facing.sum(axis=0), 1)
-        c_vis = (facing.T.astype(float) @ sp) / count[:, None]  # (H,3) object frame
+        across = np.linalg.svd(view[None])[2][1:]  # two unit vectors across the view
+        sp, sn = g.points[g.sparse[:PLACE_POINTS]], g.normals[g.sparse[:PLACE_POINTS]]
+        axes = np.einsum("hji,aj->hai", R, np.vstack([view, across]))  # (H,3,3) the view's axes, object frame
+        depth, u, v = np.einsum("ni,hai->ahn", sp, axes)  # (H,N) each: towards the camera, across
+        cell = 2.0 * np.sqrt(g.model.mesh.area / len(sp))
+        key = np.floor(u / cell) * 4096 + np.floor(v / cell)
+        # the nearest point per (hypothesis, cell), then every point of its cell less than a cell behind it
+        hyp = np.repeat(np.arange(len(R)), len(sp))
+        order = np.lexsort((-depth.ravel(), key.ravel(), hyp))  # by hypothesis, cell, nearest first
+        k, h = key.ravel()[order], hyp[order]
+        first = np.r_[True, (k[1:] != k[:-1]) | (h[1:] != h[:-1])]
+        front = np.empty(order.size)
+        front[order] = depth.ravel()[order][np.maximum.accumulate(np.where(first, np.arange(order.size), 0))]
+        seen = (depth > front.reshape(depth.shape) - cell) & ((sn @ axes[:, 0].T).T > 0.0)
+        count = np.maximum(seen.sum(axis=1), 1)
+        c_vis = (seen.astype(float) @ sp) / count[:, None]  # (H,3) object frame
         T = np.tile(np.eye(4), (len(R), 1, 1))
         T[:, :3, :3] = R
         T[:, :3, 3] = centre - np.einsum("hij,hj->hi", R, c_vis)

@@ -252,3 +252,19 @@ def _lift(dz: float) -> np.ndarray:
     T = np.eye(4)
     T[2, 3] = dz
     return T
+
+
+def test_scenes_of_any_stance_show_the_target_lying_as_well_as_upright():
+    """The benchmark's own generator draws stable faces too (the paper's scenes stand objects upright; the world
+    does not): its scenes report which, and an unknown stance is refused by name."""
+    p = load_platform(platform_where("has a camera", lambda p: bool(p.config.cameras)))
+    m = SceneMaker(p, next(iter(p.config.cameras)), seed=3, objects=["mug"], stances="any")
+    try:
+        scenes = [m.make(i, distractors=0) for i in range(8)]
+    finally:
+        m.close()
+    assert {s.upright for s in scenes} == {True, False}
+    for s in scenes:  # upright: the mug's own z axis up, as it lies after settling
+        assert s.upright == bool(s.T_W_O[2, 2] > np.cos(np.radians(20)))
+    with pytest.raises(ValueError, match="stances"):
+        SceneMaker(p, next(iter(p.config.cameras)), stances="sideways")

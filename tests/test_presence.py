@@ -15,7 +15,9 @@ from py_trees.common import Status
 
 from qdgrasp.errors import ConfigError, PerceptionError
 from qdgrasp.objects import load_object, rest_pose
+from qdgrasp.perception.geometry import model_geometry
 from qdgrasp.perception.locate import locate
+from qdgrasp.perception.metrics import pose_errors
 from qdgrasp.perception.presence import FEATURES, calibration, presence_score, vector
 from qdgrasp.platforms import load_platform
 from qdgrasp.sim.camera import render
@@ -91,13 +93,14 @@ def maker():
     m.close()
 
 
-def _frame(maker, objects: dict[str, tuple[float, float, float]], eye=(1.0, 0.0, 0.55), at=(0.55, 0.0, 0.03)):
+def _frame(maker, objects: dict[str, tuple], eye=(1.0, 0.0, 0.55), at=(0.55, 0.0, 0.03)):
+    """A frame of ``objects`` ({name: (x, y, yaw[, stable face])}) seen from ``eye``."""
     w = maker.world
     for key in list(maker._keys):
         w.remove_object(key)
     maker._keys = []
-    for name, (x, y, yaw) in objects.items():
-        w.add_object(name, rest_pose(load_object(name), xy=(x, y), yaw=yaw), key=name)
+    for name, (x, y, yaw, *face) in objects.items():
+        w.add_object(name, rest_pose(load_object(name), xy=(x, y), yaw=yaw, face=(face or [None])[0]), key=name)
         maker._keys.append(name)
     w.step(120)
     T = look_at(np.array(eye), np.array(at))
@@ -132,6 +135,20 @@ def test_a_present_target_is_found_from_above_and_from_the_side(maker, name, vie
     est = locate(frame, name)
     assert np.linalg.norm(est.best.T_W_O[:2, 3] - [0.55, 0.0]) < 0.05
     assert est.stats["presence"] >= calibration()["threshold"]
+
+
+# a mug lying on its side with the handle turned up (faces 5, 6) was placed by the centroid of every model point
+# facing the camera, its inside below the wall too: 3 cm low, beyond ICP's reach (agreement 0.25-0.45, lost)
+@pytest.mark.parametrize("view", [ABOVE, SIDE], ids=["above", "side"])
+@pytest.mark.parametrize("face", [1, 2, 5, 6])
+def test_a_mug_lying_on_its_side_is_found_and_its_pose_is_right(maker, face, view):
+    frame = _frame(maker, {"mug": (0.55, 0.0, 0.7, face), "cracker_box": (0.5, 0.25, 0.2)}, **view)
+    est = locate(frame, "mug")
+    T = maker.world.object_pose("mug")
+    right = [pose_errors(model_geometry("mug"), h.T_W_O, T)["success"] for h in est.hypotheses]
+    assert est.stats["presence"] >= calibration()["threshold"]
+    # first, or among the hypotheses behind a tie the estimate reports (from above, face 1: 0.862 against 0.862)
+    assert right[0] or (any(right) and est.gap < 0.01), (right, est.gap)
 
 
 @pytest.mark.parametrize("view", [ABOVE, SIDE])

@@ -122,7 +122,7 @@ def _makers(generators, platform: str, camera: str, seed: int, objects: list[str
     makers = {}
     for gen in generators:
         if gen == "pybullet":
-            makers[gen] = SceneMaker(load_platform(platform), camera, seed=seed, objects=objects)
+            makers[gen] = SceneMaker(load_platform(platform), camera, seed=seed, objects=objects, stances="any")
         elif gen == "raycast":
             from qdgrasp.skills.bench.raycast import RaycastMaker
 
@@ -247,7 +247,7 @@ def run_benchmark(
                 "generator": gen,
                 "object": scene.target,
                 "mount": scene.mount,
-                "upright": bool(getattr(scene, "upright", True)),
+                "upright": bool(scene.upright),
                 "distance": round(scene.distance, 3),
                 "distractors": len(scene.distractors),
                 **evaluate(scene, baselines),

@@ -1,5 +1,7 @@
 """Synthetic RGB-D scenes for perception: catalogue objects resting on the table at random poses, distractors,
-cameras at the paper's mounts (top, 45 degrees, side) 0.4-1.2 m from the target, D435-like depth noise.
+cameras at the paper's mounts (top, 45 degrees, side) 0.4-1.2 m from the target, D435-like depth noise. Objects stand
+as their meshes do (``stances="upright"``, the paper's scenes) or, with ``stances="any"``, on any of their stable
+faces (objects/faces.py), drawn uniformly, half of the time: a mug on its side, a box on its edge.
 
 A camera pose from which the target cannot be seen at all (the robot or a distractor in the way) is drawn again:
 the scenes measure pose estimation. ``SceneMaker.absent`` makes the scenes where "not in view" is the right answer:
@@ -15,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from qdgrasp.objects import catalogue, load_object, rest_pose
+from qdgrasp.objects.faces import stable_faces
 from qdgrasp.platforms import Platform
 from qdgrasp.platforms.camera import Frame
 from qdgrasp.sim.camera import render
@@ -23,6 +26,7 @@ from qdgrasp.sim.world import World
 MOUNTS = {"top": (75.0, 88.0), "45deg": (35.0, 55.0), "side": (12.0, 22.0)}  # camera elevation ranges, degrees
 DISTANCE = (0.4, 1.2)
 AREA_X, AREA_Y = (0.35, 0.75), (-0.3, 0.3)
+STANCES = ("upright", "any")
 GAP = 0.03  # m between objects' footprints
 MIN_VISIBLE_PX, VIEW_TRIES = 100, 20  # the target must show at least this many pixels; camera poses drawn at most
 
@@ -37,6 +41,7 @@ class Scene:
     frame: Frame
     target_body: int
     T_W_C: np.ndarray | None = None
+    upright: bool = True  # the target's own z axis within 20 degrees of the world's
 
 
 def look_at(eye: np.ndarray, target: np.ndarray) -> np.ndarray:
@@ -53,7 +58,12 @@ def look_at(eye: np.ndarray, target: np.ndarray) -> np.ndarray:
 class SceneMaker:
     """Builds scenes one after another in one world (objects are added and removed, the world is reused)."""
 
-    def __init__(self, platform: Platform, camera: str, seed: int = 0, objects: list[str] | None = None):
+    def __init__(
+        self, platform: Platform, camera: str, seed: int = 0, objects: list[str] | None = None, stances: str = "upright"
+    ):
+        if stances not in STANCES:
+            raise ValueError(f"SceneMaker: stances must be one of {', '.join(STANCES)}; found {stances!r}")
+        self.stances = stances
         self.world = World(platform, seed=seed)
         self.world.reset_robot(platform.configuration("home"))
         self.camera = platform.config.cameras[camera]
@@ -85,7 +95,11 @@ class SceneMaker:
                 continue  # no room: fewer distractors
             placed.append((xy, radius))
             key = f"o{k}"
-            bodies[key] = w.add_object(name, rest_pose(obj, xy=tuple(xy), yaw=rng.uniform(-np.pi, np.pi)), key=key)
+            yaw = rng.uniform(-np.pi, np.pi)
+            face = None
+            if self.stances == "any" and rng.random() < 0.5:
+                face = int(rng.integers(len(stable_faces(name))))
+            bodies[key] = w.add_object(name, rest_pose(obj, xy=tuple(xy), yaw=yaw, face=face), key=key)
             self._keys.append(key)
             names.append(str(name))
         w.step(120)  # settle
@@ -102,7 +116,8 @@ class SceneMaker:
             frame = render(w.client, self.camera, T_W_C=look_at(eye, centre), noise="d435", rng=rng)
             if np.count_nonzero(frame.segmentation == bodies["o0"]) >= MIN_VISIBLE_PX:
                 break
-        return Scene(target, T, names[1:], mount, distance, frame, bodies["o0"], frame.T_W_C)
+        upright = bool((T[:3, :3] @ [0.0, 0.0, 1.0])[2] > np.cos(np.radians(20)))
+        return Scene(target, T, names[1:], mount, distance, frame, bodies["o0"], frame.T_W_C, upright)
 
     def absent(self, scene: Scene, how: str) -> Frame | None:
         """A frame of ``scene`` in which its target is not seen: ``"removed"`` (the same camera after the target is
