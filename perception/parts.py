@@ -45,10 +45,14 @@ class Part:
     def body_turns(self) -> np.ndarray:
         """T_O_O' (n,4,4) of the body's symmetry, identity first."""
         n = self.steps if self.turns == 0 else self.turns
+        return self.turned(2 * np.pi * np.arange(n) / n)
+
+    def turned(self, angles) -> np.ndarray:
+        """T_O_O' (n,4,4): the body turned by each of ``angles`` (rad) about its axis."""
         c = np.asarray(self.centre, float)
-        T = np.tile(np.eye(4), (n, 1, 1))
-        for k in range(n):
-            T[k, :3, :3] = rotation_matrix(axis=list(self.axis), angle=2 * np.pi * k / n)
+        T = np.tile(np.eye(4), (len(angles), 1, 1))
+        for k, angle in enumerate(angles):
+            T[k, :3, :3] = rotation_matrix(axis=list(self.axis), angle=float(angle))
             T[k, :3, 3] = c - T[k, :3, :3] @ c
         return T
 

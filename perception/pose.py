@@ -33,6 +33,8 @@ ELONGATED, SLIDES = 2.2, (-1 / 6, 1 / 6)
 # a pixel of a symmetry-breaking part (a handle) seen where a pose puts it, or seen through, weighs this many
 # pixels of the body in the ranking: the part is what tells the body's equally good fits apart (parts.py)
 PART_WEIGHT = 4.0
+# the best FINE_TOP sides of a body of revolution are also tried turned by FINE_TURNS_DEG about its axis
+FINE_TOP, FINE_TURNS_DEG = 3, (-10.0, -5.0, 5.0, 10.0)
 PART_TIE = 0.05  # agreement within this of the best: an equally good fit of the body, whose side the part decides
 PLACE_POINTS = 400  # model points that place each hypothesis on the observed ones
 FITNESS_TOLERANCE = 0.0015  # m beyond the depth noise and the model's sample spacing: a point on the surface
@@ -275,20 +277,33 @@ class PoseEstimator:
 
     def _sides(self, frame: Frame, segment: Segment, table: TablePlane | None, T, s, vis, fit, rmse) -> tuple:
         """Every refined pose turned through the body's symmetry (each side of the part), scored again, with the
-        part's evidence per pixel of the region and per pixel of the part (parts.py)."""
+        part's evidence per pixel of the region and per pixel of the part (parts.py). For a body of revolution, the
+        best few are also turned a little either way: a handle seen from above is about as wide as the steps'
+        miss (30 degrees apart, a few mm off, it was confirmed on 9 % of its pixels instead of 42 %)."""
         g, (part, idx) = self.geom, self.part
         turns = part.body_turns
         n = len(turns)
         T = (T[:, None] @ turns[None]).reshape(-1, 4, 4)
         s = np.concatenate([s[:, None], np.zeros((len(s), n - 1))], axis=1).ravel()
-        vis = np.repeat(vis, n)
+        vis, fit, rmse = np.repeat(vis, n), np.repeat(fit, n), np.repeat(rmse, n)
         turned = np.arange(len(T)) % n != 0
         scorer = self._scorer(frame, segment, coarse_points=False)
         s[turned], vis[turned] = scorer(T[turned], g.points, g.normals)
         s[turned] *= self._support(T[turned], table)
         net, cover = part_votes(frame, T, g.points[idx], g.normals[idx])
+        if part.turns == 0:
+            best = np.argsort(-(s + PART_WEIGHT * net / max(segment.pixels, 1)))[:FINE_TOP]
+            fine = part.turned(np.radians(FINE_TURNS_DEG))
+            T2 = (T[best, None] @ fine[None]).reshape(-1, 4, 4)
+            s2, vis2 = scorer(T2, g.points, g.normals)
+            net2, cover2 = part_votes(frame, T2, g.points[idx], g.normals[idx])
+            T, s = np.concatenate([T, T2]), np.concatenate([s, s2 * self._support(T2, table)])
+            vis, net, cover = np.concatenate([vis, vis2]), np.concatenate([net, net2]), np.concatenate([cover, cover2])
+            fit, rmse = np.concatenate([fit, np.repeat(fit[best], len(fine))]), np.concatenate(
+                [rmse, np.repeat(rmse[best], len(fine))]
+            )
         evidence, share = net / max(segment.pixels, 1), net / np.maximum(cover, 1)
-        return T, s, vis, np.repeat(fit, n), np.repeat(rmse, n), evidence, share
+        return T, s, vis, fit, rmse, evidence, share
 
     def _fitness(self, T: np.ndarray, pts: np.ndarray, camera: np.ndarray) -> np.ndarray:
         """Share of the observed points (M,3) within the depth noise of the model's surface at each pose (H,4,4):
