@@ -359,6 +359,33 @@ def test_verify_grasp_fails_when_the_fingers_closed_on_nothing(bench):
     assert "closed on nothing" in leaf.feedback_message
 
 
+
+def test_an_approach_that_runs_into_something_fails_blocked_and_leaves_the_arm_still(bench):
+    # an obstacle the plan did not know (a fixed block where the hand arrives: the object nearer than it was seen)
+    # stops the approach short of the reach's start; the next trajectory at the same pose would meet it too, so the
+    # code is one the grasp tree answers with a fresh look, not bad_trajectory
+    import pybullet as pb
+
+    home(bench)
+    cands = _candidates(bench, keep=2)
+    _, out, _ = run(b.Plan, bench.ctx, {"repertoire": bench.rep, "candidates": cands}, ("plan", "choice", "tried"))
+    plan, w = out["plan"], bench.world
+    tcp = bench.platform.kinematics().fk(plan.approach.q[-1])[:3, 3]
+    shape = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=[0.03] * 3, physicsClientId=w.client)
+    block = pb.createMultiBody(0.0, shape, basePosition=tcp.tolist(), physicsClientId=w.client)
+    try:
+        status, _, leaf = run(b.Execute, bench.ctx, {"plan": plan})
+        assert status == Status.FAILURE and failure_code(leaf) == "blocked", leaf.feedback_message
+        assert "short of the grasp's start" in leaf.feedback_message
+        assert w.contacts(w.robot, block), "the arm did not reach the block"
+        q = bench.driver.read_state().q
+        w.step(120)
+        np.testing.assert_allclose(bench.driver.read_state().q, q, atol=0.01)  # no motion left running
+    finally:
+        pb.removeBody(block, physicsClientId=w.client)
+        home(bench)
+
+
 WHERE = [
     "hanging in the hand",
     "hanging on its side",

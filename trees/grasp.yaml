@@ -43,7 +43,7 @@ tree:
       - retry:
           name: regrasp
           attempts: "${regrasps}"
-          codes: [grasp_failed, sim_check_failed]  # a fresh look: another estimate, the candidates checked again
+          codes: [grasp_failed, sim_check_failed, blocked]  # a fresh look: another estimate, candidates checked again
           child:
             sequence:
               memory: true

@@ -375,6 +375,13 @@ class Execute(MotionLeaf):
                 except PlanningError as exc:
                     raise Failure("no_plan", f"approach from the current configuration: {exc}") from None
             self.run_motion(approach, "approach", progress, cancelled)
+            off = deviation(plan.reach, self.ctx.driver.read_state().q)
+            if off > MAX_BEND:  # the approach ended against something: another trajectory at this pose would too
+                raise Failure(
+                    "blocked",
+                    f"approach: the arm stopped {off:.3f} rad short of the grasp's start: something is in the way "
+                    "(the object nearer than it was seen?)",
+                )
             self.run_motion(plan.reach, "reach", progress, cancelled)
 
 

@@ -21,6 +21,7 @@ CODES: dict[str, str] = {
     "no_plan": "the motion planner found no collision-free path",
     "no_ik": "no inverse-kinematics solution for a target pose",
     "bad_trajectory": "a motion does not start where the arm is, or the driver rejected its samples",
+    "blocked": "the arm stopped short of the grasp's start: something is in the way (the object nearer than seen)",
     "grasp_failed": "the gripper closed on nothing, or the object stayed where it was",
     "target_moved_away": "the object moved where no trajectory of the repertoire is feasible: look and plan again",
     "sim_check_failed": "none of the candidates checked grasps in a physics copy of the perceived scene",
