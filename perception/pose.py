@@ -297,11 +297,10 @@ class PoseEstimator:
             T2 = (T[best, None] @ fine[None]).reshape(-1, 4, 4)
             s2, vis2 = scorer(T2, g.points, g.normals)
             net2, cover2 = part_votes(frame, T2, g.points[idx], g.normals[idx])
+            src = np.r_[np.arange(len(T)), np.repeat(best, len(fine))]  # each fine turn's refined pose
             T, s = np.concatenate([T, T2]), np.concatenate([s, s2 * self._support(T2, table)])
             vis, net, cover = np.concatenate([vis, vis2]), np.concatenate([net, net2]), np.concatenate([cover, cover2])
-            fit, rmse = np.concatenate([fit, np.repeat(fit[best], len(fine))]), np.concatenate(
-                [rmse, np.repeat(rmse[best], len(fine))]
-            )
+            fit, rmse = fit[src], rmse[src]
         evidence, share = net / max(segment.pixels, 1), net / np.maximum(cover, 1)
         return T, s, vis, fit, rmse, evidence, share
 

@@ -359,7 +359,6 @@ def test_verify_grasp_fails_when_the_fingers_closed_on_nothing(bench):
     assert "closed on nothing" in leaf.feedback_message
 
 
-
 def test_an_approach_that_runs_into_something_fails_blocked_and_leaves_the_arm_still(bench):
     # an obstacle the plan did not know (a fixed block where the hand arrives: the object nearer than it was seen)
     # stops the approach short of the reach's start; the next trajectory at the same pose would meet it too, so the
