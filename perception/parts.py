@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cached_property
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -21,6 +22,9 @@ from qdgrasp.objects.geometry import rotation_matrix
 from qdgrasp.perception.geometry import ModelGeometry
 from qdgrasp.platforms.camera import Frame
 from qdgrasp.platforms.depth_noise import depth_sigma
+
+if TYPE_CHECKING:
+    from qdgrasp.perception.segment import TablePlane
 
 
 @dataclass(frozen=True)
@@ -84,17 +88,17 @@ def part_of(geom: ModelGeometry) -> tuple[Part, np.ndarray] | None:
     return None if part is None else (part, np.flatnonzero(part.selects(geom.points)))
 
 
-def part_evidence(frame: Frame, T_W_O: np.ndarray, points: np.ndarray, normals: np.ndarray) -> np.ndarray:
-    """Per pose (H,4,4): (pixels where the part is seen where the pose puts it − pixels where the camera sees
-    farther, through where it would be), each camera-facing part sample (N,3) counted once per pixel. Pixels
-    where something is nearer (the body, a distractor) or without depth are neutral."""
-    return part_votes(frame, T_W_O, points, normals)[0]
-
-
-def part_votes(frame: Frame, T_W_O: np.ndarray, points: np.ndarray, normals: np.ndarray) -> tuple:
-    """``part_evidence`` per pose (H,), and the pixels the part covers in the image there (H,), hidden or not: their
-    ratio is the share of the part confirmed, 0 for a part that cannot be seen, whatever hides it. The presence
-    decision reads it (presence.py): a mug whose handle is nowhere is more likely a can."""
+def part_votes(
+    frame: Frame, T_W_O: np.ndarray, points: np.ndarray, normals: np.ndarray, table: TablePlane | None = None
+) -> tuple:
+    """Per pose (H,4,4): the part's net votes (pixels where it is seen where the pose puts it − pixels where the
+    camera sees farther, through where it would be; each camera-facing part sample (N,3) counted once per pixel;
+    pixels where something is nearer, the body or a distractor, or without depth are neutral), and the pixels the
+    part covers in the image there (H,), hidden or not: their ratio is the share of the part confirmed, 0 for a
+    part that cannot be seen, whatever hides it. The presence decision reads it (presence.py): a mug whose handle
+    is nowhere is more likely a can. With the ``table``, a part sample closer to it than the depth tolerance is not
+    confirmed by what is seen there: the table would confirm it (a mug fitted lying on a soup can, seen from above,
+    its handle flat on the table, had two thirds of its handle confirmed)."""
     T_C_W = np.linalg.inv(frame.T_W_C)
     T = T_C_W[None] @ np.asarray(T_W_O, float)
     pc = np.einsum("hij,nj->hni", T[:, :3, :3], points) + T[:, None, :3, 3]
@@ -110,7 +114,11 @@ def part_votes(frame: Frame, T_W_O: np.ndarray, points: np.ndarray, normals: np.
     zo[inside] = frame.depth[v[inside], u[inside]]
     tau = 0.008 + 3 * depth_sigma(np.nan_to_num(z, nan=1.0))
     seen = inside & np.isfinite(zo)
-    vote = np.where(seen & (np.abs(zo - z) <= tau), 1, np.where(seen & (zo > z + tau), -1, 0))
+    confirmed = seen & (np.abs(zo - z) <= tau)
+    if table is not None:
+        pw = np.einsum("hij,nj->hni", np.asarray(T_W_O, float)[:, :3, :3], points) + np.asarray(T_W_O)[:, None, :3, 3]
+        confirmed &= table.height(pw.reshape(-1, 3)).reshape(pw.shape[:2]) > tau
+    vote = np.where(confirmed, 1, np.where(seen & (zo > z + tau), -1, 0))
     net, cover = np.zeros(len(T)), np.zeros(len(T))
     for h in range(len(T)):  # one vote per pixel: the part's samples are denser than the pixels
         pix = v[h] * W + u[h]

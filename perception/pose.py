@@ -290,13 +290,13 @@ class PoseEstimator:
         scorer = self._scorer(frame, segment, coarse_points=False)
         s[turned], vis[turned] = scorer(T[turned], g.points, g.normals)
         s[turned] *= self._support(T[turned], table)
-        net, cover = part_votes(frame, T, g.points[idx], g.normals[idx])
+        net, cover = part_votes(frame, T, g.points[idx], g.normals[idx], table)
         if part.turns == 0:
             best = np.argsort(-(s + PART_WEIGHT * net / max(segment.pixels, 1)))[:FINE_TOP]
             fine = part.turned(np.radians(FINE_TURNS_DEG))
             T2 = (T[best, None] @ fine[None]).reshape(-1, 4, 4)
             s2, vis2 = scorer(T2, g.points, g.normals)
-            net2, cover2 = part_votes(frame, T2, g.points[idx], g.normals[idx])
+            net2, cover2 = part_votes(frame, T2, g.points[idx], g.normals[idx], table)
             src = np.r_[np.arange(len(T)), np.repeat(best, len(fine))]  # each fine turn's refined pose
             T, s = np.concatenate([T, T2]), np.concatenate([s, s2 * self._support(T2, table)])
             vis, net, cover = np.concatenate([vis, vis2]), np.concatenate([net, net2]), np.concatenate([cover, cover2])
