@@ -4,15 +4,17 @@ which the named object is reported not in view.
 Each scene gives one present-target query (the target asked for) and up to three or four absent-target ones: another
 catalogue object asked for (not on the table: the target and the distractors stand where it would be), the same
 camera after the target is taken away, the camera turned so that the target is out of view, and with the ray-cast
-generator a board hiding the target. The model is fitted on the project's generator's scenes of one seed
-(class-balanced, L2-regularised logistic regression on every region perception considered, the region it would pick
-scored by the model itself); the threshold is chosen there too (lowest worse rate of false and lost detections, then
-the widest margin). It is measured on held-out scenes: another seed of the project's generator and the ray-cast
-generator (skills/bench/raycast.py), which the model never saw. Rates come with Clopper-Pearson 95 % intervals.
+generator a board hiding the target. The project's generator puts half of its objects on a random stable face. The
+model is fitted on the scenes of one seed (the project's generator's; with ``--train-raycast``, the ray-cast
+generator's too; class-balanced, L2-regularised logistic regression on every region perception considered, the
+region it would pick scored by the model itself); the threshold is chosen there too (the fewest lost detections
+with at most ``--max-false`` of the absent queries passing, then the widest margin). It is measured on held-out
+scenes: another seed of each generator. Rates come with Clopper-Pearson 95 % intervals.
 
     nice -n 10 python bench/presence.py --scenes 120 --held-out 120 --raycast 60 --workers 2 \\
         --records docs/bench/perception/presence_records.json
     python bench/presence.py --from-records docs/bench/perception/presence_records.json   # refit, no scenes
+        (add --train-raycast 1 when the records hold ray-cast training scenes)
 
 ``--threads N`` instead times N pose estimates with torch at one thread (perception's setting,
 perception/threads.py) and at torch's default (one per core), alternating on the same scenes, under the current
@@ -151,15 +153,17 @@ def fit_logistic(recs: list[dict], inputs=INPUTS, l2: float = 1e-2, iterations: 
     return {"weights": {k: float(c) for k, c in zip(inputs, coef, strict=True)}, "bias": float(theta[-1] - coef @ mu)}
 
 
-def choose_threshold(recs: list[dict], model: dict) -> float:
-    """The threshold with the lowest worse rate of false and lost detections, then the fewest, then the widest gap."""
+def choose_threshold(recs: list[dict], model: dict, max_false: float = 0.01) -> float:
+    """The threshold that loses the fewest present targets while at most ``max_false`` of the absent queries pass
+    (then the widest gap): a false detection sends the arm to another object, a lost one only fails the task
+    ``not_found``. Where no threshold keeps false detections that low, the one with the fewest."""
     present = np.array([picked(r, model) for r in recs if r["kind"] == "present"])
     absent = np.array([picked(r, model) for r in recs if r["kind"] != "present"])
     best = None
     for lo, hi in itertools.pairwise(np.unique(np.concatenate([present, absent, [0.0, 1.0]]))):
         t = 0.5 * (lo + hi)
         false, lost = (absent >= t).mean(), (present < t).mean()
-        key = (max(false, lost), false + lost, -(hi - lo))
+        key = (max(false - max_false, 0.0), lost, -(hi - lo))
         if best is None or key < best[0]:
             best = (key, float(t))
     return best[1]
@@ -235,6 +239,7 @@ def main() -> None:
     ap.add_argument("--train-seed", type=int, default=202)
     ap.add_argument("--test-seed", type=int, default=101)
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--max-false", type=float, default=0.01, help="share of absent queries the threshold may pass")
     ap.add_argument("--budget", type=float, default=3600.0, help="seconds for making and querying the scenes")
     ap.add_argument("--out", type=Path, default=Path(__file__).resolve().parents[1] / "perception" / "presence.json")
     ap.add_argument("--records", type=Path, help="also write every query's features here (JSON)")
@@ -261,7 +266,7 @@ def main() -> None:
         recs = collect(splits, args.workers, args.budget, save)
     train = [r for k, v in recs.items() if k.startswith("train") and (k == "train" or args.train_raycast) for r in v]
     model = fit_logistic(train, tuple(args.inputs.split(",")))
-    t = choose_threshold(train, model)
+    t = choose_threshold(train, model, args.max_false)
     held = [r for k, v in recs.items() if k.startswith("held_out") for r in v]
     result = {
         **model,
@@ -274,7 +279,7 @@ def main() -> None:
             else f" --scenes {args.scenes} --held-out {args.held_out} --raycast {args.raycast} --workers {args.workers}"
         )
         + (f" --train-raycast {args.train_raycast}" if args.train_raycast else "")
-        + f" --train-seed {args.train_seed} --test-seed {args.test_seed}",
+        + f" --train-seed {args.train_seed} --test-seed {args.test_seed} --max-false {args.max_false}",
         **{k: rates(v, model, t) for k, v in recs.items()},
         "held_out_all": rates(held, model, t),
         "seconds": round(time.monotonic() - start, 1),
