@@ -388,6 +388,7 @@ def test_an_approach_that_runs_into_something_fails_blocked_and_leaves_the_arm_s
 WHERE = [
     "hanging in the hand",
     "hanging on its side",
+    "falling past the hand",
     "pushed along the table",
     "knocked off",
     "still there",
@@ -401,7 +402,9 @@ def test_verify_grasp_with_the_fingers_closed_looks_for_the_mug_at_the_hand(benc
     # live camera sees it hanging at the hand (a handle hooked, the mug slid in the hand; on its side, a region whose
     # size fits no mug resting on a table); pushed along the table, knocked off it (out of view: no evidence of a
     # grasp) or left where it was, it is not; nor standing on a box under the hand (off the table, of its hue, at
-    # the hand, but not hanging).
+    # the hand, but not hanging); nor falling past the hand (seen hanging once, gone after the arm held still).
+    import pybullet as pb
+
     home(bench)
     p, kin = bench.platform, bench.platform.kinematics()
     cands = _candidates(bench, keep=2)
@@ -421,6 +424,7 @@ def test_verify_grasp_with_the_fingers_closed_looks_for_the_mug_at_the_hand(benc
     T[:3, 3] = {
         "hanging in the hand": lifted[:3, 3] - [0, 0, 0.12],
         "hanging on its side": lifted[:3, 3] - [0, 0, 0.09],
+        "falling past the hand": lifted[:3, 3] - [0, 0, 0.12],
         "pushed along the table": T[:3, 3] + [0.06, -0.05, 0],
         "knocked off": T[:3, 3] + [0, 3.0, -1.0],
         "still there": T[:3, 3],
@@ -431,14 +435,32 @@ def test_verify_grasp_with_the_fingers_closed_looks_for_the_mug_at_the_hand(benc
         T_box = rest_pose(box, xy=tuple(T[:2, 3]), yaw=0.0, face=2)
         T[2, 3] += (box.mesh.vertices @ T_box[:3, :3].T + T_box[:3, 3])[:, 2].max() + 0.001
         bench.world.add_object("pudding_box", T_box, key="support")
+    w, hook = bench.world, None
     try:
-        bench.world.set_object_pose("mug", T)  # nothing steps the world while VerifyGrasp looks
+        w.set_object_pose("mug", T)  # VerifyGrasp steps the world only while the arm holds still for its second look
+        if where.startswith("hanging"):  # hooked: held where it hangs
+            hook = pb.createConstraint(
+                w.object_body("mug"),
+                -1,
+                -1,
+                -1,
+                pb.JOINT_FIXED,
+                [0, 0, 0],
+                [0, 0, 0],
+                T[:3, 3].tolist(),
+                childFrameOrientation=Rotation.from_matrix(T[:3, :3]).as_quat().tolist(),
+                physicsClientId=w.client,
+            )
         status, _, leaf = run(b.VerifyGrasp, ctx, {"plan": out["plan"], "pose": bench.T_W_O, "object": "mug"})
     finally:
-        bench.world.set_object_pose("mug", bench.T_W_O)
-        if "support" in bench.world.objects:
-            bench.world.remove_object("support")
+        if hook is not None:
+            pb.removeConstraint(hook, physicsClientId=w.client)
+        w.set_object_pose("mug", bench.T_W_O)
+        if "support" in w.objects:
+            w.remove_object("support")
     assert (status == Status.SUCCESS) == where.startswith("hanging"), leaf.feedback_message
+    if where == "falling past the hand":  # the first look saw it hanging: only the second one told
+        assert "closed on nothing" in leaf.feedback_message
 
 
 def test_close_gripper_closes_the_named_synergy_and_needs_one(bench):

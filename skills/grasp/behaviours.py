@@ -37,6 +37,8 @@ GRASP_PLAN = "qdgrasp.skills.grasp.execution:GraspPlan"
 
 HOME_TOLERANCE = 0.02  # rad: already home
 MAX_BEND = 0.1  # rad: a motion may be bent this far to start where the arm is (start_from); beyond, it is refused
+# s the arm holds still before a second look at an object seen hanging at the hand: falling, it drops 44 cm meanwhile
+HOLD_STILL_S = 0.3
 
 
 class SkillLeaf(Leaf):
@@ -415,12 +417,14 @@ class Lift(MotionLeaf):
 
 
 @register("VerifyGrasp")
-class VerifyGrasp(SkillLeaf):
+class VerifyGrasp(MotionLeaf):
     """Is the object in the hand? The fingers stopped short of the synergy's closing target (something is between
     them), and the camera: the object seen where it would be had it moved with the hand since the fingers closed, and
     no longer seen where it rested. Vision decides when it is conclusive (a handle hooked by closed fingers, a slip
     with the fingers still blocked); the fingers decide otherwise (the hand hides the object), unless they closed
-    fully and the object is seen hanging at the hand: hooked, it swung or slid."""
+    fully and the object is seen hanging at the hand: hooked, it swung or slid. Hanging is seen twice, the arm held
+    still ``HOLD_STILL_S`` between the looks: a mug flung by the fingers passed the hand in flight (1 m/s) at the
+    moment of one look."""
 
     inputs: ClassVar = {
         "plan": Port(GRASP_PLAN, required=True),
@@ -443,6 +447,10 @@ class VerifyGrasp(SkillLeaf):
             seen = self._seen(plan, tcp, frame)
             if shortfall < margin and max(seen) < SEEN:  # closed fully, the camera inconclusive: hanging?
                 hanging = self._hanging(frame, tcp)
+                if hanging:  # and still there after a moment: not in flight past the hand
+                    with self.ctx.lock:
+                        self.run_motion(_still(state.q, HOLD_STILL_S), "hold still", progress, cancelled)
+                    hanging = self._hanging(self.ctx.read_frame(), tcp)
         held, why = judge_hold(shortfall, margin, seen, hanging)
         if not held:
             raise Failure("grasp_failed", why)
@@ -476,6 +484,14 @@ class VerifyGrasp(SkillLeaf):
         except PerceptionError:
             return False
         return hanging_region(regions, table, tcp, model.rgba[:3], float(np.max(model.extents)))
+
+
+def _still(q: np.ndarray, seconds: float):
+    """A motion that holds the arm at ``q`` for ``seconds``."""
+    from qdgrasp.platforms.trajectory import JointTrajectory
+
+    q = np.asarray(q, float)
+    return JointTrajectory(np.array([0.0, seconds]), np.stack([q, q]))
 
 
 @register("ReturnHome")
