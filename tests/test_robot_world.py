@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from conftest import shipped_repertoire
 
-from qdgrasp.errors import ConfigError
+from qdgrasp.errors import ConfigError, DriverError
 from qdgrasp.platforms import available, load_platform
 from qdgrasp.platforms.transports.images import SceneListener, scene_url
 from qdgrasp.sim.process import SimServerProcess, private_endpoints
@@ -90,6 +90,19 @@ class _KillCameraAt:
 
 
 @pytest.mark.slow
+def _measured_q(driver, within_s: float = 3.0) -> np.ndarray:
+    """The arm's measured configuration: a state gone stale because the robot side, another process on a busy
+    machine, missed a few status periods is read again (for ``within_s``; a dead robot side still fails)."""
+    deadline = time.monotonic() + within_s
+    while True:
+        try:
+            return driver.read_state().q
+        except DriverError:
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(0.02)
+
+
 def test_a_camera_that_dies_mid_task_fails_it_with_camera_lost_and_the_arm_still(tmp_path):
     name, _ = shipped_repertoire("mug")
     base = load_platform(name)
@@ -112,9 +125,9 @@ def test_a_camera_that_dies_mid_task_fails_it_with_camera_lost_and_the_arm_still
             driver = platform.driver_class()(platform)
             driver.connect()
             try:
-                q0 = driver.read_state().q
+                q0 = _measured_q(driver)
                 time.sleep(0.5)
-                assert np.abs(driver.read_state().q - q0).max() < 1e-3, "the arm moved after the camera died"
+                assert np.abs(_measured_q(driver) - q0).max() < 1e-3, "the arm moved after the camera died"
             finally:
                 driver.close()
             return
